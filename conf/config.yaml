@@ -1,0 +1,33 @@
+# The composed configuration of `python -m decovln`. One group per plugin family; `scale` sets
+# sizes only; `experiment` files (conf/experiment/, `# @package _global_`) come last and win.
+defaults:
+  - decovln_schema
+  - simulator: houses
+  - dataset: r2r_style
+  - encoder: tiny_clip
+  - memory: amr
+  - policy: vlm
+  - expert: shortest_path
+  - correction: none
+  - task: info
+  - logger: wandb
+  - trainer: default
+  - scale: small
+  - _self_
+  - experiment: null
+
+seed: 0
+experiment_name: default
+
+paths:
+  runs: runs
+  cache: ${paths.runs}/cache
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: ${paths.runs}/${task.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: ${paths.runs}/multirun/${experiment_name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}

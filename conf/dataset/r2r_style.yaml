@@ -1,0 +1,3 @@
+# Short R2R-style episodes generated on the simulator's scenes.
+name: r2r_style
+seed: ${seed}

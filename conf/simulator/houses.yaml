@@ -1,0 +1,18 @@
+# Procedural PyBullet houses (the embedded benchmark). Geometry and actions as VLN-CE.
+name: houses
+seed: ${seed}
+num_train_scenes: 20
+num_val_unseen_scenes: 6
+min_rooms: 3
+max_rooms: 8
+resolution: 64
+hfov: 90.0
+camera_height: 1.25
+forward_step: 0.25
+turn_angle: 15.0
+max_steps: 500
+success_distance: 3.0
+agent_radius: 0.18
+grid_resolution: 0.05
+forward_noise: 0.0
+turn_noise: 0.0

@@ -1,0 +1,2 @@
+# Print the composed config and every registered plugin per family.
+name: info

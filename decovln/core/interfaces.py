@@ -1,0 +1,224 @@
+"""Abstract interfaces of every plugin family and their registries.
+
+Each family is one ABC plus one ``Registry``; a plugin subclasses the ABC and registers itself,
+e.g. ``@MEMORY.register("amr")``. See CONTRIBUTING.md for a worked example.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from decovln.core.actions import Action, ActionChunk
+from decovln.core.registry import Registry
+from decovln.core.types import AgentState, Episode, FrameRecord, MemorySelection, StateActionPair
+
+
+# --------------------------------------------------------------------------- scene semantics
+@dataclass
+class Room:
+    """An axis-aligned room: ``bounds = (xmin, ymin, xmax, ymax)`` in ground-plane metres."""
+
+    room_id: int
+    room_type: str
+    bounds: tuple[float, float, float, float]
+
+
+@dataclass
+class Doorway:
+    position: tuple[float, float]
+    rooms: tuple[int, int]
+    width: float = 1.0
+
+
+@dataclass
+class SceneObject:
+    object_id: int
+    category: str
+    color: str
+    room_id: int
+    position: tuple[float, float]
+    size: tuple[float, float, float]
+
+
+@dataclass
+class SceneSemantics:
+    """What a simulator tells episode generators and captioners about its current scene."""
+
+    scene_id: str
+    rooms: list[Room]
+    doorways: list[Doorway]
+    objects: list[SceneObject]
+
+    def room_at(self, xy: Sequence[float]) -> Room | None:
+        for room in self.rooms:
+            x0, y0, x1, y1 = room.bounds
+            if x0 <= xy[0] <= x1 and y0 <= xy[1] <= y1:
+                return room
+        return None
+
+
+# --------------------------------------------------------------------------- simulator
+class Simulator(gym.Env, ABC):
+    """A gymnasium ``Env`` over VLN-CE episodes.
+
+    ``reset(options={"episode": episode})`` starts an episode (loading its scene); observations are
+    dicts with ``rgb`` (uint8 HxWx3), ``depth`` (float32 HxWx1, metres), ``pose`` (x, y, heading),
+    ``heading`` and ``step``; ``info`` of every step carries the metrics so far and ``collided``.
+    Positions given to the distance methods are ground-plane ``(x, y)`` (see ``core.geometry``).
+    """
+
+    @property
+    @abstractmethod
+    def episode(self) -> Episode | None: ...
+
+    @property
+    @abstractmethod
+    def agent_state(self) -> AgentState: ...
+
+    @abstractmethod
+    def set_agent_state(self, state: AgentState) -> dict[str, Any]:
+        """Teleport the agent (same episode) and return the new observation."""
+
+    @abstractmethod
+    def scene_ids(self, split: str) -> list[str]:
+        """Scene ids of a split (``train``, ``val_seen`` shares train scenes, ``val_unseen``)."""
+
+    @abstractmethod
+    def load_scene(self, scene_id: str) -> SceneSemantics:
+        """Make ``scene_id`` current (without starting an episode) and return its semantics."""
+
+    @abstractmethod
+    def semantics(self) -> SceneSemantics: ...
+
+    @abstractmethod
+    def sample_navigable_point(self, rng: np.random.Generator) -> np.ndarray: ...
+
+    @abstractmethod
+    def is_navigable(self, xy: Sequence[float]) -> bool: ...
+
+    @abstractmethod
+    def shortest_path(self, start: Sequence[float], goal: Sequence[float]) -> np.ndarray:
+        """Waypoints ``[N, 2]`` from start to goal on the current scene (empty if unreachable)."""
+
+    @abstractmethod
+    def geodesic_distance(self, position: Sequence[float], goal: Sequence[float]) -> float:
+        """Geodesic metres; ``inf`` when unreachable, never NaN. Field per goal is cached."""
+
+    @abstractmethod
+    def distance_to_path(self, position: Sequence[float], path: np.ndarray) -> float:
+        """min over the path of the geodesic distance (one field seeded on the whole path, cached)."""
+
+    @abstractmethod
+    def render_frame(self, state: AgentState) -> dict[str, np.ndarray]:
+        """Render ``rgb``, ``depth`` and ``segmentation`` at an arbitrary pose of the current scene."""
+
+
+# --------------------------------------------------------------------------- datasets
+class EpisodeDataset(ABC):
+    """Yields the episodes of a split. Generative datasets use the simulator's scenes."""
+
+    @abstractmethod
+    def episodes(self, split: str, simulator: Simulator | None = None) -> list[Episode]: ...
+
+
+# --------------------------------------------------------------------------- encoders
+class Encoder(ABC):
+    """Image and text encoder into one space; outputs are unit-norm float32 ``[N, dim]``."""
+
+    dim: int
+
+    @abstractmethod
+    def encode_images(self, images: np.ndarray) -> torch.Tensor:
+        """``images``: uint8 ``[N, H, W, 3]``."""
+
+    @abstractmethod
+    def encode_texts(self, texts: Sequence[str]) -> torch.Tensor: ...
+
+
+# --------------------------------------------------------------------------- memory
+class MemoryStrategy(ABC):
+    """Chooses the historical memory frames of one episode.
+
+    The loop calls ``reset`` at the start of an episode, ``observe`` on every frame (in time order,
+    ``record.t`` = index in the episode's history) and ``select`` at every chunk boundary. The
+    4 most recent frames are not part of the memory; they go to the policy separately.
+    """
+
+    requires_depth: ClassVar[bool] = False
+    k: int
+
+    @abstractmethod
+    def reset(self, instruction_embedding: torch.Tensor | None) -> None: ...
+
+    @abstractmethod
+    def observe(self, record: FrameRecord) -> None: ...
+
+    @abstractmethod
+    def select(self) -> MemorySelection: ...
+
+
+# --------------------------------------------------------------------------- policies
+@dataclass
+class PolicyContext:
+    """Everything a policy may look at for one decision of one episode."""
+
+    episode: Episode
+    t: int
+    state: AgentState
+    memory: list[FrameRecord]
+    recent: list[FrameRecord]
+    memory_token_mask: np.ndarray | None = None
+    info: dict[str, Any] = field(default_factory=dict)
+    expert_action: Action | None = None
+
+
+class Policy(ABC):
+    """Maps a batch of contexts to one action chunk each.
+
+    ``needs_expert``: the loop fills ``PolicyContext.expert_action`` (reference policies).
+    """
+
+    needs_expert: ClassVar[bool] = False
+
+    def reset(self, batch_size: int) -> None:
+        """Called before a batch of episodes starts."""
+
+    @abstractmethod
+    def act(self, contexts: Sequence[PolicyContext]) -> list[ActionChunk]: ...
+
+
+# --------------------------------------------------------------------------- experts
+class Expert(ABC):
+    """Oracle action from any state of an episode (also off the reference path)."""
+
+    @abstractmethod
+    def next_action(self, simulator: Simulator, state: AgentState, episode: Episode) -> Action: ...
+
+
+# --------------------------------------------------------------------------- correction
+class CorrectionStrategy(ABC):
+    """Collects expert-labelled state-action pairs from policy rollouts, up to a budget."""
+
+    @abstractmethod
+    def collect(self, rollout: Callable[..., Any], episodes: Sequence[Episode]) -> list[StateActionPair]: ...
+
+
+# --------------------------------------------------------------------------- registries
+SIMULATORS: Registry[Simulator] = Registry("simulator", Simulator)
+DATASETS: Registry[EpisodeDataset] = Registry("dataset", EpisodeDataset)
+ENCODERS: Registry[Encoder] = Registry("encoder", Encoder)
+MEMORY: Registry[MemoryStrategy] = Registry("memory", MemoryStrategy)
+POLICIES: Registry[Policy] = Registry("policy", Policy)
+EXPERTS: Registry[Expert] = Registry("expert", Expert)
+CORRECTIONS: Registry[CorrectionStrategy] = Registry("correction", CorrectionStrategy)
+
+FAMILIES: dict[str, Registry[Any]] = {
+    r.family: r for r in (SIMULATORS, DATASETS, ENCODERS, MEMORY, POLICIES, EXPERTS, CORRECTIONS)
+}

@@ -1,0 +1,48 @@
+"""Stage dispatch: ``task=<name>`` runs the stage function registered under that name.
+
+A stage is ``fn(cfg, ctx) -> dict | None``; ``ctx`` gives it the run directory, the artifact cache
+and the logger. Stages live in ``decovln/core/stages/`` and reach plugins only through registries.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from decovln.core.loggers import LOGGERS, RunLogger
+from decovln.core.registry import Registry
+
+
+@dataclass
+class RunContext:
+    run_dir: Path
+    cache_dir: Path
+    logger: RunLogger
+
+
+Stage = Callable[[DictConfig, RunContext], "dict[str, Any] | None"]
+TASKS: Registry[Stage] = Registry("task")
+
+
+def build_logger(cfg: DictConfig) -> RunLogger:
+    options = OmegaConf.to_container(cfg.logger, resolve=True)
+    if options.get("name") == "wandb":
+        options.setdefault("config", OmegaConf.to_container(cfg, resolve=True))
+    return LOGGERS.build(options)
+
+
+def run_task(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any] | None:
+    """Build the logger, run the selected stage, and always finish the logger."""
+    from decovln.core.stages import import_stages
+
+    import_stages()
+    stage = TASKS.get(cfg.task.name)
+    ctx = RunContext(Path(run_dir), Path(cfg.paths.cache), build_logger(cfg))
+    try:
+        return stage(cfg, ctx)
+    finally:
+        ctx.logger.finish()
