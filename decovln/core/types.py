@@ -160,3 +160,21 @@ class StateActionPair:
     memory: list[int]
     recent: list[int]
     distance_to_path: float = 0.0
+
+
+@dataclass
+class TrainingSample:
+    """One supervised decision for policy training (SFT demos, correction data, replay).
+
+    ``memory_rgb`` ``[K, H, W, 3]`` are the memory strategy's frames in time order (K may be 0),
+    ``memory_token_mask`` ``[K, tokens]`` optional; ``recent_rgb`` ``[<=4, H, W, 3]`` ends with the
+    current frame; ``target`` holds the next expert actions (<= 4, a STOP ends it early).
+    """
+
+    instruction: str
+    memory_rgb: np.ndarray
+    recent_rgb: np.ndarray
+    target: list[Action]
+    memory_token_mask: np.ndarray | None = None
+    episode_id: str = ""
+    t: int = 0
