@@ -61,8 +61,9 @@ def track(iterable: Iterable[T], description: str, total: int | None = None, uni
 def print_table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
     """Print a result table to the terminal."""
     table = Table(title=title, header_style="bold")
-    for i, col in enumerate(columns):
-        table.add_column(col, justify="left" if i == 0 else "right")
+    numeric = [bool(rows) and all(isinstance(r[i], (int, float)) for r in rows) for i in range(len(columns))]
+    for col, is_number in zip(columns, numeric):
+        table.add_column(col, justify="right" if is_number else "left")
     for row in rows:
         table.add_row(*(f"{v:.3f}" if isinstance(v, float) else str(v) for v in row))
     Console().print(table)

@@ -1,0 +1,50 @@
+"""Structured-config schema of the core options (Hydra ConfigStore).
+
+The schema types the top-level keys, so a mistyped key (``sed=1``) or value (``seed=abc``) fails
+at composition with a message naming it. Plugin nodes are typed per plugin by the registry, which
+rejects unknown options when the plugin is built.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+SCALES = ("smoke", "small", "paper")
+
+
+@dataclass
+class PathsConfig:
+    runs: str = "runs"
+    cache: str = "${paths.runs}/cache"
+
+
+@dataclass
+class DecoVLNConfig:
+    seed: int = 0
+    experiment_name: str = "default"
+    scale_name: str = MISSING
+    paths: PathsConfig = field(default_factory=PathsConfig)
+    task: Any = MISSING
+    simulator: Any = MISSING
+    dataset: Any = MISSING
+    encoder: Any = MISSING
+    memory: Any = MISSING
+    policy: Any = MISSING
+    expert: Any = MISSING
+    correction: Any = MISSING
+    logger: Any = MISSING
+    trainer: Any = MISSING
+
+
+def register_configs() -> None:
+    ConfigStore.instance().store(name="decovln_schema", node=DecoVLNConfig)
+
+
+def validate(cfg: Any) -> None:
+    """Checks the schema types cannot express; raises ``ValueError`` naming the option."""
+    if cfg.scale_name not in SCALES:
+        raise ValueError(f"scale_name={cfg.scale_name!r}: valid scales are {', '.join(SCALES)}")

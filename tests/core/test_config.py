@@ -1,0 +1,60 @@
+"""Every option of every config group composes; bad keys and values fail with clear messages."""
+
+from pathlib import Path
+
+import pytest
+from hydra.errors import ConfigCompositionException
+from omegaconf.errors import ConfigAttributeError, ValidationError
+
+from tests.conftest import CONF_DIR, compose_config
+
+GROUPS = sorted(p.name for p in CONF_DIR.iterdir() if p.is_dir() and p.name != "experiment")
+OPTIONS = [(g, p.stem) for g in GROUPS for p in sorted((CONF_DIR / g).glob("*.yaml"))]
+EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
+
+
+def test_every_group_has_options():
+    assert {"simulator", "dataset", "encoder", "memory", "policy", "expert", "correction", "task",
+            "scale", "logger", "trainer"} <= set(GROUPS)
+
+
+@pytest.mark.parametrize(("group", "option"), OPTIONS, ids=[f"{g}={o}" for g, o in OPTIONS])
+def test_option_composes(group, option, tmp_path):
+    cfg = compose_config([f"{group}={option}"], runs_dir=tmp_path)
+    node = cfg if group == "scale" else cfg[group]
+    if group not in ("scale", "trainer"):
+        assert node.name, f"conf/{group}/{option}.yaml needs a 'name'"
+    if group == "scale":
+        assert cfg.scale_name == option
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_experiment_composes(experiment, tmp_path):
+    cfg = compose_config([f"+experiment={experiment}"], runs_dir=tmp_path)
+    assert cfg.experiment_name == experiment
+
+
+def test_defaults(tmp_path):
+    cfg = compose_config([], runs_dir=tmp_path)
+    assert cfg.scale_name == "small" and cfg.seed == 0
+    assert Path(cfg.paths.cache) == tmp_path / "cache"
+
+
+def test_mistyped_key_fails():
+    with pytest.raises(ConfigCompositionException, match="sed"):
+        compose_config(["sed=1"])
+
+
+def test_mistyped_value_fails():
+    with pytest.raises((ConfigCompositionException, ValidationError), match="seed"):
+        compose_config(["seed=abc"])
+
+
+def test_unknown_group_option_lists_available():
+    with pytest.raises(ConfigCompositionException, match="Available options"):
+        compose_config(["memory=no_such_strategy"])
+
+
+def test_unknown_plugin_option_fails():
+    with pytest.raises((ConfigCompositionException, ConfigAttributeError), match="no_such_option"):
+        compose_config(["memory.no_such_option=3"])
