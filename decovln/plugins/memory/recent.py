@@ -1,0 +1,32 @@
+"""``recent``: the K newest frames older than the recent window."""
+
+from __future__ import annotations
+
+import torch
+
+from decovln.core.interfaces import MEMORY, MemoryStrategy
+from decovln.core.types import FrameRecord, MemorySelection
+from decovln.plugins.memory.history import FrameClock, check_positive_int
+
+
+@MEMORY.register("recent")
+class RecentMemory(MemoryStrategy):
+    """The last K eligible frames; holds only a frame count."""
+
+    def __init__(self, k: int = 8, recent_window: int = 4) -> None:
+        self.k = check_positive_int("recent", "k", k)
+        self.clock = FrameClock("recent", recent_window)
+
+    def reset(self, instruction_embedding: torch.Tensor | None) -> None:
+        self.clock.reset()
+
+    def observe(self, record: FrameRecord) -> None:
+        self.clock.tick(record)
+
+    def select(self) -> MemorySelection:
+        n = self.clock.eligible
+        return MemorySelection(list(range(max(0, n - self.k), n)))
+
+    @property
+    def nbytes(self) -> int:
+        return 0
