@@ -12,6 +12,9 @@ defaults:
   - task: info
   - logger: wandb
   - trainer: default
+  - collect: default
+  - sft: default
+  - eval: default
   - scale: small
   - _self_
   - experiment: null

@@ -38,6 +38,9 @@ class DecoVLNConfig:
     correction: Any = MISSING
     logger: Any = MISSING
     trainer: Any = MISSING
+    collect: Any = MISSING
+    sft: Any = MISSING
+    eval: Any = MISSING
 
 
 def register_configs() -> None:

@@ -6,6 +6,7 @@ e.g. ``@MEMORY.register("amr")``. See CONTRIBUTING.md for a worked example.
 
 from __future__ import annotations
 
+import os
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -140,6 +141,33 @@ class Encoder(ABC):
 
     @abstractmethod
     def encode_texts(self, texts: Sequence[str]) -> torch.Tensor: ...
+
+
+class TrainableEncoder(Encoder):
+    """An encoder trained here by ``task=pretrain_encoder`` on (frame, caption) pairs.
+
+    ``pretrain_options`` are its training settings (from its config node, see
+    ``decovln.core.encoders``); ``prepare`` builds what depends on the text corpus (a tokenizer) and
+    initialises the weights; ``contrastive_loss`` is the training objective on one batch.
+    """
+
+    pretrain_options: dict[str, Any]
+
+    @abstractmethod
+    def prepare(self, texts: Sequence[str]) -> None: ...
+
+    @abstractmethod
+    def module(self) -> torch.nn.Module:
+        """The trainable parameters' owner (put in train/eval mode by the trainer)."""
+
+    @abstractmethod
+    def contrastive_loss(self, images: np.ndarray, texts: Sequence[str]) -> torch.Tensor: ...
+
+    @abstractmethod
+    def save(self, directory: str | os.PathLike) -> None: ...
+
+    @abstractmethod
+    def load(self, directory: str | os.PathLike) -> None: ...
 
 
 # --------------------------------------------------------------------------- memory

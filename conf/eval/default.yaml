@@ -1,0 +1,9 @@
+# Evaluation (task=eval): rollouts through the one loop, per-episode JSONL, metrics with 95 % CI.
+split: val_unseen         # val_seen | val_unseen | long_horizon
+num_episodes: null        # null: the whole split
+shard: 0/1                # i/n: this job runs episodes i, i+n, ...; shards merge when all are done
+num_envs: 4
+num_workers: 2
+maps: 4                   # top-down maps and videos of the first N episodes
+video: true
+checkpoint: null          # a trained policy folder to evaluate instead of the pipeline's SFT artifact

@@ -1,0 +1,187 @@
+"""Getting a ready encoder, and pretraining the trainable ones on (frame, caption) pairs.
+
+``load_encoder(cfg)`` is what later stages call: a hub encoder is built as is; a
+``TrainableEncoder`` (tiny_clip) is loaded from ``<cache>/encoder/<hash>``, where the hash covers the
+encoder, simulator and dataset configs and the seed, and trained first if that artifact is missing.
+
+Training data come from the simulator only through its interface: random navigable poses with a
+random heading on the train scenes, ``render_frame``, and a caption made of the room type at the
+pose and the visible objects (instance segmentation), largest first: ``"kitchen: red table, blue
+chair"``. Retrieval is measured text→frame on val_unseen frames: each distinct caption is a query,
+every frame with that caption a positive.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from decovln.core.artifacts import artifact_path, atomic_write_json, building, is_complete
+from decovln.core.interfaces import DATASETS, ENCODERS, Encoder, SceneSemantics, SIMULATORS, Simulator, TrainableEncoder
+from decovln.core.loggers import RunLogger
+from decovln.core.progress import console, make_progress, print_table
+from decovln.core.types import AgentState
+
+STAGE = "encoder"
+
+
+def caption_frame(segmentation: np.ndarray, semantics: SceneSemantics, position: Sequence[float],
+                  min_fraction: float, max_objects: int) -> str:
+    """Room type at ``position`` plus the visible objects covering >= ``min_fraction`` of the image."""
+    room = semantics.room_at(position)
+    room_name = room.room_type if room is not None else "hallway"
+    ids, counts = np.unique(np.asarray(segmentation).reshape(-1), return_counts=True)
+    objects = {o.object_id: o for o in semantics.objects}
+    seen = [(c, objects[i]) for i, c in zip(ids.tolist(), counts.tolist())
+            if i in objects and c >= min_fraction * segmentation.size]
+    seen.sort(key=lambda pair: -pair[0])
+    names = list(dict.fromkeys(f"{o.color} {o.category}" for _, o in seen))[:max_objects]
+    return f"{room_name}: {', '.join(names)}" if names else room_name
+
+
+def render_caption_pairs(simulator: Simulator, split: str, frames_per_scene: int, seed: int,
+                         min_fraction: float, max_objects: int) -> tuple[np.ndarray, list[str]]:
+    """Frames ``[N, H, W, 3]`` at random navigable poses of a split's scenes and their captions."""
+    scenes = simulator.scene_ids(split)
+    rng = np.random.default_rng([seed, len(split), sum(map(ord, split))])
+    images, captions = [], []
+    with make_progress("frame") as progress:
+        task = progress.add_task(f"render {split}", total=len(scenes) * frames_per_scene)
+        for scene_id in scenes:
+            semantics = simulator.load_scene(scene_id)
+            for _ in range(frames_per_scene):
+                xy = simulator.sample_navigable_point(rng)
+                frame = simulator.render_frame(AgentState(np.asarray(xy, dtype=np.float64), float(rng.uniform(-math.pi, math.pi))))
+                images.append(frame["rgb"])
+                captions.append(caption_frame(frame["segmentation"], semantics, xy, min_fraction, max_objects))
+                progress.advance(task)
+    return np.stack(images), captions
+
+
+def retrieval(encoder: Encoder, images: np.ndarray, captions: Sequence[str], ks: Sequence[int] = (1, 5)) -> dict[str, float]:
+    """Text→frame recall@k over distinct captions (positives: all frames with that caption) and chance."""
+    queries = list(dict.fromkeys(captions))
+    positives = torch.tensor([[c == q for c in captions] for q in queries])
+    sims = encoder.encode_texts(queries) @ encoder.encode_images(images).T
+    order = sims.argsort(dim=1, descending=True)
+    n = len(captions)
+    out: dict[str, float] = {"queries": float(len(queries)), "frames": float(n)}
+    for k in ks:
+        hits = positives.gather(1, order[:, :k]).any(dim=1).float()
+        p = positives.sum(dim=1).tolist()
+        # chance: 1 - C(n - p, k) / C(n, k) for a random ranking
+        chance = [1.0 - math.comb(n - pi, k) / math.comb(n, k) if k <= n else 1.0 for pi in p]
+        out[f"R@{k}"] = float(hits.mean())
+        out[f"chance R@{k}"] = float(np.mean(chance))
+    return out
+
+
+def train_contrastive(encoder: TrainableEncoder, images: np.ndarray, captions: Sequence[str], seed: int,
+                      logger: RunLogger | None = None) -> list[float]:
+    """AdamW with a cosine schedule over ``epochs`` of shuffled batches; returns the loss per epoch."""
+    opts = encoder.pretrain_options
+    rng = np.random.default_rng(seed)
+    model = encoder.module()
+    params = [p for p in model.parameters() if p.requires_grad]
+    optimizer = torch.optim.AdamW(params, lr=opts["lr"], weight_decay=opts["weight_decay"])
+    batch = min(opts["batch_size"], len(images))
+    steps_per_epoch = max(1, len(images) // batch)
+    total = opts["epochs"] * steps_per_epoch
+    schedule = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda s: min(1.0, (s + 1) / max(1, total // 20)) * 0.5 * (1 + math.cos(math.pi * s / total)))
+    captions = list(captions)
+    epoch_losses = []
+    model.train()
+    step = 0
+    with make_progress("step") as progress:
+        task = progress.add_task("pretrain encoder", total=total)
+        for epoch in range(opts["epochs"]):
+            perm = rng.permutation(len(images))
+            losses = []
+            for b in range(steps_per_epoch):
+                idx = perm[b * batch : (b + 1) * batch]
+                loss = encoder.contrastive_loss(images[idx], [captions[i] for i in idx])
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(params, 1.0)
+                optimizer.step()
+                schedule.step()
+                losses.append(float(loss.detach()))
+                step += 1
+                progress.update(task, advance=1, description=f"pretrain encoder (epoch {epoch + 1}, loss {losses[-1]:.3f})")
+            epoch_losses.append(float(np.mean(losses)))
+            if logger is not None:
+                logger.log_metrics({"encoder/train_loss": epoch_losses[-1], "encoder/epoch": epoch + 1}, step=step)
+    model.eval()
+    return epoch_losses
+
+
+def encoder_key(cfg: DictConfig) -> dict[str, Any]:
+    """The config that determines a pretrained encoder."""
+    return {
+        "encoder": OmegaConf.to_container(cfg.encoder, resolve=True),
+        "simulator": OmegaConf.to_container(cfg.simulator, resolve=True),
+        "dataset": OmegaConf.to_container(cfg.dataset, resolve=True),
+        "seed": cfg.seed,
+    }
+
+
+def encoder_artifact(cfg: DictConfig, cache_dir: str | Path | None = None) -> Path:
+    return artifact_path(cache_dir if cache_dir is not None else cfg.paths.cache, STAGE, encoder_key(cfg))
+
+
+def pretrain_encoder(cfg: DictConfig, path: Path, logger: RunLogger | None = None) -> dict[str, Any]:
+    """Render pairs, train the tokenizer and the model, measure retrieval, save all into ``path``."""
+    encoder = ENCODERS.build(cfg.encoder)
+    if not isinstance(encoder, TrainableEncoder):
+        raise TypeError(f"encoder {cfg.encoder.name!r} is not trainable here; only load_encoder it")
+    opts = encoder.pretrain_options
+    torch.set_num_threads(max(1, int(opts["num_threads"])))
+    simulator = SIMULATORS.build(cfg.simulator)
+    pair_opts = dict(seed=int(cfg.seed), min_fraction=opts["min_object_fraction"], max_objects=opts["max_objects"])
+    train_images, train_captions = render_caption_pairs(simulator, "train", opts["frames_per_scene"], **pair_opts)
+    val_images, val_captions = render_caption_pairs(simulator, "val_unseen", opts["val_frames_per_scene"], **pair_opts)
+    instructions = [e.instruction.instruction_text for e in DATASETS.build(cfg.dataset).episodes("train", simulator)]
+    simulator.close()
+    encoder.prepare([*train_captions, *instructions])
+    before = retrieval(encoder, val_images, val_captions)
+    start = time.perf_counter()
+    losses = train_contrastive(encoder, train_images, train_captions, int(cfg.seed), logger)
+    seconds = time.perf_counter() - start
+    after = retrieval(encoder, val_images, val_captions)
+    report = {
+        "train_pairs": len(train_captions), "train_captions": len(set(train_captions)),
+        "val_frames": len(val_captions), "train_seconds": seconds, "loss_first_epoch": losses[0],
+        "loss_last_epoch": losses[-1], "untrained": before, "trained": after,
+    }
+    with building(path, encoder_key(cfg)) as tmp:
+        encoder.save(tmp)
+        atomic_write_json(tmp / "report.json", report)
+    return report
+
+
+def load_encoder(cfg: DictConfig, cache_dir: str | Path | None = None, logger: RunLogger | None = None) -> Encoder:
+    """The configured encoder, ready to use (a trainable one trained once and cached)."""
+    encoder = ENCODERS.build(cfg.encoder)
+    if not isinstance(encoder, TrainableEncoder):
+        return encoder
+    path = encoder_artifact(cfg, cache_dir)
+    if not is_complete(path):
+        console.print(f"[bold]encoder[/bold] {cfg.encoder.name}: no artifact at {path}, pretraining it")
+        pretrain_encoder(cfg, path, logger)
+    encoder.load(path)
+    return encoder
+
+
+def print_retrieval(report: dict[str, Any]) -> None:
+    rows = [[name, report[name]["R@1"], report[name]["R@5"], report[name]["chance R@1"], report[name]["chance R@5"]]
+            for name in ("untrained", "trained")]
+    print_table(f"text→frame retrieval, val_unseen ({int(report['trained']['queries'])} captions, "
+                f"{int(report['trained']['frames'])} frames)", ["encoder", "R@1", "R@5", "chance R@1", "chance R@5"], rows)

@@ -1,0 +1,1 @@
+"""Image-text encoders: tiny_clip (trained here) and hf (hub CLIP / SigLIP checkpoints)."""
