@@ -1,0 +1,19 @@
+# The paper's long-horizon split: base-style episodes over 18 m plus stitched pairs (end and start
+# within join_radius) with a fused instruction, on the scenes of source_split. train / val_* come
+# from the base dataset, so this dataset yields four splits.
+name: long_horizon
+seed: ${seed}
+base:
+  name: r2r_style
+  seed: ${seed}
+num_episodes:
+  train: 400
+  val_seen: 50
+  val_unseen: 100
+  long_horizon: 100
+source_split: val_unseen
+min_length: 18.0
+join_radius: 1.0
+pool_size: 300
+pool_min_length: 5.0
+pool_max_length: 25.0

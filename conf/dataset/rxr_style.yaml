@@ -1,0 +1,16 @@
+# Detailed RxR-style episodes generated on the simulator's scenes: geodesic paths of 10-20 m,
+# instructions of 60-120 words. The keys of num_episodes are the splits (scale sets them).
+name: rxr_style
+seed: ${seed}
+num_episodes:
+  train: 400
+  val_seen: 50
+  val_unseen: 100
+min_length: 10.0
+max_length: 20.0
+# add every train path walked backwards, with its instruction rewritten (reverse augmentation)
+reverse: false
+success_distance: 3.0
+waypoint_spacing: 2.0
+goals_per_start: 20
+max_starts_per_episode: 50

@@ -1,0 +1,243 @@
+"""VLN-CE episode files and the episode cache that later stages read.
+
+Files, as R2R-CE / RxR-CE ship them:
+
+* ``{split}.json.gz``: ``{"episodes": [...], "instruction_vocab": {...}}``; the reader ignores
+  extra fields, defaults missing optional ones (``trajectory_id``, ``reference_path``, ``info``,
+  ``instruction_tokens``) and names the file, episode and field of anything malformed.
+* ``{split}_gt.json.gz``: ``{episode_id: {"locations": [[x, y, z], ...], "actions": [...],
+  "forward_steps": n}}`` from rolling the expert with noise off; a location is recorded only when it
+  changed (VLN-CE's nDTW rule), so ``locations`` is the nDTW reference.
+
+Instruction tokens index a word vocabulary built over all generated splits (``<pad>`` = 0,
+``<unk>`` = 1, then the words in sorted order), in R2R-CE's ``instruction_vocab`` layout.
+
+The cache: ``<cache>/episodes/<hash of simulator + dataset (+ expert) config>/`` holds one file
+pair per split; the splits are the keys of ``dataset.num_episodes``. ``load_episodes`` returns a
+split, generating the whole cache first if it is missing.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import os
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from decovln.core.actions import Action
+from decovln.core.artifacts import artifact_path, atomic_write_bytes, building, is_complete
+from decovln.core.geometry import position_to_xy, xy_to_position
+from decovln.core.interfaces import DATASETS, EXPERTS, SIMULATORS, EpisodeDataset, Expert, Simulator
+from decovln.core.metrics import path_length
+from decovln.core.progress import track
+from decovln.core.text import PAD, UNK
+from decovln.core.types import Episode, EpisodeError
+
+STAGE = "episodes"
+NOISE_KEYS = ("forward_noise", "turn_noise")
+WORD_SPLIT = str.maketrans({c: " " for c in ",.;:!?\"()"})
+
+
+# --------------------------------------------------------------------------- files
+def _read_json_gz(path: str | os.PathLike) -> Any:
+    try:
+        with gzip.open(path, "rt", encoding="utf-8") as f:
+            return json.load(f)
+    except FileNotFoundError:
+        raise EpisodeError(f"{path}: episode file not found") from None
+    except (OSError, EOFError) as exc:
+        raise EpisodeError(f"{path}: not a readable gzip file ({exc})") from None
+    except json.JSONDecodeError as exc:
+        raise EpisodeError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+
+
+def _write_json_gz(path: Path, obj: Any) -> None:
+    atomic_write_bytes(path, gzip.compress(json.dumps(obj).encode("utf-8"), mtime=0))
+
+
+def read_episodes(path: str | os.PathLike) -> list[Episode]:
+    """Episodes of a VLN-CE ``{split}.json.gz`` (ours or the real R2R-CE / RxR-CE files)."""
+    data = _read_json_gz(path)
+    if not isinstance(data, dict) or not isinstance(data.get("episodes"), list):
+        raise EpisodeError(f"{path}: field 'episodes' must be a list of episode records")
+    episodes = [Episode.from_dict(record, source=str(path)) for record in data["episodes"]]
+    seen: set[str] = set()
+    for ep in episodes:
+        if ep.episode_id in seen:
+            raise EpisodeError(f"{path}: episode {ep.episode_id}: field 'episode_id' is not unique")
+        seen.add(ep.episode_id)
+    return episodes
+
+
+def read_vocab(path: str | os.PathLike) -> dict[str, Any]:
+    data = _read_json_gz(path)
+    return dict(data.get("instruction_vocab") or {}) if isinstance(data, dict) else {}
+
+
+def read_ground_truth(path: str | os.PathLike) -> dict[str, dict[str, Any]]:
+    """``{episode_id: {"locations", "actions", "forward_steps"}}`` of a ``{split}_gt.json.gz``."""
+    data = _read_json_gz(path)
+    if not isinstance(data, dict):
+        raise EpisodeError(f"{path}: must map episode ids to {{locations, actions}}")
+    for eid, entry in data.items():
+        if not isinstance(entry, dict) or not isinstance(entry.get("locations"), list) or not entry["locations"]:
+            raise EpisodeError(f"{path}: episode {eid}: field 'locations' must be a non-empty list of [x, y, z]")
+    return data
+
+
+def write_split(
+    directory: str | os.PathLike,
+    split: str,
+    episodes: Sequence[Episode],
+    vocab: dict[str, Any] | None = None,
+    ground_truth: dict[str, dict[str, Any]] | None = None,
+) -> None:
+    """Write ``{split}.json.gz`` (and ``{split}_gt.json.gz`` when ``ground_truth`` is given)."""
+    directory = Path(directory)
+    ids = [e.episode_id for e in episodes]
+    if len(set(ids)) != len(ids):
+        duplicate = next(i for i in ids if ids.count(i) > 1)
+        raise EpisodeError(f"split {split}: episode {duplicate}: field 'episode_id' is not unique")
+    _write_json_gz(directory / f"{split}.json.gz", {"episodes": [e.to_dict() for e in episodes], "instruction_vocab": vocab or {}})
+    if ground_truth is not None:
+        _write_json_gz(directory / f"{split}_gt.json.gz", ground_truth)
+
+
+# --------------------------------------------------------------------------- vocabulary
+def words(text: str) -> list[str]:
+    return text.lower().translate(WORD_SPLIT).split()
+
+
+def build_vocab(texts: Iterable[str]) -> dict[str, Any]:
+    """R2R-CE-style ``instruction_vocab`` over ``texts``: ``<pad>`` 0, ``<unk>`` 1, words sorted."""
+    word_list = [PAD, UNK] + sorted({w for t in texts for w in words(t)})
+    return {
+        "word_list": word_list,
+        "word2idx_dict": {w: i for i, w in enumerate(word_list)},
+        "num_vocab": len(word_list),
+        "PAD_INDEX": 0,
+        "UNK_INDEX": 1,
+    }
+
+
+def tokenize_episodes(episodes: Iterable[Episode], vocab: dict[str, Any]) -> None:
+    """Fill every episode's ``instruction_tokens`` from ``vocab`` (unknown words -> ``<unk>``)."""
+    index = vocab["word2idx_dict"]
+    unk = vocab["UNK_INDEX"]
+    for ep in episodes:
+        ep.instruction.instruction_tokens = [index.get(w, unk) for w in words(ep.instruction.instruction_text)]
+
+
+# --------------------------------------------------------------------------- expert ground truth
+def expert_ground_truth(simulator: Simulator, expert: Expert, episode: Episode, max_steps: int = 500) -> dict[str, Any]:
+    """Roll the expert through ``episode`` (simulator noise must be off) and record its locations."""
+    simulator.reset(options={"episode": episode})
+    height = episode.start_position[1]
+    locations = [xy_to_position(simulator.agent_state.position, height)]
+    actions: list[int] = []
+    for _ in range(max_steps):
+        action = Action(int(expert.next_action(simulator, simulator.agent_state, episode)))
+        actions.append(int(action))
+        if action == Action.STOP:
+            break
+        _, _, terminated, truncated, _ = simulator.step(int(action))
+        here = xy_to_position(simulator.agent_state.position, height)
+        if here != locations[-1]:
+            locations.append(here)
+        if terminated or truncated:
+            break
+    return {"locations": locations, "actions": actions, "forward_steps": actions.count(int(Action.MOVE_FORWARD))}
+
+
+# --------------------------------------------------------------------------- the cache
+def _node(cfg: Any) -> dict[str, Any]:
+    return OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg)
+
+
+def dataset_splits(cfg: DictConfig) -> list[str]:
+    """The splits of the configured dataset: the keys of ``dataset.num_episodes``."""
+    counts = cfg.dataset.get("num_episodes")
+    if not counts:
+        raise ValueError(
+            f"dataset {cfg.dataset.name!r} needs 'num_episodes' mapping each split to a count, "
+            "e.g. {train: 100, val_seen: 20, val_unseen: 20}"
+        )
+    return list(counts.keys())
+
+
+def cache_key(cfg: DictConfig, ground_truth: bool) -> dict[str, Any]:
+    """What determines the episodes: the simulator (noise aside), the dataset, and the expert for gt."""
+    simulator = {k: v for k, v in _node(cfg.simulator).items() if k not in NOISE_KEYS}
+    key = {"simulator": simulator, "dataset": _node(cfg.dataset)}
+    if ground_truth:
+        key["expert"] = _node(cfg.expert)
+    return key
+
+
+def episodes_dir(cfg: DictConfig, cache_dir: str | os.PathLike, ground_truth: bool = True) -> Path:
+    return artifact_path(cache_dir, STAGE, cache_key(cfg, ground_truth))
+
+
+def build_simulator(cfg: DictConfig) -> Simulator:
+    """The configured simulator with step noise off (episodes and gt are noise-free)."""
+    node = _node(cfg.simulator)
+    return SIMULATORS.build(node, **{k: 0.0 for k in NOISE_KEYS if k in node})
+
+
+def split_statistics(episodes: Sequence[Episode]) -> dict[str, float]:
+    """Count, mean reference-path length (m), mean instruction length (words), distinct words."""
+    lengths = [path_length(np.array([position_to_xy(p) for p in e.reference_path])) for e in episodes]
+    n_words = [len(words(e.instruction.instruction_text)) for e in episodes]
+    vocab = {w for e in episodes for w in words(e.instruction.instruction_text)}
+    return {
+        "episodes": float(len(episodes)),
+        "path_length_m": float(np.mean(lengths)) if lengths else 0.0,
+        "instruction_words": float(np.mean(n_words)) if n_words else 0.0,
+        "vocab_size": float(len(vocab)),
+    }
+
+
+def generate_episode_cache(
+    cfg: DictConfig, cache_dir: str | os.PathLike, ground_truth: bool = True, max_steps: int | None = None
+) -> Path:
+    """Generate every split of the configured dataset into the cache (skipped when complete)."""
+    target = episodes_dir(cfg, cache_dir, ground_truth)
+    if is_complete(target):
+        return target
+    simulator = build_simulator(cfg)
+    try:
+        dataset: EpisodeDataset = DATASETS.build(cfg.dataset)
+        splits = {split: dataset.episodes(split, simulator) for split in dataset_splits(cfg)}
+        vocab = build_vocab(e.instruction.instruction_text for eps in splits.values() for e in eps)
+        expert = EXPERTS.build(cfg.expert) if ground_truth else None
+        steps = int(max_steps or cfg.simulator.get("max_steps", 500))
+        with building(target, cache_key(cfg, ground_truth)) as tmp:
+            for split, eps in splits.items():
+                tokenize_episodes(eps, vocab)
+                gt = None
+                if expert is not None:
+                    gt = {e.episode_id: expert_ground_truth(simulator, expert, e, steps)
+                          for e in track(eps, f"expert ground truth {split}", unit="ep")}
+                write_split(tmp, split, eps, vocab, gt)
+    finally:
+        simulator.close()
+    return target
+
+
+def load_episodes(cfg: DictConfig, split: str, cache_dir: str | os.PathLike, ground_truth: bool = True) -> list[Episode]:
+    """The cached episodes of ``split`` (generating the cache first if it is missing)."""
+    splits = dataset_splits(cfg)
+    if split not in splits:
+        raise ValueError(f"split {split!r} is not generated by dataset {cfg.dataset.name!r}; its splits: {', '.join(splits)}")
+    return read_episodes(generate_episode_cache(cfg, cache_dir, ground_truth) / f"{split}.json.gz")
+
+
+def load_ground_truth(cfg: DictConfig, split: str, cache_dir: str | os.PathLike) -> dict[str, dict[str, Any]]:
+    """The expert's dense locations and actions per episode of ``split`` (generated if missing)."""
+    load_episodes(cfg, split, cache_dir, ground_truth=True)
+    return read_ground_truth(episodes_dir(cfg, cache_dir, True) / f"{split}_gt.json.gz")

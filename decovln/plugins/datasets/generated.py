@@ -1,0 +1,182 @@
+"""R2R-style and RxR-style episodes generated on a simulator's scenes.
+
+Per split, episodes are spread evenly over ``simulator.scene_ids(split)``; a start is sampled with
+``sample_navigable_point`` and goals are tried until the geodesic distance falls in
+``[min_length, max_length]``. Everything is drawn from one generator seeded by
+``(seed, dataset name, split)``, so the same seed gives the same episodes; ``val_seen`` uses the
+train scenes with its own stream (its start/goal pairs are not train's). With ``reverse`` the
+train split also holds every path walked backwards, with an instruction written for that direction.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from collections.abc import Mapping
+
+import numpy as np
+
+from decovln.core.geometry import heading_to_quaternion, position_to_xy, xy_to_position
+from decovln.core.interfaces import DATASETS, EpisodeDataset, Simulator
+from decovln.core.progress import track
+from decovln.core.types import Episode, Goal, Instruction
+from decovln.plugins.datasets.instructions import InstructionGenerator
+from decovln.plugins.datasets.path_analysis import simplify
+
+REVERSE_SUFFIX = "_rev"
+
+
+def split_rng(seed: int, *names: str) -> np.random.Generator:
+    return np.random.default_rng([int(seed), *(zlib.crc32(n.encode()) for n in names)])
+
+
+def reference_waypoints(path: np.ndarray, spacing: float) -> np.ndarray:
+    """Corner-preserving waypoints no farther apart than ``spacing`` (like R2R's graph nodes)."""
+    corners = simplify(path, tolerance=0.05)
+    out = [corners[0]]
+    for a, b in zip(corners, corners[1:]):
+        n = max(1, int(math.ceil(np.linalg.norm(b - a) / spacing)))
+        out += [a + (b - a) * (k / n) for k in range(1, n + 1)]
+    return np.array(out)
+
+
+def path_xy(episode: Episode) -> np.ndarray:
+    return np.array([position_to_xy(p) for p in episode.reference_path])
+
+
+class GeneratedEpisodes(EpisodeDataset):
+    """Shortest-path episodes with template instructions in one style (``r2r`` or ``rxr``)."""
+
+    name = ""
+    style = ""
+
+    def __init__(
+        self,
+        num_episodes: Mapping[str, int],
+        seed: int = 0,
+        min_length: float = 7.0,
+        max_length: float = 15.0,
+        reverse: bool = False,
+        success_distance: float = 3.0,
+        waypoint_spacing: float = 2.0,
+        goals_per_start: int = 20,
+        max_starts_per_episode: int = 50,
+    ) -> None:
+        if not 0 < min_length < max_length:
+            raise ValueError(f"dataset {self.name}: need 0 < min_length < max_length, got {min_length}, {max_length}")
+        for split, n in dict(num_episodes).items():
+            if not isinstance(n, int) or n < 0:
+                raise ValueError(f"dataset {self.name}: num_episodes.{split} must be a count >= 0, got {n!r}")
+        self.num_episodes = dict(num_episodes)
+        self.seed = seed
+        self.min_length = float(min_length)
+        self.max_length = float(max_length)
+        self.reverse = reverse
+        self.success_distance = float(success_distance)
+        self.waypoint_spacing = float(waypoint_spacing)
+        self.goals_per_start = int(goals_per_start)
+        self.max_starts_per_episode = int(max_starts_per_episode)
+
+    def episodes(self, split: str, simulator: Simulator | None = None) -> list[Episode]:
+        if simulator is None:
+            raise ValueError(f"dataset {self.name} generates episodes on a simulator's scenes; none was given")
+        if split not in self.num_episodes:
+            raise ValueError(f"dataset {self.name}: no episode count for split {split!r}; num_episodes has {sorted(self.num_episodes)}")
+        scenes = simulator.scene_ids(split)
+        total = self.num_episodes[split]
+        if total and not scenes:
+            raise ValueError(f"dataset {self.name}: the simulator has no scenes for split {split!r}")
+        rng = split_rng(self.seed, self.name, split)
+        assignment = [scenes[i % len(scenes)] for i in range(total)] if scenes else []
+        assignment.sort(key=scenes.index)  # even spread, each scene loaded once
+        out: list[Episode] = []
+        scene_id, writer = None, None
+        for index, wanted in enumerate(track(assignment, f"{self.name} {split}", unit="ep")):
+            if wanted != scene_id:
+                self._add_reverse(out, scene_id, writer, rng, split)
+                scene_id, writer = wanted, InstructionGenerator(simulator.load_scene(wanted), self.style)
+            _, _, path, geodesic = self.sample_path(simulator, scene_id, rng)
+            out.append(self.make_episode(f"{self.name}/{split}/{index:06d}", index, scene_id, path, geodesic, writer, rng))
+        self._add_reverse(out, scene_id, writer, rng, split)
+        return out
+
+    def _add_reverse(self, out: list[Episode], scene_id: str | None, writer: InstructionGenerator | None,
+                     rng: np.random.Generator, split: str) -> None:
+        if not (self.reverse and split == "train" and scene_id is not None):
+            return
+        out += [self.reversed_episode(e, writer, rng) for e in [e for e in out if e.scene_id == scene_id]]
+
+    def sample_path(self, sim: Simulator, scene_id: str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        for _ in range(self.max_starts_per_episode):
+            start = np.asarray(sim.sample_navigable_point(rng), dtype=np.float64)
+            for _ in range(self.goals_per_start):
+                goal = np.asarray(sim.sample_navigable_point(rng), dtype=np.float64)
+                geodesic = sim.geodesic_distance(goal, start)  # one field per start, lookups after
+                if not (self.min_length <= geodesic <= self.max_length):
+                    continue
+                path = np.asarray(sim.shortest_path(start, goal), dtype=np.float64)
+                if len(path) >= 2:
+                    return start, goal, path, float(geodesic)
+        raise ValueError(
+            f"dataset {self.name}: scene {scene_id} has no start/goal pair with geodesic distance in "
+            f"[{self.min_length}, {self.max_length}] m after {self.max_starts_per_episode * self.goals_per_start} "
+            "tries; widen dataset.min_length/max_length or use larger scenes"
+        )
+
+    def make_episode(self, episode_id: str, trajectory_id: int, scene_id: str, path: np.ndarray, geodesic: float,
+                     writer: InstructionGenerator, rng: np.random.Generator, heading: float | None = None,
+                     final: bool = True, info: dict | None = None) -> Episode:
+        heading = float(rng.uniform(-math.pi, math.pi)) if heading is None else heading
+        text = writer.generate(path, heading, rng, final=final)
+        waypoints = reference_waypoints(path, self.waypoint_spacing)
+        return Episode(
+            episode_id=episode_id,
+            trajectory_id=trajectory_id,
+            scene_id=scene_id,
+            start_position=xy_to_position(path[0]),
+            start_rotation=heading_to_quaternion(heading),
+            goals=[Goal(xy_to_position(path[-1]), self.success_distance)],
+            reference_path=[xy_to_position(p) for p in waypoints],
+            instruction=Instruction(text),
+            info={"geodesic_distance": geodesic, "style": self.style, **(info or {})},
+        )
+
+    def reversed_episode(self, ep: Episode, writer: InstructionGenerator, rng: np.random.Generator) -> Episode:
+        """The same path walked backwards, starting facing back along the path it arrived on."""
+        path = path_xy(ep)[::-1].copy()
+        arrival = path[0] - path[1]
+        heading = math.atan2(arrival[1], arrival[0]) + float(rng.uniform(-math.pi / 2, math.pi / 2))
+        return self.make_episode(ep.episode_id + REVERSE_SUFFIX, ep.trajectory_id, ep.scene_id, path,
+                                 float(ep.info["geodesic_distance"]), writer, rng, heading=heading,
+                                 info={"reverse_of": ep.episode_id})
+
+
+@DATASETS.register("r2r_style")
+class R2RStyleEpisodes(GeneratedEpisodes):
+    """Paths of about 7-15 m; 2-4 sentences, 25-40 words (rooms, turns, landmarks, stop landmark)."""
+
+    name = "r2r_style"
+    style = "r2r"
+
+
+@DATASETS.register("rxr_style")
+class RxRStyleEpisodes(GeneratedEpisodes):
+    """Paths of about 10-20 m; detailed instructions of 60-120 words."""
+
+    name = "rxr_style"
+    style = "rxr"
+
+    def __init__(
+        self,
+        num_episodes: Mapping[str, int],
+        seed: int = 0,
+        min_length: float = 10.0,
+        max_length: float = 20.0,
+        reverse: bool = False,
+        success_distance: float = 3.0,
+        waypoint_spacing: float = 2.0,
+        goals_per_start: int = 20,
+        max_starts_per_episode: int = 50,
+    ) -> None:
+        super().__init__(num_episodes, seed, min_length, max_length, reverse, success_distance,
+                         waypoint_spacing, goals_per_start, max_starts_per_episode)
