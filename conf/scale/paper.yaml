@@ -3,3 +3,8 @@
 scale_name: paper
 simulator:
   resolution: 224
+dataset:
+  num_episodes:
+    train: 10819
+    val_seen: 778
+    val_unseen: 1839

@@ -3,3 +3,8 @@
 scale_name: small
 simulator:
   resolution: 64
+dataset:
+  num_episodes:
+    train: 400
+    val_seen: 50
+    val_unseen: 100

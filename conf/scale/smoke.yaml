@@ -3,5 +3,10 @@
 scale_name: smoke
 simulator:
   resolution: 32
+dataset:
+  num_episodes:
+    train: 8
+    val_seen: 4
+    val_unseen: 4
 trainer:
   max_epochs: 1
