@@ -1,1 +1,22 @@
+# LLaVA-style VLM (SigLIP vision tower + Qwen2 LM) trained here from a tiny config.
+# The sft stage builds it with POLICIES.build(cfg.policy, corpus=<instruction texts>) (the tokenizer
+# is trained on them); eval loads the saved directory with POLICIES.build(cfg.policy, pretrained=<dir>).
 name: vlm
+pretrained: null
+vocabulary: words        # words | symbols (action text of the answers)
+pool: 1                  # memory frames pooled to ceil(grid/pool)^2 tokens
+image_size: 64
+patch_size: 8            # (image_size/patch_size)^2 visual tokens per frame
+vision_hidden: 128
+vision_layers: 2
+vision_heads: 4
+text_hidden: 256
+text_layers: 4
+text_heads: 4
+text_kv_heads: 2
+tokenizer_vocab_size: 1000
+image_mean: [0.5, 0.5, 0.5]
+image_std: [0.5, 0.5, 0.5]
+dtype: float32           # float32 | bfloat16 | float16
+device: auto             # auto (cuda if available) | cpu | cuda | cuda:N
+seed: ${seed}

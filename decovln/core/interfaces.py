@@ -10,6 +10,7 @@ import os
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -18,7 +19,14 @@ import torch
 
 from decovln.core.actions import Action, ActionChunk
 from decovln.core.registry import Registry
-from decovln.core.types import AgentState, Episode, FrameRecord, MemorySelection, StateActionPair
+from decovln.core.types import (
+    AgentState,
+    Episode,
+    FrameRecord,
+    MemorySelection,
+    StateActionPair,
+    TrainingSample,
+)
 
 
 # --------------------------------------------------------------------------- scene semantics
@@ -220,6 +228,38 @@ class Policy(ABC):
 
     @abstractmethod
     def act(self, contexts: Sequence[PolicyContext]) -> list[ActionChunk]: ...
+
+
+class TrainablePolicy(Policy):
+    """A policy that ``decovln.core.training`` can fine-tune on ``TrainingSample``s.
+
+    ``model`` holds every trainable parameter; batches are dicts of tensors (Lightning moves them).
+    """
+
+    @property
+    @abstractmethod
+    def model(self) -> torch.nn.Module: ...
+
+    @abstractmethod
+    def collate(self, samples: Sequence[TrainingSample]) -> dict[str, torch.Tensor]:
+        """Batch (already augmented) samples into CPU tensors."""
+
+    @abstractmethod
+    def loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(mean cross-entropy on the action text, fraction of chunks predicted exactly)``."""
+
+    @abstractmethod
+    def parameter_groups(self, lr_lm: float, lr_vision: float | None) -> list[dict[str, Any]]:
+        """AdamW groups; ``lr_vision=None`` freezes the vision tower (no grads, no group)."""
+
+    @abstractmethod
+    def save(self, directory: str | Path) -> None:
+        """Write weights and whatever ``load`` needs into ``directory``."""
+
+    @classmethod
+    @abstractmethod
+    def load(cls, directory: str | Path, **overrides: Any) -> "TrainablePolicy":
+        """Rebuild a policy that ``save`` wrote (e.g. ``POLICIES.get(name).load(dir)``)."""
 
 
 # --------------------------------------------------------------------------- experts

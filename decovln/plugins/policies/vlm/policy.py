@@ -1,0 +1,365 @@
+"""The ``vlm`` policy: LLaVA (SigLIP + Qwen2) reading the navigation prompt, writing one chunk.
+
+Two ways to build it:
+
+* ``VLMPolicy(corpus=texts, **sizes)`` trains a tokenizer on ``texts`` (the instructions) plus the
+  prompt template and action texts, and builds a tiny model from the size options (``sft`` stage);
+* ``VLMPolicy(pretrained=name_or_dir)`` loads a transformers LLaVA-family checkpoint and its
+  tokenizer (hub name, or a directory written by ``save``; ``VLMPolicy.load(dir)`` also restores
+  the prompt options saved there).
+
+Memory token masks drop the masked tokens from the sequence (shorter prompts, as pruning intends).
+Visual tokens are cached per ``(episode_id, frame t)`` for as long as the episode is in the batch,
+so no frame is encoded twice; a frame older than the recent window is kept pooled only. ``act``
+evicts the frames of episodes absent from the call (so the loop passes every live episode) and of
+an episode whose ``t`` went back (a new run of the same episode).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from decovln.core.actions import ActionChunk, parse_actions
+from decovln.core.artifacts import atomic_write_json
+from decovln.core.interfaces import POLICIES, PolicyContext, TrainablePolicy
+from decovln.core.text import train_tokenizer
+from decovln.core.types import TrainingSample
+from decovln.plugins.policies.vlm.prompt import SPECIAL_TOKENS, AnswerTrie, NavigationPrompt, template_texts
+from decovln.plugins.policies.vlm.vision import (
+    frame_features,
+    pool_tokens,
+    pooled_grid,
+    preprocess,
+    resize_mask,
+)
+
+DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
+OPTIONS_FILE = "decovln_policy.json"
+IGNORE = -100
+
+
+@POLICIES.register("vlm")
+class VLMPolicy(TrainablePolicy):
+    def __init__(
+        self,
+        corpus: Sequence[str] | None = None,
+        pretrained: str | None = None,
+        vocabulary: str = "words",
+        pool: int = 1,
+        image_size: int = 64,
+        patch_size: int = 8,
+        vision_hidden: int = 128,
+        vision_layers: int = 2,
+        vision_heads: int = 4,
+        text_hidden: int = 256,
+        text_layers: int = 4,
+        text_heads: int = 4,
+        text_kv_heads: int = 2,
+        tokenizer_vocab_size: int = 1000,
+        image_mean: Sequence[float] = (0.5, 0.5, 0.5),
+        image_std: Sequence[float] = (0.5, 0.5, 0.5),
+        dtype: str = "float32",
+        device: str = "auto",
+        seed: int = 0,
+    ) -> None:
+        if dtype not in DTYPES:
+            raise ValueError(f"policy 'vlm': dtype={dtype!r}; valid: {', '.join(DTYPES)}")
+        if pool < 1:
+            raise ValueError(f"policy 'vlm': pool={pool} must be >= 1")
+        if pretrained is not None:
+            model, tokenizer = _load_pretrained(pretrained, DTYPES[dtype])
+        elif corpus is None:
+            raise ValueError(
+                "policy 'vlm': give `corpus` (instruction texts to train the tokenizer on) for a new model, "
+                "or `pretrained` (a checkpoint name or a directory written by VLMPolicy.save)"
+            )
+        else:
+            tokenizer = train_tokenizer([*corpus, *template_texts(vocabulary)], tokenizer_vocab_size, SPECIAL_TOKENS)
+            model = _build_model(
+                tokenizer, image_size, patch_size, vision_hidden, vision_layers, vision_heads,
+                text_hidden, text_layers, text_heads, text_kv_heads, seed,
+            ).to(DTYPES[dtype])
+        self.tokenizer = tokenizer
+        self.prompt = NavigationPrompt(tokenizer, vocabulary)
+        self.trie = AnswerTrie(self.prompt)
+        self.pad_id = tokenizer.pad_token_id if tokenizer.pad_token_id is not None else self.prompt.end_id
+        _freeze_unused_vision(model)
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        self._model = model.to(device).eval()
+        vision = model.config.vision_config
+        self.image_size, self.grid, self.pool = vision.image_size, vision.image_size // vision.patch_size, pool
+        self.options: dict[str, Any] = {
+            "vocabulary": vocabulary, "pool": pool, "image_mean": list(image_mean),
+            "image_std": list(image_std), "dtype": dtype,
+        }
+        self._cache: dict[tuple[str, int], torch.Tensor] = {}
+        self._pooled: set[tuple[str, int]] = set()
+        self._last_t: dict[str, int] = {}
+        self.frames_encoded = 0
+
+    # ------------------------------------------------------------------ persistence
+    @property
+    def model(self) -> torch.nn.Module:
+        return self._model
+
+    @property
+    def device(self) -> torch.device:
+        return next(self._model.parameters()).device
+
+    def save(self, directory: str | Path) -> None:
+        directory = Path(directory)
+        self._model.save_pretrained(directory)
+        self.tokenizer.save_pretrained(directory)
+        atomic_write_json(directory / OPTIONS_FILE, self.options)
+
+    @classmethod
+    def load(cls, directory: str | Path, **overrides: Any) -> "VLMPolicy":
+        """Rebuild from ``save``'s directory; ``overrides`` (e.g. ``device``) win over saved options."""
+        options = json.loads((Path(directory) / OPTIONS_FILE).read_text())
+        return cls(pretrained=str(directory), **{**options, **overrides})
+
+    # ------------------------------------------------------------------ visual tokens
+    def _features(self, frames: torch.Tensor) -> torch.Tensor:
+        """uint8 ``[N, H, W, 3]`` -> projected tokens ``[N, grid**2, D]``."""
+        vision_dtype = next(self._model.model.vision_tower.parameters()).dtype
+        pixels = preprocess(frames.to(self.device), self.image_size, self.options["image_mean"], self.options["image_std"])
+        self.frames_encoded += len(frames)
+        return frame_features(self._model, pixels.to(vision_dtype))
+
+    def _memory_keep(self, mask_row: np.ndarray | None) -> torch.Tensor:
+        return resize_mask(mask_row, pooled_grid(self.grid, self.pool))
+
+    def _cached_tokens(self, contexts: Sequence[PolicyContext]) -> list[torch.Tensor]:
+        """Per context: memory frames' kept tokens, then recent frames' tokens (prompt order)."""
+        live = {c.episode.episode_id for c in contexts}
+        restarted = {c.episode.episode_id for c in contexts if c.t < self._last_t.get(c.episode.episode_id, -1)}
+        for key in [k for k in self._cache if k[0] not in live or k[0] in restarted]:
+            del self._cache[key]
+            self._pooled.discard(key)
+        self._last_t = {c.episode.episode_id: c.t for c in contexts}
+        missing: dict[tuple[str, int], np.ndarray] = {}
+        for c in contexts:
+            if not c.recent:
+                raise ValueError(f"policy 'vlm': episode {c.episode.episode_id} t={c.t}: context.recent is empty")
+            if c.memory_token_mask is not None and len(c.memory_token_mask) != len(c.memory):
+                raise ValueError(
+                    f"policy 'vlm': memory_token_mask has {len(c.memory_token_mask)} rows for {len(c.memory)} frames"
+                )
+            for rec in (*c.memory, *c.recent):
+                key = (c.episode.episode_id, rec.t)
+                if key not in self._cache and key not in missing:
+                    missing[key] = rec.rgb
+        if missing:
+            feats = self._features(torch.from_numpy(np.stack(list(missing.values()))))
+            self._cache.update(zip(missing, feats))
+        out = []
+        for c in contexts:
+            eid, oldest_recent = c.episode.episode_id, min(r.t for r in c.recent)
+            tokens = []
+            for i, rec in enumerate(c.memory):
+                key = (eid, rec.t)
+                pooled = self._cache[key] if key in self._pooled else pool_tokens(self._cache[key][None], self.pool)[0]
+                if rec.t < oldest_recent and key not in self._pooled:
+                    self._cache[key] = pooled
+                    self._pooled.add(key)
+                mask = None if c.memory_token_mask is None else c.memory_token_mask[i]
+                tokens.append(pooled[self._memory_keep(mask).to(pooled.device)])
+            for rec in c.recent:
+                if (eid, rec.t) in self._pooled:
+                    raise ValueError(f"policy 'vlm': episode {eid}: frame t={rec.t} came back into the recent window")
+                tokens.append(self._cache[(eid, rec.t)])
+            out.append(tokens)
+        return out
+
+    # ------------------------------------------------------------------ sequences
+    def _inputs(self, input_ids: torch.Tensor, visual: torch.Tensor) -> torch.Tensor:
+        embeds = self._model.get_input_embeddings()(input_ids)
+        slots = input_ids == self.prompt.image_id
+        if int(slots.sum()) != len(visual):
+            raise RuntimeError(f"policy 'vlm': {int(slots.sum())} image slots for {len(visual)} visual tokens")
+        return embeds.masked_scatter(slots.unsqueeze(-1), visual.to(embeds.dtype))
+
+    def _left_pad(self, rows: Sequence[Sequence[int]], value: int) -> torch.Tensor:
+        width = max(len(r) for r in rows)
+        return torch.tensor([[value] * (width - len(r)) + list(r) for r in rows], dtype=torch.long)
+
+    @staticmethod
+    def _positions(attention_mask: torch.Tensor) -> torch.Tensor:
+        return (attention_mask.cumsum(-1) - 1).clamp(min=0)
+
+    # ------------------------------------------------------------------ acting
+    def reset(self, batch_size: int) -> None:
+        self._cache.clear()
+        self._pooled.clear()
+        self._last_t.clear()
+
+    @torch.no_grad()
+    def act(self, contexts: Sequence[PolicyContext]) -> list[ActionChunk]:
+        if not contexts:
+            return []
+        self._model.eval()
+        tokens = self._cached_tokens(contexts)
+        prompts = [
+            self.prompt.prompt(
+                c.episode.instruction.instruction_text,
+                [len(t) for t in frame_tokens[: len(c.memory)]],
+                [len(t) for t in frame_tokens[len(c.memory):]],
+            )
+            for c, frame_tokens in zip(contexts, tokens)
+        ]
+        ids = self._left_pad(prompts, self.pad_id).to(self.device)
+        mask = self._left_pad([[1] * len(p) for p in prompts], 0).to(self.device)
+        embeds = self._inputs(ids, torch.cat([t for frame_tokens in tokens for t in frame_tokens]))
+        answers = self._greedy(embeds, mask)
+        return [parse_actions(self.prompt.decode(a), self.prompt.vocabulary) for a in answers]
+
+    def _greedy(self, embeds: torch.Tensor, mask: torch.Tensor) -> list[list[int]]:
+        """Greedy decoding constrained to the answer trie, with a KV cache."""
+        positions = self._positions(mask)
+        out = self._model(inputs_embeds=embeds, attention_mask=mask, position_ids=positions, use_cache=True, logits_to_keep=1)
+        nodes, answers = [0] * len(embeds), [[] for _ in embeds]
+        last = positions[:, -1:]
+        for _ in range(self.trie.depth):
+            logits = out.logits[:, -1].float().cpu()
+            step = []
+            for b, node in enumerate(nodes):
+                if self.trie.is_leaf(node):
+                    step.append(self.prompt.end_id)
+                    continue
+                allowed = self.trie.allowed(node)
+                token = allowed[int(logits[b, allowed].argmax())]
+                answers[b].append(token)
+                nodes[b] = self.trie.step(node, token)
+                step.append(token)
+            if all(self.trie.is_leaf(n) for n in nodes):
+                break
+            mask = torch.cat([mask, mask.new_ones(len(mask), 1)], dim=1)
+            last = last + 1
+            next_embeds = self._model.get_input_embeddings()(torch.tensor(step, device=self.device)[:, None])
+            out = self._model(inputs_embeds=next_embeds, attention_mask=mask, position_ids=last, cache=out.cache, use_cache=True)
+        return answers
+
+    # ------------------------------------------------------------------ training
+    def collate(self, samples: Sequence[TrainingSample]) -> dict[str, torch.Tensor]:
+        full = self.grid * self.grid
+        ids, labels, frames, pooled, keep = [], [], [], [], []
+        for s in samples:
+            if not s.target:
+                raise ValueError(f"policy 'vlm': sample {s.episode_id} t={s.t} has an empty target")
+            masks = s.memory_token_mask
+            if masks is not None and len(masks) != len(s.memory_rgb):
+                raise ValueError(f"policy 'vlm': sample {s.episode_id} t={s.t}: token mask rows != memory frames")
+            mem_keep = [self._memory_keep(None if masks is None else masks[i]) for i in range(len(s.memory_rgb))]
+            prompt = self.prompt.prompt(s.instruction, [int(k.sum()) for k in mem_keep], [full] * len(s.recent_rgb))
+            answer = self.prompt.answer(s.target)
+            ids.append(prompt + answer)
+            labels.append([IGNORE] * len(prompt) + answer)
+            frames.extend([*s.memory_rgb, *s.recent_rgb])
+            pooled.extend([True] * len(mem_keep) + [False] * len(s.recent_rgb))
+            keep.extend([F.pad(k, (0, full - len(k))) for k in mem_keep])
+            keep.extend([torch.ones(full, dtype=torch.bool)] * len(s.recent_rgb))
+        return {
+            "input_ids": self._left_pad(ids, self.pad_id),
+            "attention_mask": self._left_pad([[1] * len(r) for r in ids], 0),
+            "labels": self._left_pad(labels, IGNORE),
+            "frames": torch.from_numpy(np.stack(frames)),
+            "frame_pooled": torch.tensor(pooled, dtype=torch.bool),
+            "token_keep": torch.stack(keep),
+        }
+
+    def _batch_tokens(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        feats = self._features(batch["frames"])
+        is_pooled = batch["frame_pooled"]
+        pooled = pool_tokens(feats[is_pooled], self.pool)
+        rows, pooled_iter = [], iter(pooled)
+        for frame, flag, keep in zip(feats, is_pooled.tolist(), batch["token_keep"]):
+            tokens = next(pooled_iter) if flag else frame
+            rows.append(tokens[keep[: len(tokens)]])
+        return torch.cat(rows)
+
+    def loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        ids, mask, labels = batch["input_ids"], batch["attention_mask"], batch["labels"]
+        embeds = self._inputs(ids, self._batch_tokens(batch))
+        keep = int((labels != IGNORE).sum(1).max()) + 1
+        out = self._model(inputs_embeds=embeds, attention_mask=mask, position_ids=self._positions(mask), logits_to_keep=keep)
+        logits, target = out.logits[:, :-1].float(), labels[:, -(keep - 1):]
+        loss = F.cross_entropy(logits.flatten(0, 1), target.flatten(), ignore_index=IGNORE)
+        correct = ((logits.argmax(-1) == target) | (target == IGNORE)).all(dim=1)
+        return loss, correct.float().mean()
+
+    def parameter_groups(self, lr_lm: float, lr_vision: float | None) -> list[dict[str, Any]]:
+        vision = list(self._model.model.vision_tower.parameters())
+        if lr_vision is None:
+            for p in vision:
+                p.requires_grad_(False)
+        vision_ids = {id(p) for p in vision}
+        language = [p for p in self._model.parameters() if id(p) not in vision_ids and p.requires_grad]
+        groups = [{"name": "language", "params": language, "lr": lr_lm}]
+        trainable_vision = [p for p in vision if p.requires_grad]
+        if trainable_vision:
+            groups.append({"name": "vision", "params": trainable_vision, "lr": lr_vision})
+        return groups
+
+
+def _build_model(
+    tokenizer, image_size: int, patch_size: int, vision_hidden: int, vision_layers: int, vision_heads: int,
+    text_hidden: int, text_layers: int, text_heads: int, text_kv_heads: int, seed: int,
+):
+    """A fresh LLaVA with a SigLIP vision tower and a Qwen2 language model, seeded init."""
+    from transformers import LlavaConfig, LlavaForConditionalGeneration, Qwen2Config, SiglipVisionConfig
+
+    if image_size % patch_size:
+        raise ValueError(f"policy 'vlm': image_size={image_size} must be a multiple of patch_size={patch_size}")
+    vision = SiglipVisionConfig(
+        image_size=image_size, patch_size=patch_size, hidden_size=vision_hidden, num_hidden_layers=vision_layers,
+        num_attention_heads=vision_heads, intermediate_size=4 * vision_hidden, vision_use_head=False,
+    )
+    text = Qwen2Config(
+        vocab_size=len(tokenizer), hidden_size=text_hidden, num_hidden_layers=text_layers,
+        num_attention_heads=text_heads, num_key_value_heads=text_kv_heads, intermediate_size=4 * text_hidden,
+        max_position_embeddings=32768, tie_word_embeddings=True, pad_token_id=tokenizer.pad_token_id,
+        bos_token_id=tokenizer.bos_token_id, eos_token_id=tokenizer.eos_token_id,
+    )
+    config = LlavaConfig(
+        vision_config=vision, text_config=text, image_token_id=tokenizer.convert_tokens_to_ids(SPECIAL_TOKENS[0]),
+        vision_feature_select_strategy="full", vision_feature_layer=-1, image_seq_length=(image_size // patch_size) ** 2,
+    )
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return LlavaForConditionalGeneration(config)
+
+
+def _load_pretrained(name: str, dtype: torch.dtype):
+    from transformers import AutoModelForImageTextToText, AutoTokenizer
+
+    model = AutoModelForImageTextToText.from_pretrained(name, dtype=dtype)
+    tokenizer = AutoTokenizer.from_pretrained(name)
+    image_id = tokenizer.convert_tokens_to_ids(SPECIAL_TOKENS[0])
+    if image_id != model.config.image_token_id:
+        raise ValueError(
+            f"policy 'vlm': pretrained {name!r}: tokenizer id of {SPECIAL_TOKENS[0]} ({image_id}) "
+            f"differs from the model's image_token_id ({model.config.image_token_id})"
+        )
+    return model, tokenizer
+
+
+def _freeze_unused_vision(model) -> None:
+    """Vision parameters after the selected feature layer never reach the loss: freeze them (DDP
+    would otherwise wait for their gradients)."""
+    cfg = model.config
+    if not isinstance(cfg.vision_feature_layer, int):
+        raise ValueError(f"policy 'vlm': vision_feature_layer must be one int, got {cfg.vision_feature_layer!r}")
+    used = cfg.vision_feature_layer % (cfg.vision_config.num_hidden_layers + 1)
+    for name, p in model.model.vision_tower.named_parameters():
+        layer = re.search(r"encoder\.layers\.(\d+)\.", name)
+        if "post_layernorm" in name or re.search(r"(^|\.)head\.", name) or (layer and int(layer.group(1)) >= used):
+            p.requires_grad_(False)

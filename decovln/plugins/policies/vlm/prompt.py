@@ -1,0 +1,116 @@
+"""The navigation prompt of the paper ("Navigation Instructions") as token ids, and the answer trie.
+
+Chat layout (Qwen2 role markers; ``<image>`` repeated once per visual token)::
+
+    <|im_start|>system
+    You are a robot designed for navigation tasks.<|im_end|>
+    <|im_start|>user
+    Instruction: {instruction}
+    Action space: {Move Forward 25cm, Turn Left 15 degrees, Turn Right 15 degrees, Stop}
+    Predict the next 4 actions.
+    Historical memory:
+    <image>...<image>
+    ...
+    Current observation:
+    <image>...<image>
+    ...<|im_end|>
+    <|im_start|>assistant
+    Move Forward 25cm, Move Forward 25cm, Turn Left 15 degrees, Stop<|im_end|>
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+
+from decovln.core.actions import CHUNK_SIZE, SEPARATORS, VOCABULARIES, Action, render_actions
+
+IMAGE_TOKEN, IM_START, IM_END = "<image>", "<|im_start|>", "<|im_end|>"
+SPECIAL_TOKENS = (IMAGE_TOKEN, IM_START, IM_END)
+SYSTEM_MESSAGE = "You are a robot designed for navigation tasks."
+ACTION_ORDER = (Action.MOVE_FORWARD, Action.TURN_LEFT, Action.TURN_RIGHT, Action.STOP)
+
+
+def valid_chunks(chunk_size: int = CHUNK_SIZE) -> list[tuple[Action, ...]]:
+    """Every chunk the policy may emit: ``chunk_size`` moves, or fewer moves followed by STOP."""
+    moves = ACTION_ORDER[:3]
+    full = list(itertools.product(moves, repeat=chunk_size))
+    stopped = [(*m, Action.STOP) for k in range(chunk_size) for m in itertools.product(moves, repeat=k)]
+    return full + stopped
+
+
+def prompt_pieces(vocabulary: str) -> dict[str, str]:
+    """The fixed texts of the prompt around the instruction and the frames."""
+    if vocabulary not in VOCABULARIES:
+        raise ValueError(f"policy 'vlm': vocabulary={vocabulary!r}; valid: {', '.join(VOCABULARIES)}")
+    words = VOCABULARIES[vocabulary]
+    space = SEPARATORS[vocabulary].join(words[a] for a in ACTION_ORDER)
+    return {
+        "head": f"{IM_START}system\n{SYSTEM_MESSAGE}{IM_END}\n{IM_START}user\nInstruction: ",
+        "task": f"\nAction space: {{{space}}}\nPredict the next {CHUNK_SIZE} actions.\nHistorical memory:\n",
+        "current": "Current observation:\n",
+        "newline": "\n",
+        "tail": f"{IM_END}\n{IM_START}assistant\n",
+    }
+
+
+def template_texts(vocabulary: str) -> list[str]:
+    """Every fixed prompt piece and every valid answer: the tokenizer corpus besides instructions."""
+    return [*prompt_pieces(vocabulary).values(), *(render_actions(c, vocabulary) for c in valid_chunks())]
+
+
+class NavigationPrompt:
+    """Builds prompt and answer token ids with a tokenizer that knows ``SPECIAL_TOKENS``."""
+
+    def __init__(self, tokenizer, vocabulary: str) -> None:
+        missing = [t for t in SPECIAL_TOKENS if tokenizer.convert_tokens_to_ids(t) in (None, tokenizer.unk_token_id)]
+        if missing:
+            raise ValueError(f"policy 'vlm': the tokenizer lacks the special token(s) {', '.join(missing)}")
+        self.tokenizer, self.vocabulary = tokenizer, vocabulary
+        self.image_id = tokenizer.convert_tokens_to_ids(IMAGE_TOKEN)
+        self.end_id = tokenizer.convert_tokens_to_ids(IM_END)
+        self._pieces = {k: self._ids(v) for k, v in prompt_pieces(vocabulary).items()}
+
+    def _ids(self, text: str) -> list[int]:
+        return self.tokenizer(text, add_special_tokens=False)["input_ids"]
+
+    def prompt(self, instruction: str, memory_tokens: Sequence[int], recent_tokens: Sequence[int]) -> list[int]:
+        """Prompt ids with ``n`` image placeholders per frame (memory frames, then recent frames)."""
+        p = self._pieces
+        ids = p["head"] + self._ids(instruction.strip()) + p["task"]
+        for n in memory_tokens:
+            ids += [self.image_id] * n + p["newline"]
+        ids += p["current"]
+        for n in recent_tokens:
+            ids += [self.image_id] * n + p["newline"]
+        return ids + p["tail"]
+
+    def answer(self, actions: Sequence[Action]) -> list[int]:
+        return self._ids(render_actions(actions, self.vocabulary)) + [self.end_id]
+
+    def decode(self, answer_ids: Sequence[int]) -> str:
+        return self.tokenizer.decode([i for i in answer_ids if i != self.end_id], skip_special_tokens=False)
+
+
+class AnswerTrie:
+    """Token trie over the answers of every valid chunk; constrained greedy decoding walks it."""
+
+    def __init__(self, prompt: NavigationPrompt) -> None:
+        self.children: list[dict[int, int]] = [{}]
+        for chunk in valid_chunks():
+            node = 0
+            for token in prompt.answer(chunk):
+                if token not in self.children[node]:
+                    self.children.append({})
+                    self.children[node][token] = len(self.children) - 1
+                node = self.children[node][token]
+        self.depth = max(len(prompt.answer(c)) for c in valid_chunks())
+
+    def allowed(self, node: int) -> list[int]:
+        return list(self.children[node])
+
+    def step(self, node: int, token: int) -> int:
+        return self.children[node][token]
+
+    def is_leaf(self, node: int) -> bool:
+        return not self.children[node]

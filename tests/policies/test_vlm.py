@@ -1,0 +1,149 @@
+"""The vlm policy: prompt, constrained decoding, vision-token cache, masks, pooling, persistence."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from conftest import INSTRUCTIONS, TINY, context, episode, frames
+
+from decovln.core.actions import CHUNK_SIZE, Action, parse_actions
+from decovln.core.interfaces import POLICIES
+from decovln.core.types import TrainingSample
+from decovln.plugins.policies.vlm import VLMPolicy
+from decovln.plugins.policies.vlm.prompt import SYSTEM_MESSAGE, valid_chunks
+
+
+def batch(n_memory: list[int], seed: int = 0):
+    out = []
+    for i, k in enumerate(n_memory):
+        history = frames(seed + i, k + 4)
+        out.append(context(episode(f"ep{i}", INSTRUCTIONS[i % 3]), history, list(range(k))))
+    return out
+
+
+def test_prompt_has_the_papers_parts(policy):
+    ids = policy.prompt.prompt("go to the kitchen", [16, 4], [16])
+    text = policy.tokenizer.decode(ids)
+    for part in (SYSTEM_MESSAGE, "go to the kitchen", "Move Forward 25cm", "Historical memory:", "Current observation:"):
+        assert part in text
+    assert ids.count(policy.prompt.image_id) == 36
+    assert text.index("Historical memory:") < text.index("Current observation:")
+
+
+def test_untrained_model_always_emits_valid_chunks(policy):
+    contexts = batch([0, 3, 8, 1, 5])
+    chunks = policy.act(contexts)
+    valid = set(valid_chunks())
+    assert len(chunks) == 5
+    for chunk in chunks:
+        assert not chunk.malformed and chunk.actions in valid
+        assert len(chunk) == CHUNK_SIZE or chunk.actions[-1] == Action.STOP
+        assert parse_actions(chunk.text, "words").actions == chunk.actions
+
+
+def test_act_is_deterministic_and_independent_of_batching(policy):
+    contexts = batch([2, 6, 0])
+    together = policy.act(contexts)
+    policy.reset(3)
+    alone = [policy.act([c])[0] for c in contexts]
+    assert [c.actions for c in together] == [c.actions for c in alone]
+    policy.reset(3)
+    assert [c.actions for c in policy.act(contexts)] == [c.actions for c in together]
+
+
+def test_each_frame_is_encoded_once_per_episode(policy):
+    encoded: list[int] = []
+    hook = policy.model.model.vision_tower.register_forward_hook(lambda m, inp, out: encoded.append(len(inp[0])))
+    try:
+        policy.reset(2)
+        histories = [frames(10, 20), frames(11, 20)]
+        eps = [episode("a", INSTRUCTIONS[0]), episode("b", INSTRUCTIONS[1])]
+        # memory selections that drop frames and pick them again later (as AMR may)
+        selections = [([], 4), ([0, 2], 8), ([1, 3, 5], 12), ([0, 2, 9], 16), ([4, 11], 20)]
+        for memory, t in selections:
+            policy.act([context(ep, h[:t], memory) for ep, h in zip(eps, histories)])
+        assert sum(encoded) == 2 * 20
+        before = sum(encoded)
+        policy.act([context(eps[0], histories[0][:20], [0, 1, 2])])
+        assert sum(encoded) == before  # frames of a live episode are never re-encoded
+    finally:
+        hook.remove()
+
+
+def test_cache_evicts_finished_episodes(policy):
+    policy.reset(2)
+    policy.act(batch([2, 2]))
+    assert {k[0] for k in policy._cache} == {"ep0", "ep1"}
+    policy.act([batch([2, 2])[1]])
+    assert {k[0] for k in policy._cache} == {"ep1"}
+
+
+def test_token_masks_drop_tokens_and_change_the_input(policy):
+    history = frames(3, 7)
+    ep = episode("m", INSTRUCTIONS[2])
+    sample = TrainingSample(INSTRUCTIONS[2], np.stack([f.rgb for f in history[:3]]),
+                            np.stack([f.rgb for f in history[3:]]), [Action.MOVE_FORWARD, Action.STOP])
+    grid = policy.grid * policy.grid
+    mask = np.ones((3, grid), dtype=bool)
+    mask[0, : grid // 2] = False
+    mask[2] = False
+    masked = TrainingSample(**{**sample.__dict__, "memory_token_mask": mask})
+    full, part = policy.collate([sample]), policy.collate([masked])
+    image_id = policy.prompt.image_id
+    assert (full["input_ids"] == image_id).sum() - (part["input_ids"] == image_id).sum() == grid // 2 + grid
+    with torch.no_grad():
+        assert not torch.isclose(policy.loss(full)[0], policy.loss(part)[0])
+    coarse = np.zeros((3, 4), dtype=bool)  # a 2x2 mask is resized onto the token grid
+    coarse[:, 0] = True
+    ctx = context(ep, history, [0, 1, 2], mask=coarse)
+    tokens = policy._cached_tokens([ctx])[0]
+    assert [len(t) for t in tokens[:3]] == [grid // 4] * 3
+
+
+def test_pooling_shrinks_memory_frames_only():
+    pooled = VLMPolicy(corpus=INSTRUCTIONS, pool=2, **TINY)
+    history = frames(5, 9)
+    tokens = pooled._cached_tokens([context(episode("p", INSTRUCTIONS[0]), history, [0, 1, 2])])[0]
+    assert [len(t) for t in tokens] == [4, 4, 4, 16, 16, 16, 16]
+    assert not pooled.act([context(episode("p", INSTRUCTIONS[0]), history, [0, 1, 2])])[0].malformed
+
+
+def test_save_load_and_pretrained_give_identical_actions(policy, tmp_path):
+    contexts = batch([3, 0, 5], seed=7)
+    policy.reset(3)
+    expected = [c.actions for c in policy.act(contexts)]
+    policy.save(tmp_path / "vlm")
+    loaded = VLMPolicy.load(tmp_path / "vlm", device="cpu")
+    assert [c.actions for c in loaded.act(contexts)] == expected
+    for a, b in zip(policy.model.state_dict().values(), loaded.model.state_dict().values()):
+        assert torch.equal(a, b)
+    built = POLICIES.build({"name": "vlm", "pretrained": str(tmp_path / "vlm"), "device": "cpu"})
+    assert [c.actions for c in built.act(contexts)] == expected
+
+
+def test_symbols_vocabulary():
+    sym = VLMPolicy(corpus=INSTRUCTIONS, vocabulary="symbols", **TINY)
+    chunk = sym.act(batch([1]))[0]
+    assert not chunk.malformed and set(chunk.text.split()) <= {"↑", "←", "→", "STOP"}
+
+
+def test_trainable_parameters_all_get_gradients(policy):
+    history = frames(8, 6)
+    sample = TrainingSample(INSTRUCTIONS[0], np.stack([f.rgb for f in history[:2]]),
+                            np.stack([f.rgb for f in history[2:]]), [Action.TURN_LEFT] * 4)
+    policy.model.zero_grad()
+    loss, _ = policy.loss(policy.collate([sample]))
+    loss.backward()
+    missing = [n for n, p in policy.model.named_parameters() if p.requires_grad and p.grad is None]
+    policy.model.zero_grad()
+    assert not missing
+
+
+def test_clear_errors():
+    with pytest.raises(ValueError, match="corpus"):
+        VLMPolicy(device="cpu")
+    with pytest.raises(ValueError, match="vocabulary"):
+        VLMPolicy(corpus=INSTRUCTIONS, vocabulary="emoji", **TINY)
+    with pytest.raises(ValueError, match="dtype"):
+        VLMPolicy(corpus=INSTRUCTIONS, dtype="int8", **TINY)
