@@ -8,3 +8,8 @@ dataset:
     train: 400
     val_seen: 50
     val_unseen: 100
+encoder:
+  pretrain:
+    frames_per_scene: 100
+    val_frames_per_scene: 40
+    epochs: 10

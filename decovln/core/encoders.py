@@ -1,8 +1,9 @@
 """Getting a ready encoder, and pretraining the trainable ones on (frame, caption) pairs.
 
-``load_encoder(cfg)`` is what later stages call: a hub encoder is built as is; a
-``TrainableEncoder`` (tiny_clip) is loaded from ``<cache>/encoder/<hash>``, where the hash covers the
-encoder, simulator and dataset configs and the seed, and trained first if that artifact is missing.
+``load_encoder(cfg)`` is what later stages call. Every encoder has an artifact
+``<cache>/encoder/<hash>`` (``ensure_encoder``), the hash covering the encoder, simulator and dataset
+configs and the seed: a ``TrainableEncoder`` (tiny_clip) is pretrained into it when missing; for a hub
+encoder it holds just the config. ``load_encoder_from(path)`` rebuilds the encoder from it alone.
 
 Training data come from the simulator only through its interface: random navigable poses with a
 random heading on the train scenes, ``render_frame``, and a caption made of the room type at the
@@ -13,6 +14,7 @@ every frame with that caption a positive.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Sequence
@@ -23,7 +25,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from decovln.core.artifacts import artifact_path, atomic_write_json, building, is_complete
+from decovln.core.artifacts import COMPLETE_MARKER, artifact_path, atomic_write_json, building, is_complete
 from decovln.core.interfaces import DATASETS, ENCODERS, Encoder, SceneSemantics, SIMULATORS, Simulator, TrainableEncoder
 from decovln.core.loggers import RunLogger
 from decovln.core.progress import console, make_progress, print_table
@@ -167,17 +169,38 @@ def pretrain_encoder(cfg: DictConfig, path: Path, logger: RunLogger | None = Non
     return report
 
 
-def load_encoder(cfg: DictConfig, cache_dir: str | Path | None = None, logger: RunLogger | None = None) -> Encoder:
-    """The configured encoder, ready to use (a trainable one trained once and cached)."""
-    encoder = ENCODERS.build(cfg.encoder)
-    if not isinstance(encoder, TrainableEncoder):
-        return encoder
+def ensure_encoder(cfg: DictConfig, cache_dir: str | Path | None = None, logger: RunLogger | None = None) -> Path:
+    """The encoder artifact of ``cfg``, made if missing: a trainable encoder is pretrained into it; for
+    any other encoder it holds only the config (``_complete.json``), so every encoder loads by path."""
     path = encoder_artifact(cfg, cache_dir)
-    if not is_complete(path):
+    if is_complete(path):
+        return path
+    if isinstance(ENCODERS.build(cfg.encoder), TrainableEncoder):
         console.print(f"[bold]encoder[/bold] {cfg.encoder.name}: no artifact at {path}, pretraining it")
         pretrain_encoder(cfg, path, logger)
-    encoder.load(path)
+    else:
+        with building(path, encoder_key(cfg)):
+            pass
+    return path
+
+
+def load_encoder_from(path: str | Path) -> Encoder:
+    """The encoder of an artifact made by ``ensure_encoder`` (picklable as a partial for workers)."""
+    path = Path(path)
+    if not is_complete(path):
+        raise FileNotFoundError(
+            f"no encoder artifact at {path}: run task=pretrain_encoder or call "
+            f"decovln.core.encoders.ensure_encoder(cfg) first"
+        )
+    encoder = ENCODERS.build(json.loads((path / COMPLETE_MARKER).read_text())["key"]["encoder"])
+    if isinstance(encoder, TrainableEncoder):
+        encoder.load(path)
     return encoder
+
+
+def load_encoder(cfg: DictConfig, cache_dir: str | Path | None = None, logger: RunLogger | None = None) -> Encoder:
+    """The configured encoder, ready to use (a trainable one trained once and cached)."""
+    return load_encoder_from(ensure_encoder(cfg, cache_dir, logger))
 
 
 def print_retrieval(report: dict[str, Any]) -> None:

@@ -1,0 +1,83 @@
+"""Memory strategies: per-decision cost and bytes held against the episode length.
+
+A decision = the 4 ``observe`` calls of one action chunk + one ``select``. Frames carry random
+unit-norm embeddings (``--dim``) and random depth maps (``--res``), as the loop would pass them.
+Prints one table per measure plus the goal ratios (amr_streaming vs voxel; amr_streaming 400 vs 50).
+
+    python benchmarks/bench_memory.py [--lengths 50 100 200 400 1000] [--repeats 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from decovln.core.interfaces import MEMORY
+from decovln.core.progress import print_table
+from decovln.core.types import FrameRecord
+
+STRATEGIES = ["uniform", "recent", "voxel", "amr", "amr_streaming"]
+CHUNK = 4
+
+
+def frames(n: int, dim: int, res: int, seed: int = 0) -> list[FrameRecord]:
+    rng = np.random.default_rng(seed)
+    emb = rng.normal(size=(n, dim)).astype(np.float32)
+    emb /= np.linalg.norm(emb, axis=1, keepdims=True)
+    depth = rng.uniform(0.3, 8.0, size=(n, res, res, 1)).astype(np.float32)
+    rgb = np.zeros((res, res, 3), np.uint8)
+    xy = np.cumsum(rng.normal(scale=0.2, size=(n, 2)), axis=0)
+    return [FrameRecord(t, rgb, depth[t], (float(xy[t, 0]), float(xy[t, 1]), 0.1 * t), emb[t]) for t in range(n)]
+
+
+def measure(name: str, stream: list[FrameRecord], instruction: torch.Tensor, repeats: int) -> dict[str, float]:
+    memory = MEMORY.build({"name": name})
+    memory.reset(instruction)
+    observe_times = []
+    for record in stream:
+        start = time.perf_counter()
+        memory.observe(record)
+        observe_times.append(time.perf_counter() - start)
+    select_times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        memory.select()
+        select_times.append(time.perf_counter() - start)
+    observe = float(np.median(observe_times[-min(len(observe_times), 50):]))
+    select = float(np.median(select_times))
+    return {"observe_us": 1e6 * observe, "select_us": 1e6 * select, "decision_us": 1e6 * (select + CHUNK * observe),
+            "bytes": float(memory.nbytes)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--lengths", type=int, nargs="+", default=[50, 100, 200, 400, 1000])
+    parser.add_argument("--repeats", type=int, default=30)
+    parser.add_argument("--dim", type=int, default=128)
+    parser.add_argument("--res", type=int, default=64)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    instruction = torch.nn.functional.normalize(torch.randn(args.dim), dim=0)
+    stream = frames(max(args.lengths), args.dim, args.res)
+    results = {(name, n): measure(name, stream[:n], instruction, args.repeats) for name in STRATEGIES for n in args.lengths}
+    header = ["strategy", *[f"{n} frames" for n in args.lengths]]
+    for key, title in [("decision_us", "per decision (4 observe + select), µs"), ("select_us", "select, µs"),
+                       ("observe_us", "observe, µs per frame"), ("bytes", "bytes held")]:
+        fmt = (lambda v: f"{int(v):,}") if key == "bytes" else (lambda v: f"{v:.1f}")
+        print_table(title, header, [[name, *[fmt(results[name, n][key]) for n in args.lengths]] for name in STRATEGIES])
+    ratio_rows = []
+    for n in args.lengths:
+        v, s = results["voxel", n]["decision_us"], results["amr_streaming", n]["decision_us"]
+        ratio_rows.append([f"{n} frames", f"{v / s:.1f}x"])
+    print_table("voxel / amr_streaming per decision (goal >= 10x)", ["length", "ratio"], ratio_rows)
+    if 50 in args.lengths and 400 in args.lengths:
+        flat = results["amr_streaming", 400]["decision_us"] / results["amr_streaming", 50]["decision_us"]
+        print_table("amr_streaming flatness (goal <= 1.2x)", ["measure", "400 / 50 frames"], [["per decision", f"{flat:.2f}x"]])
+
+
+if __name__ == "__main__":
+    main()

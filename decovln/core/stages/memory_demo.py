@@ -1,0 +1,48 @@
+"""``task=memory_demo``: the memory strip of one val_unseen episode (``memory=`` vs ``task.baseline``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig
+
+from decovln.core.encoders import load_encoder
+from decovln.core.interfaces import DATASETS, MEMORY, SIMULATORS
+from decovln.core.memory_demo import expert_walk, run_strategy, selection_stats, strip_figure
+from decovln.core.progress import print_table
+from decovln.core.tasks import TASKS, RunContext
+
+
+@TASKS.register("memory_demo")
+def memory_demo(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
+    opts = cfg.task
+    encoder = load_encoder(cfg, ctx.cache_dir, ctx.logger)
+    simulator = SIMULATORS.build(cfg.simulator)
+    episodes = DATASETS.build(cfg.dataset).episodes(opts.split, simulator)
+    if not 0 <= opts.episode_index < len(episodes):
+        raise ValueError(f"task.episode_index={opts.episode_index}: split {opts.split} has {len(episodes)} episodes")
+    # the longest of the first few episodes shows the memory best
+    episode = max(episodes[opts.episode_index : opts.episode_index + opts.candidates],
+                  key=lambda e: float(e.info.get("geodesic_distance", 0.0)))
+    frames = expert_walk(simulator, episode, float(cfg.simulator.forward_step), float(cfg.simulator.turn_angle),
+                         int(opts.max_frames))
+    simulator.close()
+    embeddings = encoder.encode_images(np.stack([f["rgb"] for f in frames]))
+    instruction = encoder.encode_texts([episode.instruction.instruction_text])[0]
+    relevance = (embeddings @ instruction).numpy()
+    strategies = {opts.baseline: MEMORY.build({"name": opts.baseline, "k": cfg.memory.k}), cfg.memory.name: MEMORY.build(cfg.memory)}
+    selections = {name: run_strategy(memory, frames, embeddings, instruction) for name, memory in strategies.items()}
+    path = ctx.run_dir / "memory_strip.png"
+    ctx.run_dir.mkdir(parents=True, exist_ok=True)
+    grid = int(cfg.memory.get("patch_grid", 8))
+    strip_figure(path, episode.instruction.instruction_text, frames, relevance, selections, patch_grid=grid)
+    eligible = max(0, len(frames) - int(cfg.memory.get("recent_window", 4)))
+    rows = [[name, *selection_stats(sel, embeddings, relevance, eligible)] for name, sel in selections.items()]
+    columns = ["strategy", "mean relevance", "largest gap (frames)", "mean pairwise cos"]
+    print_table(f"memory at t={len(frames) - 1}, episode {episode.episode_id} ({len(frames)} frames)", columns, rows)
+    ctx.logger.log_table("memory_demo", columns, rows)
+    ctx.logger.log_image("memory_strip", path)
+    print(f"wrote {path}")
+    return {"figure": str(path), "episode_id": episode.episode_id, "frames": len(frames),
+            "selections": {name: sel.indices for name, sel in selections.items()}}
