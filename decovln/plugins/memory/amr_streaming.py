@@ -13,25 +13,39 @@ from __future__ import annotations
 
 from collections import deque
 
+import numpy as np
 import torch
 
 from decovln.core.interfaces import MEMORY, MemoryStrategy
 from decovln.core.types import FrameRecord, MemorySelection
 from decovln.plugins.memory.amr import check_amr_options
-from decovln.plugins.memory.history import FrameClock, as_unit_vector
+from decovln.plugins.memory.history import FrameClock
 
 
-def _leave_one_out(values: torch.Tensor, largest: bool) -> torch.Tensor:
+def _leave_one_out(values: np.ndarray, largest: bool) -> np.ndarray:
     """For a vector ``v`` ``[n]`` (n >= 2): max (or min) over ``v`` without entry ``i``, for every ``i``."""
-    top = torch.topk(values, 2, largest=largest)
-    out = torch.full_like(values, float(top.values[0]))
-    out[top.indices[0]] = top.values[1]
+    best = int(np.argmax(values) if largest else np.argmin(values))
+    rest = values.copy()
+    rest[best] = -np.inf if largest else np.inf
+    out = np.full_like(values, values[best])
+    out[best] = rest.max() if largest else rest.min()
     return out
+
+
+def _unit(value: np.ndarray | torch.Tensor, what: str) -> np.ndarray:
+    vec = (value.detach().cpu().numpy() if isinstance(value, torch.Tensor) else np.asarray(value)).astype(np.float32).reshape(-1)
+    norm = float(np.sqrt(vec @ vec))
+    if not np.isfinite(norm) or norm == 0:
+        raise ValueError(f"{what} must be a finite non-zero vector")
+    return vec / norm
 
 
 @MEMORY.register("amr_streaming")
 class StreamingAMRMemory(MemoryStrategy):
-    """Bounded AMR: K slots, each frame admitted or swapped in O(K) when it leaves the recent window."""
+    """Bounded AMR: K slots, each frame admitted or swapped in O(K) when it leaves the recent window.
+
+    Plain numpy on K-sized arrays: per-frame work is a few tiny vector operations.
+    """
 
     def __init__(
         self,
@@ -48,17 +62,15 @@ class StreamingAMRMemory(MemoryStrategy):
 
     def reset(self, instruction_embedding: torch.Tensor | None) -> None:
         self.clock.reset()
-        self.instruction = (
-            None if instruction_embedding is None else as_unit_vector(instruction_embedding, "instruction embedding")
-        )
-        self.pending: deque[tuple[int, torch.Tensor]] = deque()
+        self.instruction = None if instruction_embedding is None else _unit(instruction_embedding, "instruction embedding")
+        self.pending: deque[tuple[int, np.ndarray]] = deque()
         self.size = 0
-        self.emb = torch.empty(0)
-        self.rel = torch.empty(self.k)
-        self.times = torch.empty(self.k)
-        self.sim = torch.zeros(self.k, self.k)  # member-member cosine
-        self.gap = torch.zeros(self.k, self.k)  # member-member |t_a - t_b|
-        self.own = torch.empty(self.k)  # each member's equation-1 score against the other members
+        self.emb = np.empty((0, 0), np.float32)
+        self.rel = np.empty(self.k)
+        self.times = np.empty(self.k)
+        self.sim = np.zeros((self.k, self.k))  # member-member cosine
+        self.gap = np.zeros((self.k, self.k))  # member-member |t_a - t_b|
+        self.own = np.empty(self.k)  # each member's equation-1 score against the other members
 
     def observe(self, record: FrameRecord) -> None:
         self.clock.tick(record)
@@ -67,44 +79,44 @@ class StreamingAMRMemory(MemoryStrategy):
                 f"memory 'amr_streaming' needs frame embeddings: FrameRecord.embedding of t={record.t} is None "
                 f"(encode frames with the encoder before observe)"
             )
-        self.pending.append((record.t, as_unit_vector(record.embedding, f"FrameRecord.embedding of t={record.t}")))
+        self.pending.append((record.t, _unit(record.embedding, f"FrameRecord.embedding of t={record.t}")))
         while self.pending and self.pending[0][0] < self.clock.eligible:
             self._admit(*self.pending.popleft())
 
-    def _penalty(self, max_sim: torch.Tensor, min_gap: torch.Tensor) -> torch.Tensor:
+    def _penalty(self, max_sim: np.ndarray, min_gap: np.ndarray) -> np.ndarray:
         return (1.0 - self.lambda_r) * (self.w_v * max_sim + self.w_t / (min_gap + self.eps))
 
-    def _admit(self, t: int, vec: torch.Tensor) -> None:
-        if self.emb.numel() == 0:
-            self.emb = torch.empty(self.k, vec.numel())
-            if self.instruction is not None and self.instruction.numel() != vec.numel():
+    def _admit(self, t: int, vec: np.ndarray) -> None:
+        if self.emb.size == 0:
+            self.emb = np.empty((self.k, vec.size), np.float32)
+            if self.instruction is not None and self.instruction.size != vec.size:
                 raise ValueError(
-                    f"memory 'amr_streaming': instruction embedding has dim {self.instruction.numel()} "
-                    f"but frame embeddings have dim {vec.numel()}"
+                    f"memory 'amr_streaming': instruction embedding has dim {self.instruction.size} "
+                    f"but frame embeddings have dim {vec.size}"
                 )
         rel = 0.0 if self.instruction is None else float(vec @ self.instruction)
         n = self.size
-        sims = self.emb[:n] @ vec
-        gaps = (self.times[:n] - t).abs()
+        sims = (self.emb[:n] @ vec).astype(np.float64)
+        gaps = np.abs(self.times[:n] - t)
         if n < self.k:
             self._place(n, t, vec, rel, sims, gaps)
             self.size += 1
             self._refresh_own()
             return
         if n == 1:
-            candidate = torch.full((1,), self.lambda_r * rel)
+            candidate = np.full(1, self.lambda_r * rel)
         else:
             candidate = self.lambda_r * rel - self._penalty(
                 _leave_one_out(sims, largest=True), _leave_one_out(gaps, largest=False)
             )
         gain = candidate - self.own
-        slot = int(torch.argmax(gain))
+        slot = int(np.argmax(gain))
         if gain[slot] > 0:
             sims[slot], gaps[slot] = 1.0, 0.0
             self._place(slot, t, vec, rel, sims, gaps)
             self._refresh_own()
 
-    def _place(self, slot: int, t: int, vec: torch.Tensor, rel: float, sims: torch.Tensor, gaps: torch.Tensor) -> None:
+    def _place(self, slot: int, t: int, vec: np.ndarray, rel: float, sims: np.ndarray, gaps: np.ndarray) -> None:
         n = len(sims)
         self.emb[slot], self.rel[slot], self.times[slot] = vec, rel, float(t)
         self.sim[slot, :n], self.sim[:n, slot] = sims, sims
@@ -116,20 +128,20 @@ class StreamingAMRMemory(MemoryStrategy):
         if n == 1:
             self.own[0] = self.lambda_r * self.rel[0]
             return
-        eye = torch.eye(n, dtype=torch.bool)
-        max_sim = self.sim[:n, :n].masked_fill(eye, -torch.inf).amax(dim=1)
-        min_gap = self.gap[:n, :n].masked_fill(eye, torch.inf).amin(dim=1)
+        eye = np.eye(n, dtype=bool)
+        max_sim = np.where(eye, -np.inf, self.sim[:n, :n]).max(axis=1)
+        min_gap = np.where(eye, np.inf, self.gap[:n, :n]).min(axis=1)
         self.own[:n] = self.lambda_r * self.rel[:n] - self._penalty(max_sim, min_gap)
 
     def relevance(self) -> torch.Tensor:
         """cos(e_m, e_I) of the members, in the time order of ``select``."""
-        order = torch.argsort(self.times[: self.size])
-        return self.rel[: self.size][order].clone()
+        order = np.argsort(self.times[: self.size])
+        return torch.from_numpy(self.rel[: self.size][order].copy())
 
     def select(self) -> MemorySelection:
-        return MemorySelection(sorted(int(t) for t in self.times[: self.size].tolist()))
+        return MemorySelection(sorted(int(t) for t in self.times[: self.size]))
 
     @property
     def nbytes(self) -> int:
-        tensors = [self.emb, self.rel, self.times, self.sim, self.gap, self.own, *(v for _, v in self.pending)]
-        return sum(x.numel() * x.element_size() for x in tensors)
+        arrays = [self.emb, self.rel, self.times, self.sim, self.gap, self.own, *(v for _, v in self.pending)]
+        return sum(x.nbytes for x in arrays)
