@@ -2,7 +2,8 @@
 
 Per split, episodes are spread evenly over ``simulator.scene_ids(split)``; a start is sampled with
 ``sample_navigable_point`` and goals are tried until the geodesic distance falls in
-``[min_length, max_length]``. Everything is drawn from one generator seeded by
+``[min_length, max_length]``; a scene too small for that range hands its share to the others.
+Everything is drawn from one generator seeded by
 ``(seed, dataset name, split)``, so the same seed gives the same episodes; ``val_seen`` uses the
 train scenes with its own stream (its start/goal pairs are not train's). With ``reverse`` the
 train split also holds every path walked backwards, with an instruction written for that direction.
@@ -87,26 +88,44 @@ class GeneratedEpisodes(EpisodeDataset):
         if total and not scenes:
             raise ValueError(f"dataset {self.name}: the simulator has no scenes for split {split!r}")
         rng = split_rng(self.seed, self.name, split)
-        assignment = [scenes[i % len(scenes)] for i in range(total)] if scenes else []
-        assignment.sort(key=scenes.index)  # even spread, each scene loaded once
+        wanted = {s: total // len(scenes) + (i < total % len(scenes)) for i, s in enumerate(scenes)} if scenes else {}
+        made = {s: 0 for s in scenes}
+        usable = list(scenes)
         out: list[Episode] = []
-        scene_id, writer = None, None
-        for index, wanted in enumerate(track(assignment, f"{self.name} {split}", unit="ep")):
-            if wanted != scene_id:
-                self._add_reverse(out, scene_id, writer, rng, split)
-                scene_id, writer = wanted, InstructionGenerator(simulator.load_scene(wanted), self.style)
-            _, _, path, geodesic = self.sample_path(simulator, scene_id, rng)
-            out.append(self.make_episode(f"{self.name}/{split}/{index:06d}", index, scene_id, path, geodesic, writer, rng))
-        self._add_reverse(out, scene_id, writer, rng, split)
+        progress = iter(track(range(total), f"{self.name} {split}", unit="ep"))
+        while sum(made.values()) < total:
+            if not usable:
+                raise ValueError(
+                    f"dataset {self.name}: no scene of split {split!r} has a start/goal pair with geodesic distance in "
+                    f"[{self.min_length}, {self.max_length}] m; widen dataset.min_length/max_length or use larger scenes"
+                )
+            for scene_id in list(usable):
+                writer = InstructionGenerator(simulator.load_scene(scene_id), self.style)
+                first = len(out)
+                while made[scene_id] < wanted[scene_id]:
+                    sample = self.sample_path(simulator, rng)
+                    if sample is None:  # too small for the length range: its share goes to the others
+                        usable.remove(scene_id)
+                        break
+                    index = sum(made.values())
+                    out.append(self.make_episode(f"{self.name}/{split}/{index:06d}", index, scene_id, *sample, writer, rng))
+                    made[scene_id] += 1
+                    next(progress)
+                self._add_reverse(out, out[first:], writer, rng, split)
+            missing = total - sum(made.values())
+            for i, scene_id in enumerate(usable):
+                wanted[scene_id] = made[scene_id] + missing // len(usable) + (i < missing % len(usable))
+        for _ in progress:
+            pass
         return out
 
-    def _add_reverse(self, out: list[Episode], scene_id: str | None, writer: InstructionGenerator | None,
+    def _add_reverse(self, out: list[Episode], new: list[Episode], writer: InstructionGenerator,
                      rng: np.random.Generator, split: str) -> None:
-        if not (self.reverse and split == "train" and scene_id is not None):
-            return
-        out += [self.reversed_episode(e, writer, rng) for e in [e for e in out if e.scene_id == scene_id]]
+        if self.reverse and split == "train":
+            out += [self.reversed_episode(e, writer, rng) for e in new]
 
-    def sample_path(self, sim: Simulator, scene_id: str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    def sample_path(self, sim: Simulator, rng: np.random.Generator) -> tuple[np.ndarray, float] | None:
+        """A shortest path in the length range on the current scene, or None when none was found."""
         for _ in range(self.max_starts_per_episode):
             start = np.asarray(sim.sample_navigable_point(rng), dtype=np.float64)
             for _ in range(self.goals_per_start):
@@ -116,12 +135,8 @@ class GeneratedEpisodes(EpisodeDataset):
                     continue
                 path = np.asarray(sim.shortest_path(start, goal), dtype=np.float64)
                 if len(path) >= 2:
-                    return start, goal, path, float(geodesic)
-        raise ValueError(
-            f"dataset {self.name}: scene {scene_id} has no start/goal pair with geodesic distance in "
-            f"[{self.min_length}, {self.max_length}] m after {self.max_starts_per_episode * self.goals_per_start} "
-            "tries; widen dataset.min_length/max_length or use larger scenes"
-        )
+                    return path, float(geodesic)
+        return None
 
     def make_episode(self, episode_id: str, trajectory_id: int, scene_id: str, path: np.ndarray, geodesic: float,
                      writer: InstructionGenerator, rng: np.random.Generator, heading: float | None = None,

@@ -1,0 +1,109 @@
+"""Episode generation on real `houses` scenes: determinism, ranges, reverse, long horizon, the stage."""
+
+import math
+
+import numpy as np
+import pytest
+
+from decovln.core.episodes import load_episodes, load_ground_truth, split_statistics
+from decovln.core.geometry import position_to_xy, quaternion_to_heading
+from decovln.core.interfaces import DATASETS, EXPERTS, SIMULATORS
+from decovln.core.metrics import path_length
+from decovln.core.tasks import run_task
+from decovln.plugins.datasets.instructions import count_words
+
+
+@pytest.fixture(scope="module")
+def sim():
+    simulator = SIMULATORS.build({"name": "houses", "seed": 0, "num_train_scenes": 2, "num_val_unseen_scenes": 1,
+                                  "min_rooms": 6, "resolution": 16})
+    yield simulator
+    simulator.close()
+
+
+def xy_path(ep):
+    return np.array([position_to_xy(p) for p in ep.reference_path])
+
+
+@pytest.mark.parametrize("name, lengths, words", [("r2r_style", (7, 15), (25, 40)), ("rxr_style", (10, 20), (60, 120))])
+def test_generated_episodes(sim, name, lengths, words):
+    counts = {"train": 6, "val_seen": 4, "val_unseen": 4}
+    ds = DATASETS.build({"name": name, "seed": 3, "num_episodes": counts})
+    splits = {s: ds.episodes(s, sim) for s in counts}
+    again = DATASETS.build({"name": name, "seed": 3, "num_episodes": counts}).episodes("train", sim)
+    assert [e.to_dict() for e in again] == [e.to_dict() for e in splits["train"]]
+    other_seed = DATASETS.build({"name": name, "seed": 4, "num_episodes": counts}).episodes("train", sim)
+    assert [e.start_position for e in other_seed] != [e.start_position for e in splits["train"]]
+    ids = [e.episode_id for eps in splits.values() for e in eps]
+    assert len(set(ids)) == len(ids) == sum(counts.values())
+    assert {e.scene_id for e in splits["val_seen"]} <= set(sim.scene_ids("train"))
+    assert {e.scene_id for e in splits["val_unseen"]} == set(sim.scene_ids("val_unseen"))
+    train_pairs = {(tuple(e.start_position), tuple(e.goal_position)) for e in splits["train"]}
+    assert not train_pairs & {(tuple(e.start_position), tuple(e.goal_position)) for e in splits["val_seen"]}
+    in_range = 0
+    for ep in ids and [e for eps in splits.values() for e in eps]:
+        assert lengths[0] <= ep.info["geodesic_distance"] <= lengths[1]
+        sim.load_scene(ep.scene_id)
+        start, goal = position_to_xy(ep.start_position), position_to_xy(ep.goal_position)
+        assert sim.is_navigable(start) and sim.is_navigable(goal)
+        assert sim.geodesic_distance(start, goal) == pytest.approx(ep.info["geodesic_distance"], rel=0.02)
+        assert path_length(xy_path(ep)) >= ep.info["geodesic_distance"] * 0.95
+        assert np.max(np.linalg.norm(np.diff(xy_path(ep), axis=0), axis=1)) <= 2.0 + 1e-9
+        in_range += words[0] <= count_words(ep.instruction.instruction_text) <= words[1]
+    assert in_range >= 0.85 * len(ids)
+
+
+def test_reverse_episodes(sim):
+    ds = DATASETS.build({"name": "r2r_style", "seed": 0, "num_episodes": {"train": 4, "val_unseen": 2}, "reverse": True})
+    train = ds.episodes("train", sim)
+    forward = {e.episode_id: e for e in train if "reverse_of" not in e.info}
+    backward = [e for e in train if "reverse_of" in e.info]
+    assert len(forward) == len(backward) == 4
+    for rev in backward:
+        orig = forward[rev.info["reverse_of"]]
+        assert rev.episode_id == orig.episode_id + "_rev" and rev.scene_id == orig.scene_id
+        np.testing.assert_allclose(xy_path(rev)[[0, -1]], xy_path(orig)[[-1, 0]], atol=1e-9)
+        assert rev.instruction.instruction_text != orig.instruction.instruction_text
+    assert all("reverse_of" not in e.info for e in ds.episodes("val_unseen", sim))  # augmentation: train only
+
+
+def test_long_horizon_stitching(sim):
+    ds = DATASETS.build({"name": "long_horizon", "seed": 0, "base": {"name": "r2r_style", "seed": 0},
+                         "num_episodes": {"val_unseen": 2, "long_horizon": 4}, "join_radius": 2.0, "pool_size": 60})
+    assert len(ds.episodes("val_unseen", sim)) == 2
+    eps = ds.episodes("long_horizon", sim)
+    assert len(eps) == 4 and ds.stats["episodes"] == 4
+    assert ds.stats["mean_path_length_m"] > 18.0
+    stitched = [e for e in eps if e.info["long_horizon"] == "stitched"]
+    assert stitched, "a pool of 60 episodes in one scene should give pairs joined within 2 m"
+    sources = [s for e in eps for s in e.info["sources"]]
+    assert len(sources) == len(set(sources))  # each pool episode used once
+    for ep in eps:
+        assert path_length(xy_path(ep)) > 18.0
+    ep = stitched[0]
+    assert count_words(ep.instruction.instruction_text) > 40
+    assert ep.info["geodesic_distance"] == pytest.approx(
+        sim.geodesic_distance(position_to_xy(ep.start_position), position_to_xy(ep.goal_position)), rel=0.02)
+
+
+def test_generate_stage_writes_cache_and_skips_when_cached(make_cfg, tmp_path, capsys):
+    cfg = make_cfg("task=generate", "simulator.num_train_scenes=2", "simulator.num_val_unseen_scenes=1",
+                   "dataset.num_episodes.train=3", "dataset.num_episodes.val_seen=2", "dataset.num_episodes.val_unseen=2")
+    if "shortest_path" not in EXPERTS.names():
+        pytest.skip("the shortest_path expert is not registered yet (needed for the _gt files)")
+    first = run_task(cfg, tmp_path / "run")
+    assert not first["cached"] and first["splits"]["train"]["episodes"] == 3
+    assert "Episodes (r2r_style)" in capsys.readouterr().out
+    assert run_task(cfg, tmp_path / "run2")["cached"]
+    episodes = load_episodes(cfg, "val_unseen", cfg.paths.cache)
+    gt = load_ground_truth(cfg, "val_unseen", cfg.paths.cache)
+    assert set(gt) == {e.episode_id for e in episodes}
+    for ep in episodes:
+        assert ep.instruction.instruction_tokens and all(t > 1 for t in ep.instruction.instruction_tokens)
+        locations = np.array([position_to_xy(p) for p in gt[ep.episode_id]["locations"]])
+        assert np.allclose(locations[0], position_to_xy(ep.start_position))
+        assert np.linalg.norm(locations[-1] - position_to_xy(ep.goal_position)) < 3.0
+        assert gt[ep.episode_id]["actions"][-1] == 0
+    assert split_statistics(episodes)["episodes"] == 2
+    with pytest.raises(ValueError, match="split 'test' is not generated by dataset 'r2r_style'"):
+        load_episodes(cfg, "test", cfg.paths.cache)
