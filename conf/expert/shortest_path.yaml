@@ -1,2 +1,9 @@
 # ShortestPathFollower along the reference path (VLN-CE / StreamVLN); recovers from off-path states.
+# STOP within goal_radius (geodesic m) of the goal; waypoints about waypoint_spacing m apart are
+# passed once within waypoint_radius; turns/steps must match the simulator's.
 name: shortest_path
+goal_radius: 0.5
+waypoint_radius: 0.75
+waypoint_spacing: 2.0
+forward_step: ${simulator.forward_step}
+turn_angle: ${simulator.turn_angle}

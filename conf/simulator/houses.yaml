@@ -16,3 +16,7 @@ agent_radius: 0.18
 grid_resolution: 0.05
 forward_noise: 0.0
 turn_noise: 0.0
+# Depth is clipped here (metres); far plane of the camera.
+max_depth: 10.0
+# Scenes whose navigation grids (and cached geodesic fields) stay in memory per env.
+scene_cache_size: 8

@@ -1,0 +1,1 @@
+"""Expert plugins (``EXPERTS`` registry): oracle actions from any state of an episode."""

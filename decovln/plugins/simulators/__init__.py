@@ -1,0 +1,1 @@
+"""Simulator plugins (``SIMULATORS`` registry)."""
