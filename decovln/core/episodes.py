@@ -170,7 +170,7 @@ def dataset_splits(cfg: DictConfig) -> list[str]:
     return list(counts.keys())
 
 
-def cache_key(cfg: DictConfig, ground_truth: bool) -> dict[str, Any]:
+def episodes_key(cfg: DictConfig, ground_truth: bool = True) -> dict[str, Any]:
     """What determines the episodes: the simulator (noise aside), the dataset, and the expert for gt."""
     simulator = {k: v for k, v in _node(cfg.simulator).items() if k not in NOISE_KEYS}
     key = {"simulator": simulator, "dataset": _node(cfg.dataset)}
@@ -180,7 +180,7 @@ def cache_key(cfg: DictConfig, ground_truth: bool) -> dict[str, Any]:
 
 
 def episodes_dir(cfg: DictConfig, cache_dir: str | os.PathLike, ground_truth: bool = True) -> Path:
-    return artifact_path(cache_dir, STAGE, cache_key(cfg, ground_truth))
+    return artifact_path(cache_dir, STAGE, episodes_key(cfg, ground_truth))
 
 
 def build_simulator(cfg: DictConfig) -> Simulator:
@@ -216,7 +216,7 @@ def generate_episode_cache(
         vocab = build_vocab(e.instruction.instruction_text for eps in splits.values() for e in eps)
         expert = EXPERTS.build(cfg.expert) if ground_truth else None
         steps = int(max_steps or cfg.simulator.get("max_steps", 500))
-        with building(target, cache_key(cfg, ground_truth)) as tmp:
+        with building(target, episodes_key(cfg, ground_truth)) as tmp:
             for split, eps in splits.items():
                 tokenize_episodes(eps, vocab)
                 gt = None

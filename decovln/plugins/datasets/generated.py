@@ -133,7 +133,8 @@ class GeneratedEpisodes(EpisodeDataset):
                 geodesic = sim.geodesic_distance(goal, start)  # one field per start, lookups after
                 if not (self.min_length <= geodesic <= self.max_length):
                     continue
-                path = np.asarray(sim.shortest_path(start, goal), dtype=np.float64)
+                # descend the start's field (already built) from the goal, then walk it forwards
+                path = np.asarray(sim.shortest_path(goal, start), dtype=np.float64)[::-1]
                 if len(path) >= 2:
                     return path, float(geodesic)
         return None
