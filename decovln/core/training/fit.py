@@ -1,0 +1,68 @@
+"""``fit``: train a ``TrainablePolicy`` with Lightning from config nodes; resumable, DDP-ready."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+from lightning.pytorch.callbacks import ModelCheckpoint
+from omegaconf import DictConfig, OmegaConf
+from torch.utils.data import Dataset
+
+from decovln.core.interfaces import TrainablePolicy
+from decovln.core.loggers import RunLogger
+from decovln.core.training.data import PolicyDataModule
+from decovln.core.training.module import OptimConfig, PolicyModule
+
+DATA_OPTIONS = ("batch_size", "num_workers", "augment", "seed")
+
+
+def _plain(node: Mapping[str, Any] | DictConfig | None) -> dict[str, Any]:
+    if isinstance(node, DictConfig):
+        return OmegaConf.to_container(node, resolve=True)
+    return dict(node or {})
+
+
+def fit(
+    policy: TrainablePolicy,
+    train_dataset: Dataset,
+    val_dataset: Dataset | None,
+    cfg_trainer: Mapping[str, Any] | DictConfig,
+    cfg_optim: Mapping[str, Any] | DictConfig | None = None,
+    cfg_data: Mapping[str, Any] | DictConfig | None = None,
+    logger: RunLogger | Any = False,
+    ckpt_dir: str | Path = "checkpoints",
+    resume: bool = False,
+    save_dir: str | Path | None = None,
+) -> TrainablePolicy:
+    """Fine-tune ``policy`` in place and return it.
+
+    ``cfg_trainer``: ``lightning.Trainer`` options (``conf/trainer``); ``cfg_optim``: ``OptimConfig``
+    fields; ``cfg_data``: ``batch_size``, ``num_workers``, ``augment``, ``seed``. Checkpoints (the
+    latest and ``last.ckpt``) go to ``ckpt_dir``; ``resume`` continues from ``last.ckpt`` there when it
+    exists. ``save_dir``: global rank 0 writes ``policy.save(save_dir)`` after training.
+    """
+    data = _plain(cfg_data)
+    unknown = sorted(set(data) - set(DATA_OPTIONS))
+    if unknown:
+        raise ValueError(f"data: unknown option(s) {', '.join(unknown)}; valid: {', '.join(DATA_OPTIONS)}")
+    datamodule = PolicyDataModule(train_dataset, val_dataset, policy.collate, **data)
+    module = PolicyModule(policy, OptimConfig.from_mapping(_plain(cfg_optim)))
+    ckpt_dir = Path(ckpt_dir)
+    checkpoint = ModelCheckpoint(dirpath=ckpt_dir, filename="{epoch}-{step}", save_last=True)
+    trainer = L.Trainer(
+        **_plain(cfg_trainer),
+        logger=logger.lightning() if isinstance(logger, RunLogger) else logger,
+        callbacks=[checkpoint],
+        default_root_dir=str(ckpt_dir),
+    )
+    last = ckpt_dir / "last.ckpt"
+    trainer.fit(module, datamodule=datamodule, ckpt_path=str(last) if resume and last.exists() else None)
+    if save_dir is not None:
+        if trainer.is_global_zero:
+            policy.save(save_dir)
+        trainer.strategy.barrier()
+    policy.model.eval()
+    return policy

@@ -1,0 +1,83 @@
+"""``PolicyModule``: Lightning training of any ``TrainablePolicy`` (AdamW, warmup + cosine)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import lightning as L
+import torch
+
+from decovln.core.interfaces import TrainablePolicy
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    """AdamW with separate peak learning rates (paper: 2e-5 LM + projector, 5e-6 vision tower).
+
+    ``freeze_vision``: the vision tower gets no gradients and no optimizer group.
+    """
+
+    lr_lm: float = 1e-3
+    lr_vision: float = 2.5e-4
+    freeze_vision: bool = False
+    weight_decay: float = 0.0
+    betas: tuple[float, float] = (0.9, 0.999)
+    warmup_ratio: float = 0.05
+    min_lr_ratio: float = 0.1
+
+    @classmethod
+    def from_mapping(cls, options: Mapping[str, Any] | None) -> "OptimConfig":
+        options = dict(options or {})
+        valid = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(options) - set(valid))
+        if unknown:
+            raise ValueError(f"optim: unknown option(s) {', '.join(unknown)}; valid: {', '.join(valid)}")
+        if "betas" in options:
+            options["betas"] = tuple(options["betas"])
+        return cls(**options)
+
+
+def warmup_cosine(step: int, total: int, warmup: int, min_ratio: float) -> float:
+    """Learning-rate multiplier: linear warmup to 1, then cosine down to ``min_ratio``."""
+    if step < warmup:
+        return (step + 1) / warmup
+    progress = min(1.0, (step - warmup) / max(1, total - warmup))
+    return min_ratio + (1 - min_ratio) * 0.5 * (1 + math.cos(math.pi * progress))
+
+
+class PolicyModule(L.LightningModule):
+    def __init__(self, policy: TrainablePolicy, optim: OptimConfig) -> None:
+        super().__init__()
+        self.policy, self.optim = policy, optim
+        self.model = policy.model
+
+    def on_fit_start(self) -> None:
+        self.model.train()  # the policy keeps its model in eval mode for acting
+
+    def _step(self, batch: dict[str, torch.Tensor], stage: str) -> torch.Tensor:
+        loss, accuracy = self.policy.loss(batch)
+        size = len(batch["input_ids"]) if "input_ids" in batch else None
+        self.log(f"{stage}/loss", loss, prog_bar=True, batch_size=size, sync_dist=stage == "val")
+        self.log(f"{stage}/chunk_accuracy", accuracy, prog_bar=True, batch_size=size, sync_dist=stage == "val")
+        return loss
+
+    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        return self._step(batch, "train")
+
+    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
+        self._step(batch, "val")
+
+    def configure_optimizers(self) -> dict[str, Any]:
+        o = self.optim
+        groups = self.policy.parameter_groups(o.lr_lm, None if o.freeze_vision else o.lr_vision)
+        optimizer = torch.optim.AdamW(groups, weight_decay=o.weight_decay, betas=o.betas)
+        total = max(1, int(self.trainer.estimated_stepping_batches))
+        warmup = max(1, int(o.warmup_ratio * total))
+        schedule = torch.optim.lr_scheduler.LambdaLR(
+            optimizer, lambda step: warmup_cosine(step, total, warmup, o.min_lr_ratio)
+        )
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": schedule, "interval": "step"}}
