@@ -25,6 +25,7 @@ _SCENE_RE = re.compile(r"^(train|unseen)_(\d{3,})$")
 
 
 MAX_LAYOUT_ATTEMPTS = 20
+POSE_LIMIT = 1000.0  # metres; bounds of the pose observation
 
 
 def scene_seed(seed: int, scene_id: str, attempt: int = 0) -> int:
@@ -75,7 +76,7 @@ class HousesEnv(Simulator):
         self.observation_space = spaces.Dict({
             "rgb": spaces.Box(0, 255, (r, r, 3), np.uint8),
             "depth": spaces.Box(0.0, self.max_depth, (r, r, 1), np.float32),
-            "pose": spaces.Box(-np.inf, np.inf, (3,), np.float32),
+            "pose": spaces.Box(-POSE_LIMIT, POSE_LIMIT, (3,), np.float32),
             "heading": spaces.Box(-math.pi, math.pi, (1,), np.float32),
             "step": spaces.Discrete(self.max_steps + 1),
         })
@@ -92,7 +93,6 @@ class HousesEnv(Simulator):
         self._path_length = 0.0
         self._oracle = False
         self._stopped = False
-        self._default_episodes = 0
         self._last_obs: dict[str, Any] | None = None
 
     # ------------------------------------------------------------------ scenes
@@ -214,10 +214,9 @@ class HousesEnv(Simulator):
                     break
         if len(path) == 0:
             path = np.array([start, goal])
-        self._default_episodes += 1
         heading = float(rng.uniform(-math.pi, math.pi))
         return Episode(
-            episode_id=f"random_{self._default_episodes}", trajectory_id=0, scene_id=scene,
+            episode_id=f"random_{int(rng.integers(10**9)):09d}", trajectory_id=0, scene_id=scene,
             start_position=geometry.xy_to_position(start), start_rotation=geometry.heading_to_quaternion(heading),
             goals=[Goal(geometry.xy_to_position(goal), self.success_distance)],
             reference_path=[geometry.xy_to_position(p) for p in path],

@@ -111,6 +111,10 @@ class NavGrid:
         return field
 
     def goal_field(self, goal: Sequence[float]) -> np.ndarray:
+        """Geodesic distance to ``goal``; a goal inside an obstacle is snapped to the nearest
+        navigable cell, a goal on a free island (cut off from the house) is unreachable."""
+        if self._inside(goal) and self.free[self.cell(goal)] and not self.navigable[self.cell(goal)]:
+            return self._cached(("island",), lambda: np.full(self.shape, np.inf))
         g = self.snap(goal)
         key = ("goal", round(float(g[0]), 4), round(float(g[1]), 4))
 
@@ -158,7 +162,7 @@ class NavGrid:
         field = self.goal_field(goal)
         s, g = self.snap(start), self.snap(goal)
         i, j = self.cell(s)
-        if not np.isfinite(field[i, j]):
+        if not np.isfinite(field[i, j]) or not np.isfinite(field[self.cell(g)]):
             return np.zeros((0, 2))
         cells = [(i, j)]
         h, w = self.shape

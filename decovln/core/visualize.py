@@ -1,0 +1,131 @@
+"""Pictures of episodes: a top-down scene map (PNG) and frame videos (gif / mp4).
+
+Generic over ``SceneSemantics``: any simulator that describes its rooms, doorways and objects can be
+drawn. Paths and trajectories are ground-plane ``[N, 2]`` arrays (see ``core.geometry``).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from decovln.core.interfaces import SceneSemantics
+
+ROOM_COLORS = {
+    "bedroom": "#b9cbe8", "kitchen": "#f3ecb3", "living room": "#ecdcc7", "bathroom": "#b5e9e4",
+    "office": "#cfe1b8", "dining room": "#f2c8be", "hallway": "#dddddd",
+}
+
+
+def plot_topdown(semantics: SceneSemantics, out_path: str | os.PathLike, reference_path: np.ndarray | None = None,
+                 trajectory: np.ndarray | None = None,
+                 occupancy: tuple[np.ndarray, tuple[float, float, float, float]] | None = None,
+                 title: str | None = None) -> Path:
+    """Write a top-down map: rooms (coloured, labelled), doorways, objects (labelled), the reference
+    path (with start and goal markers) and the agent trajectory.
+
+    ``occupancy`` is ``(blocked, (xmin, ymin, xmax, ymax))`` with ``blocked[i, j]`` the cell at
+    ``(xmin + j * res, ymin + i * res)``; it is drawn as a grey underlay.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    rooms = semantics.rooms
+    if not rooms:
+        raise ValueError(f"scene {semantics.scene_id}: no rooms to draw")
+    b = np.array([r.bounds for r in rooms])
+    x0, y0, x1, y1 = b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max()
+    scale = 0.9
+    fig, ax = plt.subplots(figsize=(max(4.0, (x1 - x0) * scale), max(3.5, (y1 - y0) * scale + 0.6)))
+    for room in rooms:
+        rx0, ry0, rx1, ry1 = room.bounds
+        ax.add_patch(Rectangle((rx0, ry0), rx1 - rx0, ry1 - ry0, facecolor=ROOM_COLORS.get(room.room_type, "#eeeeee"),
+                               edgecolor="black", linewidth=2.0, zorder=1))
+        ax.text(rx0 + 0.12, ry1 - 0.12, f"{room.room_type} ({room.room_id})", ha="left", va="top", fontsize=8,
+                fontweight="bold", zorder=5)
+    if occupancy is not None:
+        blocked, (ox0, oy0, ox1, oy1) = occupancy
+        ax.imshow(np.ma.masked_where(~np.asarray(blocked, bool), np.ones_like(blocked, dtype=float)),
+                  origin="lower", extent=(ox0, ox1, oy0, oy1), cmap="Greys", vmin=0, vmax=2.5, alpha=0.35, zorder=2)
+    for door in semantics.doorways:
+        ax.plot(*door.position, marker="s", color="white", markeredgecolor="black", markersize=7, zorder=4)
+    for obj in semantics.objects:
+        (cx, cy), (sx, sy) = obj.position, obj.size[:2]
+        ax.add_patch(Rectangle((cx - sx / 2, cy - sy / 2), sx, sy, facecolor=_mpl_color(obj.color),
+                               edgecolor="black", linewidth=0.6, zorder=3))
+        ax.text(cx, cy, obj.category, ha="center", va="center", fontsize=6, zorder=6,
+                bbox={"boxstyle": "round,pad=0.1", "facecolor": "white", "alpha": 0.7, "linewidth": 0})
+    handles = []
+    if reference_path is not None and len(reference_path):
+        ref = np.asarray(reference_path, dtype=float).reshape(-1, 2)
+        handles += ax.plot(ref[:, 0], ref[:, 1], "-", color="tab:blue", linewidth=2.5, alpha=0.8,
+                           label="reference path", zorder=7)
+        handles += ax.plot(*ref[0], "o", color="tab:green", markersize=10, markeredgecolor="black",
+                           label="start", zorder=9)
+        handles += ax.plot(*ref[-1], "*", color="gold", markersize=16, markeredgecolor="black", label="goal", zorder=9)
+    if trajectory is not None and len(trajectory):
+        tr = np.asarray(trajectory, dtype=float).reshape(-1, 2)
+        handles += ax.plot(tr[:, 0], tr[:, 1], "--", color="tab:red", linewidth=1.8, label="agent", zorder=8)
+        handles += ax.plot(*tr[-1], "X", color="tab:red", markersize=9, markeredgecolor="black",
+                           label="agent end", zorder=9)
+    if handles:
+        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.02), ncol=len(handles), fontsize=7,
+                  frameon=False)
+    ax.set_xlim(x0 - 0.3, x1 + 0.3)
+    ax.set_ylim(y0 - 0.3, y1 + 0.3)
+    ax.set_aspect("equal")
+    ax.set_title(f"{title or 'scene ' + semantics.scene_id}  (metres)", fontsize=10)
+    ax.tick_params(labelsize=7)
+    fig.tight_layout()
+    out = Path(out_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.stem}.tmp{out.suffix}")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, out)
+    return out
+
+
+def save_video(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: int = 10) -> Path:
+    """Write uint8 ``[H, W, 3]`` frames as ``.gif`` or ``.mp4`` (by the suffix of ``path``; mp4 needs
+    the ``imageio[ffmpeg]`` extra)."""
+    import imageio.v2 as imageio
+
+    out = Path(path)
+    if out.suffix.lower() not in (".gif", ".mp4"):
+        raise ValueError(f"save_video: {out} must end in .gif or .mp4")
+    if len(frames) == 0:
+        raise ValueError("save_video: no frames")
+    arrays = [np.asarray(f, dtype=np.uint8) for f in frames]
+    if any(a.ndim != 3 or a.shape[2] != 3 or a.shape != arrays[0].shape for a in arrays):
+        raise ValueError(f"save_video: frames must all be uint8 [H, W, 3] of one size, first is {arrays[0].shape}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=out.suffix)
+    os.close(fd)
+    try:
+        if out.suffix.lower() == ".gif":
+            imageio.mimsave(tmp, arrays, duration=1.0 / fps, loop=0)
+        else:
+            try:
+                imageio.mimsave(tmp, arrays, fps=fps, macro_block_size=1)
+            except ValueError as exc:
+                raise RuntimeError(f"save_video: writing {out} needs an mp4 backend "
+                                   "(pip install imageio[ffmpeg]); or use a .gif path") from exc
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return out
+
+
+def _mpl_color(name: str) -> str:
+    named = {"grey": "grey", "teal": "teal", "brown": "saddlebrown"}
+    return named.get(name, name)
