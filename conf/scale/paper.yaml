@@ -3,6 +3,8 @@
 scale_name: paper
 simulator:
   resolution: 224
+  num_train_scenes: 61  # as MP3D's R2R-CE train scenes
+  num_val_unseen_scenes: 11
 dataset:
   num_episodes:
     train: 10819

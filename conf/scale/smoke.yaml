@@ -3,6 +3,8 @@
 scale_name: smoke
 simulator:
   resolution: 32
+  num_train_scenes: 3
+  num_val_unseen_scenes: 2
 dataset:
   num_episodes:
     train: 8
