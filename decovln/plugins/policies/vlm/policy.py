@@ -30,7 +30,6 @@ import torch.nn.functional as F
 from decovln.core.actions import ActionChunk, parse_actions
 from decovln.core.artifacts import atomic_write_json
 from decovln.core.interfaces import POLICIES, PolicyContext, TrainablePolicy
-from decovln.core.text import train_tokenizer
 from decovln.core.types import TrainingSample
 from decovln.plugins.policies.vlm.prompt import SPECIAL_TOKENS, AnswerTrie, NavigationPrompt, template_texts
 from decovln.plugins.policies.vlm.vision import (
@@ -82,6 +81,8 @@ class VLMPolicy(TrainablePolicy):
                 "or `pretrained` (a checkpoint name or a directory written by VLMPolicy.save)"
             )
         else:
+            from decovln.core.text import train_tokenizer
+
             tokenizer = train_tokenizer([*corpus, *template_texts(vocabulary)], tokenizer_vocab_size, SPECIAL_TOKENS)
             model = _build_model(
                 tokenizer, image_size, patch_size, vision_hidden, vision_layers, vision_heads,
