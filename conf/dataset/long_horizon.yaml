@@ -13,7 +13,7 @@ num_episodes:
   long_horizon: 100
 source_split: val_unseen
 min_length: 18.0
-join_radius: 1.0
-pool_size: 300
+join_radius: 1.5
+pool_size: 500
 pool_min_length: 5.0
 pool_max_length: 25.0

@@ -41,10 +41,6 @@ def count_words(text: str) -> int:
     return len(WORD.findall(text))
 
 
-def tokenize(text: str) -> list[str]:
-    return [w.lower() for w in WORD.findall(text)]
-
-
 @dataclass
 class Clause:
     s: float

@@ -13,6 +13,7 @@ dataset's own, so ``dataset=long_horizon`` yields all four.
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -28,6 +29,7 @@ from decovln.plugins.datasets.instructions import InstructionGenerator
 from decovln.plugins.datasets.path_analysis import analyse_path
 
 SPLIT = "long_horizon"
+log = logging.getLogger(__name__)
 CONNECTIVES = ("After that, ", "From there, ", "Once you are there, ", "Then ", "Next, ")
 
 
@@ -91,6 +93,10 @@ class LongHorizonEpisodes(EpisodeDataset):
             "stitched": float(sum(e.info["long_horizon"] == "stitched" for e in out)),
             "mean_path_length_m": float(np.mean([polyline_length(path_xy(e)) for e in out])) if out else 0.0,
         }
+        log.info("long_horizon: %d episodes (%d stitched) of %d requested, mean path length %.1f m", len(out),
+                 self.stats["stitched"], self.num_episodes[SPLIT], self.stats["mean_path_length_m"])
+        if len(out) < self.num_episodes[SPLIT]:
+            log.warning("long_horizon: only %d candidates; raise pool_size or join_radius for more", len(out))
         return out
 
     def _pairs(self, pool: list[Episode]) -> list[tuple[Episode, Episode]]:
