@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from conftest import INSTRUCTIONS, context, episode, frames
+from policy_helpers import INSTRUCTIONS, context, episode, frames
 
 from decovln.core.actions import CHUNK_SIZE, Action
 from decovln.core.interfaces import POLICIES

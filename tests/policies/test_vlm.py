@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from conftest import INSTRUCTIONS, TINY, context, episode, frames
+from policy_helpers import INSTRUCTIONS, TINY, context, episode, frames
 
 from decovln.core.actions import CHUNK_SIZE, Action, parse_actions
 from decovln.core.interfaces import POLICIES

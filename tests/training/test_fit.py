@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import make_samples
+from training_helpers import make_samples
 
 from decovln.core.loggers import CSVRunLogger
 from decovln.core.training import OptimConfig, fit
