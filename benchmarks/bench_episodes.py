@@ -38,7 +38,7 @@ def main() -> None:
         if "shortest_path" in EXPERTS.names():
             expert = EXPERTS.build({"name": "shortest_path"})
             t0 = time.perf_counter()
-            steps = sum(len(expert_ground_truth(sim, expert, e)["actions"]) for e in episodes)
+            steps = sum(len(gt["actions"]) for gt in expert_ground_truth(sim, expert, episodes).values())
             seconds = time.perf_counter() - t0
             row += [len(episodes) / seconds, steps / seconds]
         else:

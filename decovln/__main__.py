@@ -31,6 +31,9 @@ def app(cfg: DictConfig) -> None:
 
 
 def main() -> None:
+    from transformers.utils import logging as hf_logging
+
+    hf_logging.disable_progress_bar()  # our own bars show progress; keep the terminal readable
     app()
 
 

@@ -1,6 +1,10 @@
 # The paper's long-horizon split: base-style episodes over 18 m plus stitched pairs (end and start
 # within join_radius) with a fused instruction, on the scenes of source_split. train / val_* come
 # from the base dataset, so this dataset yields four splits.
+defaults:
+  - _self_
+  - /sizes/long_horizon@_here_: ${scale}   # per-scale numbers: conf/sizes/long_horizon/<scale>.yaml
+
 name: long_horizon
 seed: ${seed}
 base:

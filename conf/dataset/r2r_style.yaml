@@ -1,5 +1,9 @@
 # Short R2R-style episodes generated on the simulator's scenes: geodesic paths of 7-15 m,
 # instructions of 2-4 sentences / 25-40 words. The keys of num_episodes are the splits (scale sets them).
+defaults:
+  - _self_
+  - /sizes/r2r_style@_here_: ${scale}   # per-scale numbers: conf/sizes/r2r_style/<scale>.yaml
+
 name: r2r_style
 seed: ${seed}
 num_episodes:

@@ -1,5 +1,9 @@
 # Detailed RxR-style episodes generated on the simulator's scenes: geodesic paths of 10-20 m,
 # instructions of 60-120 words. The keys of num_episodes are the splits (scale sets them).
+defaults:
+  - _self_
+  - /sizes/rxr_style@_here_: ${scale}   # per-scale numbers: conf/sizes/rxr_style/<scale>.yaml
+
 name: rxr_style
 seed: ${seed}
 num_episodes:

@@ -1,4 +1,8 @@
 # A small CLIP (transformers CLIPModel) with a BPE tokenizer, both trained here (task=pretrain_encoder).
+defaults:
+  - _self_
+  - /sizes/tiny_clip@_here_: ${scale}   # per-scale numbers: conf/sizes/tiny_clip/<scale>.yaml
+
 name: tiny_clip
 image_size: ${simulator.resolution}
 patch_size: 8

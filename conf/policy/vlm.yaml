@@ -1,6 +1,10 @@
 # LLaVA-style VLM (SigLIP vision tower + Qwen2 LM) trained here from a tiny config.
 # The sft stage builds it with POLICIES.build(cfg.policy, corpus=<instruction texts>) (the tokenizer
 # is trained on them); eval loads the saved directory with POLICIES.build(cfg.policy, pretrained=<dir>).
+defaults:
+  - _self_
+  - /sizes/vlm@_here_: ${scale}   # per-scale numbers: conf/sizes/vlm/<scale>.yaml
+
 name: vlm
 pretrained: null
 vocabulary: words        # words | symbols (action text of the answers)

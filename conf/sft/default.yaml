@@ -1,10 +1,14 @@
-# Supervised fine-tuning on expert demos (task=sft). Trainer options: the `trainer` group.
-batch_size: 16
-lr_lm: 5.0e-4             # paper: 2e-5 (7B model); tiny models need larger steps
-lr_vision: 2.0e-4         # paper: 5e-6; null freezes the vision tower
-weight_decay: 0.01
-warmup_steps: 50
-augment: true             # the paper's augmentation table, training only
-val_fraction: 0.05
-num_workers: 0            # DataLoader workers
-resume: true              # continue from the last checkpoint of an interrupted run
+# Supervised fine-tuning on expert demos (task=sft). Epochs and devices: the `trainer` group.
+optim:
+  lr_lm: 1.0e-3            # paper: 2e-5 for the 7B LM + projector; tiny models need larger steps
+  lr_vision: 2.5e-4        # paper: 5e-6 for the vision tower
+  freeze_vision: false     # true: the vision tower gets no gradients and no optimizer group
+  weight_decay: 0.01
+  warmup_ratio: 0.05
+  min_lr_ratio: 0.1
+data:
+  batch_size: 16
+  num_workers: 0           # DataLoader workers
+  augment: true            # the paper's augmentation table, training only
+val_fraction: 0.05         # share of demo episodes held out for validation loss / chunk accuracy
+resume: true               # continue from the last checkpoint of an interrupted run

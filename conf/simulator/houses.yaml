@@ -1,4 +1,8 @@
 # Procedural PyBullet houses (the embedded benchmark). Geometry and actions as VLN-CE.
+defaults:
+  - _self_
+  - /sizes/houses@_here_: ${scale}   # per-scale numbers: conf/sizes/houses/<scale>.yaml
+
 name: houses
 seed: ${seed}
 num_train_scenes: 20

@@ -32,9 +32,9 @@ from omegaconf import DictConfig, OmegaConf
 from decovln.core.actions import Action
 from decovln.core.artifacts import artifact_path, atomic_write_bytes, building, is_complete
 from decovln.core.geometry import position_to_xy, xy_to_position
-from decovln.core.interfaces import DATASETS, EXPERTS, SIMULATORS, EpisodeDataset, Expert, Simulator
-from decovln.core.metrics import path_length
-from decovln.core.progress import track
+from decovln.core.interfaces import DATASETS, EXPERTS, POLICIES, SIMULATORS, EpisodeDataset, Expert, Simulator
+from decovln.core.metrics import dedupe_locations, path_length
+from decovln.core.progress import progress_bar
 from decovln.core.text import PAD, UNK
 from decovln.core.types import Episode, EpisodeError
 
@@ -134,24 +134,25 @@ def tokenize_episodes(episodes: Iterable[Episode], vocab: dict[str, Any]) -> Non
 
 
 # --------------------------------------------------------------------------- expert ground truth
-def expert_ground_truth(simulator: Simulator, expert: Expert, episode: Episode, max_steps: int = 500) -> dict[str, Any]:
-    """Roll the expert through ``episode`` (simulator noise must be off) and record its locations."""
-    simulator.reset(options={"episode": episode})
-    height = episode.start_position[1]
-    locations = [xy_to_position(simulator.agent_state.position, height)]
-    actions: list[int] = []
-    for _ in range(max_steps):
-        action = Action(int(expert.next_action(simulator, simulator.agent_state, episode)))
-        actions.append(int(action))
-        if action == Action.STOP:
-            break
-        _, _, terminated, truncated, _ = simulator.step(int(action))
-        here = xy_to_position(simulator.agent_state.position, height)
-        if here != locations[-1]:
-            locations.append(here)
-        if terminated or truncated:
-            break
-    return {"locations": locations, "actions": actions, "forward_steps": actions.count(int(Action.MOVE_FORWARD))}
+def expert_ground_truth(
+    simulator: Simulator, expert: Expert, episodes: Sequence[Episode], description: str = "expert ground truth"
+) -> dict[str, dict[str, Any]]:
+    """Roll the expert through each episode with the one loop (noise must be off); per episode its
+    distinct locations (VLN-CE ``[x, y, z]``), actions and number of forward steps."""
+    from decovln.core.rollout import rollout
+
+    out: dict[str, dict[str, Any]] = {}
+    by_id = {e.episode_id: e for e in episodes}
+    with progress_bar(description, len(episodes), "ep") as advance:
+        results = rollout([simulator], episodes, POLICIES.build({"name": "expert"}), None, expert=expert,
+                          on_result=lambda _: advance())
+    for result in results:
+        height = by_id[result.episode_id].start_position[1]
+        locations = [xy_to_position(p, height) for p in dedupe_locations(result.trajectory)]
+        actions = [int(a) for a in result.actions]
+        out[result.episode_id] = {"locations": locations, "actions": actions,
+                                  "forward_steps": actions.count(int(Action.MOVE_FORWARD))}
+    return out
 
 
 # --------------------------------------------------------------------------- the cache
@@ -202,9 +203,7 @@ def split_statistics(episodes: Sequence[Episode]) -> dict[str, float]:
     }
 
 
-def generate_episode_cache(
-    cfg: DictConfig, cache_dir: str | os.PathLike, ground_truth: bool = True, max_steps: int | None = None
-) -> Path:
+def generate_episode_cache(cfg: DictConfig, cache_dir: str | os.PathLike, ground_truth: bool = True) -> Path:
     """Generate every split of the configured dataset into the cache (skipped when complete)."""
     target = episodes_dir(cfg, cache_dir, ground_truth)
     if is_complete(target):
@@ -215,14 +214,12 @@ def generate_episode_cache(
         splits = {split: dataset.episodes(split, simulator) for split in dataset_splits(cfg)}
         vocab = build_vocab(e.instruction.instruction_text for eps in splits.values() for e in eps)
         expert = EXPERTS.build(cfg.expert) if ground_truth else None
-        steps = int(max_steps or cfg.simulator.get("max_steps", 500))
         with building(target, episodes_key(cfg, ground_truth)) as tmp:
             for split, eps in splits.items():
                 tokenize_episodes(eps, vocab)
                 gt = None
                 if expert is not None:
-                    gt = {e.episode_id: expert_ground_truth(simulator, expert, e, steps)
-                          for e in track(eps, f"expert ground truth {split}", unit="ep")}
+                    gt = expert_ground_truth(simulator, expert, eps, f"expert ground truth {split}")
                 write_split(tmp, split, eps, vocab, gt)
     finally:
         simulator.close()

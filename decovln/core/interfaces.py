@@ -128,6 +128,10 @@ class Simulator(gym.Env, ABC):
     def render_frame(self, state: AgentState) -> dict[str, np.ndarray]:
         """Render ``rgb``, ``depth`` and ``segmentation`` at an arbitrary pose of the current scene."""
 
+    def navigation_map(self) -> tuple[np.ndarray, tuple[float, float, float, float]] | None:
+        """``(blocked, (xmin, ymin, xmax, ymax))`` of the current scene for pictures, if it has one."""
+        return None
+
 
 # --------------------------------------------------------------------------- datasets
 class EpisodeDataset(ABC):

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Sequence
+import sys
+
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any, TypeVar
 
 from rich.console import Console
@@ -58,6 +61,14 @@ def track(iterable: Iterable[T], description: str, total: int | None = None, uni
             progress.advance(task)
 
 
+@contextmanager
+def progress_bar(description: str, total: int, unit: str = "it") -> Iterator[Callable[[int], None]]:
+    """A progress bar for work that reports completions itself: yields ``advance(n=1)``."""
+    with make_progress(unit) as progress:
+        task = progress.add_task(description, total=total)
+        yield lambda n=1: progress.advance(task, n)
+
+
 def print_table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
     """Print a result table to the terminal."""
     table = Table(title=title, header_style="bold")
@@ -66,4 +77,4 @@ def print_table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]
         table.add_column(col, justify="right" if is_number else "left")
     for row in rows:
         table.add_row(*(f"{v:.3f}" if isinstance(v, float) else str(v) for v in row))
-    Console().print(table)
+    Console(width=None if sys.stdout.isatty() else 140).print(table)

@@ -44,6 +44,8 @@ def load_plugins() -> list[str]:
         try:
             target = ep.load()
         except Exception as exc:  # a broken third-party plugin must not take the framework down
+            if ep.name == "builtin":
+                raise
             log.warning("plugin entry point %r (%s) failed to load: %s", ep.name, ep.value, exc)
             continue
         if callable(target) and not inspect.ismodule(target) and not inspect.isclass(target):

@@ -4,11 +4,13 @@ from pathlib import Path
 
 import pytest
 from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
 from omegaconf.errors import ConfigAttributeError, ValidationError
 
 from tests.conftest import CONF_DIR, compose_config
 
-GROUPS = sorted(p.name for p in CONF_DIR.iterdir() if p.is_dir() and p.name != "experiment")
+GROUPS = sorted(p.name for p in CONF_DIR.iterdir() if p.is_dir() and p.name not in ("experiment", "sizes"))
+SCALES = sorted(p.stem for p in (CONF_DIR / "scale").glob("*.yaml"))
 OPTIONS = [(g, p.stem) for g in GROUPS for p in sorted((CONF_DIR / g).glob("*.yaml"))]
 EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
 
@@ -22,10 +24,23 @@ def test_every_group_has_options():
 def test_option_composes(group, option, tmp_path):
     cfg = compose_config([f"{group}={option}"], runs_dir=tmp_path)
     node = cfg if group == "scale" else cfg[group]
-    if group not in ("scale", "trainer"):
+    if group in ("simulator", "dataset", "encoder", "memory", "policy", "expert", "correction", "task", "logger"):
         assert node.name, f"conf/{group}/{option}.yaml needs a 'name'"
     if group == "scale":
         assert cfg.scale_name == option
+
+
+@pytest.mark.parametrize("scale", SCALES)
+@pytest.mark.parametrize(("group", "option"), OPTIONS, ids=[f"{g}={o}" for g, o in OPTIONS])
+def test_option_composes_at_every_scale(group, option, scale, tmp_path):
+    """Per-plugin sizes (conf/sizes/<plugin>/<scale>.yaml) only reach the plugin that asks for them."""
+    cfg = compose_config([f"{group}={option}", f"scale={scale}"], runs_dir=tmp_path)
+    if group in ("policy", "memory", "simulator", "expert", "encoder", "correction", "dataset"):
+        own = set(OmegaConf.load(CONF_DIR / group / f"{option}.yaml")) - {"defaults"}
+        sized = CONF_DIR / "sizes" / option / f"{scale}.yaml"
+        if sized.exists():
+            own |= set(OmegaConf.load(sized))
+        assert set(cfg[group]) == own
 
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)

@@ -1,0 +1,5 @@
+num_episodes:
+  train: 8
+  val_seen: 4
+  val_unseen: 4
+  long_horizon: 4

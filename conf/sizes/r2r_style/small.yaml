@@ -1,0 +1,4 @@
+num_episodes:
+  train: 400
+  val_seen: 50
+  val_unseen: 100

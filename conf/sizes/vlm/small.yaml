@@ -1,0 +1,2 @@
+image_size: 64
+patch_size: 8

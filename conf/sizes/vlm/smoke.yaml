@@ -1,0 +1,10 @@
+image_size: 32
+patch_size: 8
+vision_hidden: 32
+vision_layers: 1
+vision_heads: 2
+text_hidden: 64
+text_layers: 2
+text_heads: 2
+text_kv_heads: 1
+tokenizer_vocab_size: 400

@@ -1,0 +1,2 @@
+# Expert demonstrations (options: the `collect` group).
+name: collect

@@ -1,0 +1,9 @@
+# The main job: every stage (cached), then each row evaluated on eval.split and tabulated.
+# A row is a label and the overrides that make it, applied after the command line's own.
+name: pipeline
+rows:
+  random: [policy=random]
+  forward-until-collision: [policy=forward]
+  vlm + uniform: [policy=vlm, memory=uniform]
+  vlm + AMR: [policy=vlm, memory=amr]
+  expert (upper bound): [policy=expert]

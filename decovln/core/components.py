@@ -1,0 +1,59 @@
+"""Building the parts of a rollout from config nodes (through the registries only)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from decovln.core.interfaces import EXPERTS, MEMORY, POLICIES, MemoryStrategy, Simulator, SIMULATORS
+from decovln.core.parallel import RolloutParts
+from decovln.core.rollout import RolloutHook
+
+
+def plain(node: Any) -> dict[str, Any]:
+    """A config node as a plain dict (resolved), so it pickles into worker processes."""
+    return OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else dict(node)
+
+
+def build_simulators(sim_cfg: Mapping[str, Any], count: int, **overrides: Any) -> list[Simulator]:
+    return [SIMULATORS.build({**sim_cfg, **overrides}) for _ in range(count)]
+
+
+def memory_factory(memory_cfg: Mapping[str, Any]) -> Callable[[], MemoryStrategy]:
+    memory_cfg = dict(memory_cfg)
+    MEMORY.build(memory_cfg)  # fail early, in the main process, on a bad option
+    return lambda: MEMORY.build(memory_cfg)
+
+
+def build_policy(policy_cfg: Mapping[str, Any], checkpoint: str | None = None) -> Any:
+    """A policy from its config, or a trained one from ``checkpoint`` (its class's ``load``)."""
+    if checkpoint is None:
+        return POLICIES.build(policy_cfg)
+    cls = POLICIES.get(policy_cfg["name"])
+    return cls.load(checkpoint)
+
+
+def rollout_parts(
+    simulator: Mapping[str, Any],
+    memory: Mapping[str, Any],
+    policy: Mapping[str, Any],
+    num_envs: int,
+    expert: Mapping[str, Any] | None = None,
+    checkpoint: str | None = None,
+    encoder_loader: Callable[[], Any] | None = None,
+    hooks: Sequence[RolloutHook] = (),
+    simulator_overrides: Mapping[str, Any] | None = None,
+    per_step: bool = False,
+) -> RolloutParts:
+    """Everything one rollout worker needs (module-level, so a spawned worker can call it)."""
+    return RolloutParts(
+        sims=build_simulators(simulator, num_envs, **dict(simulator_overrides or {})),
+        policy=build_policy(policy, checkpoint),
+        make_memory=memory_factory(memory),
+        encoder=encoder_loader() if encoder_loader is not None else None,
+        expert=EXPERTS.build(expert) if expert is not None else None,
+        hooks=list(hooks),
+        per_step=per_step,
+    )

@@ -1,0 +1,202 @@
+"""Recorded episodes on disk and the chunk-boundary training samples drawn from them.
+
+One episode is one folder of ``.npy`` arrays (memory-mapped when read, so a 2-core machine streams
+them without loading the set) plus ``meta.json``:
+
+* ``rgb`` uint8 ``[T+1, H, W, 3]``, ``depth`` float16 ``[T+1, H, W, 1]``, ``poses`` float32
+  ``[T+1, 3]`` (x, y, heading): frame ``t`` is what the agent saw before action ``t``;
+* ``actions`` int8 ``[T]``; ``embeddings`` float16 ``[T+1, d]`` (encoder output, once per frame).
+
+Training samples sit at chunk boundaries ``t = 0, 4, 8, ...``: the target is ``actions[t:t+4]``,
+the recent frames ``t-3..t`` and the memory is the strategy's selection at that moment, replayed
+over the stored frames exactly as the rollout loop feeds them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from decovln.core.actions import CHUNK_SIZE, Action
+from decovln.core.interfaces import MemoryStrategy
+from decovln.core.rollout import RECENT_FRAMES, EpisodeResult, RolloutHook, SlotState
+from decovln.core.types import FrameRecord, TrainingSample
+
+
+@dataclass
+class RecordedEpisode:
+    episode_id: str
+    instruction: str
+    rgb: np.ndarray
+    depth: np.ndarray | None
+    poses: np.ndarray
+    actions: np.ndarray
+    embeddings: np.ndarray | None
+    meta: dict[str, Any]
+
+    def frame(self, t: int) -> FrameRecord:
+        emb = None if self.embeddings is None else np.asarray(self.embeddings[t], dtype=np.float32)
+        depth = None if self.depth is None else np.asarray(self.depth[t], dtype=np.float32)
+        return FrameRecord(t=t, rgb=self.rgb[t], depth=depth, pose=tuple(map(float, self.poses[t])), embedding=emb)
+
+
+def _folder_name(episode_id: str) -> str:
+    return episode_id.replace("/", "__")
+
+
+def write_episode(root: str | os.PathLike, state: SlotState, result: EpisodeResult) -> Path:
+    """Write one finished episode atomically (temp folder, then rename)."""
+    final = Path(root) / _folder_name(state.episode.episode_id)
+    tmp = final.with_name(f".{final.name}.tmp-{os.getpid()}")
+    tmp.mkdir(parents=True, exist_ok=True)
+    history = state.history
+    np.save(tmp / "rgb.npy", np.stack([r.rgb for r in history]))
+    if history[0].depth is not None:
+        np.save(tmp / "depth.npy", np.stack([r.depth for r in history]).astype(np.float16))
+    np.save(tmp / "poses.npy", np.array([r.pose for r in history], dtype=np.float32))
+    np.save(tmp / "actions.npy", np.array(state.actions, dtype=np.int8))
+    if history[0].embedding is not None:
+        np.save(tmp / "embeddings.npy", np.stack([np.asarray(r.embedding) for r in history]).astype(np.float16))
+    meta = {
+        "episode_id": state.episode.episode_id,
+        "scene_id": state.episode.scene_id,
+        "instruction": state.episode.instruction.instruction_text,
+        "metrics": result.metrics,
+        "aborted": result.aborted,
+    }
+    (tmp / "meta.json").write_text(json.dumps(meta))
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+    return final
+
+
+class EpisodeWriter(RolloutHook):
+    """Rollout hook that records every finished episode (optionally only successful ones)."""
+
+    def __init__(self, root: str | os.PathLike, only_successful: bool = False) -> None:
+        self.root = Path(root)
+        self.only_successful = only_successful
+
+    def on_end(self, slot, state, result, sim) -> None:
+        if not self.only_successful or result.metrics["sr"] > 0:
+            write_episode(self.root, state, result)
+
+
+class EpisodeStore:
+    """Reads recorded episodes from a folder (memory-mapped)."""
+
+    def __init__(self, root: str | os.PathLike) -> None:
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise FileNotFoundError(f"no recorded episodes at {self.root}")
+        self.folders = sorted(p for p in self.root.iterdir() if (p / "meta.json").is_file())
+
+    def __len__(self) -> int:
+        return len(self.folders)
+
+    def load(self, index: int) -> RecordedEpisode:
+        folder = self.folders[index]
+        meta = json.loads((folder / "meta.json").read_text())
+
+        def array(name: str) -> np.ndarray | None:
+            path = folder / f"{name}.npy"
+            return np.load(path, mmap_mode="r") if path.exists() else None
+
+        return RecordedEpisode(
+            episode_id=meta["episode_id"],
+            instruction=meta["instruction"],
+            rgb=array("rgb"),
+            depth=array("depth"),
+            poses=array("poses"),
+            actions=array("actions"),
+            embeddings=array("embeddings"),
+            meta=meta,
+        )
+
+
+@dataclass
+class SampleIndex:
+    """Where one training sample comes from: episode, boundary step and the memory selection."""
+
+    episode: int
+    t: int
+    memory: list[int]
+    token_mask: np.ndarray | None
+
+
+def replay_selections(
+    episode: RecordedEpisode,
+    make_memory: Callable[[], MemoryStrategy],
+    instruction_embedding: torch.Tensor | None,
+    steps: Sequence[int],
+) -> dict[int, tuple[list[int], np.ndarray | None]]:
+    """Feed the stored frames to a fresh memory strategy and take its selection at ``steps``."""
+    memory = make_memory()
+    memory.reset(instruction_embedding)
+    wanted = set(steps)
+    out: dict[int, tuple[list[int], np.ndarray | None]] = {}
+    for t in range(max(steps) + 1):
+        memory.observe(episode.frame(t))
+        if t in wanted:
+            selection = memory.select()
+            out[t] = (list(selection.indices), selection.token_mask)
+    return out
+
+
+class ChunkSamples(Dataset):
+    """Training samples at chunk boundaries of recorded episodes, for any memory strategy."""
+
+    def __init__(
+        self,
+        store: EpisodeStore,
+        make_memory: Callable[[], MemoryStrategy],
+        encode_text: Callable[[str], torch.Tensor] | None = None,
+        chunk: int = CHUNK_SIZE,
+    ) -> None:
+        self.store = store
+        self.index: list[SampleIndex] = []
+        for e in range(len(store)):
+            episode = store.load(e)
+            steps = list(range(0, len(episode.actions), chunk))
+            if not steps:
+                continue
+            text_emb = encode_text(episode.instruction) if encode_text is not None else None
+            for t, (memory, mask) in replay_selections(episode, make_memory, text_emb, steps).items():
+                self.index.append(SampleIndex(e, t, memory, mask))
+        self.chunk = chunk
+        self._cache: tuple[int, RecordedEpisode] | None = None
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def _episode(self, e: int) -> RecordedEpisode:
+        if self._cache is None or self._cache[0] != e:
+            self._cache = (e, self.store.load(e))
+        return self._cache[1]
+
+    def __getitem__(self, i: int) -> TrainingSample:
+        item = self.index[i]
+        episode = self._episode(item.episode)
+        t = item.t
+        recent = np.asarray(episode.rgb[max(0, t - RECENT_FRAMES + 1): t + 1])
+        memory = np.asarray(episode.rgb[item.memory]) if item.memory else np.zeros((0, *recent.shape[1:]), np.uint8)
+        target = [Action(int(a)) for a in episode.actions[t: t + self.chunk]]
+        return TrainingSample(
+            instruction=episode.instruction,
+            memory_rgb=memory,
+            recent_rgb=recent,
+            target=target,
+            memory_token_mask=item.token_mask,
+            episode_id=episode.episode_id,
+            t=t,
+        )

@@ -1,0 +1,97 @@
+"""Rollouts over several processes: each worker builds its parts once and runs the one loop.
+
+``run_rollouts(job, episodes, num_workers)`` splits the episodes into small batches; a worker
+(``spawn``ed, one torch thread) takes batches from a shared queue and returns ``EpisodeResult``s,
+which the main process gathers under a progress bar. With ``num_workers <= 1`` everything runs
+in-process. Parts are described by a picklable ``RolloutJob`` whose ``build`` makes them.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+from decovln.core.progress import track
+from decovln.core.rollout import EpisodeResult, RolloutHook, rollout
+from decovln.core.types import Episode
+
+
+@dataclass
+class RolloutParts:
+    sims: list[Any]
+    policy: Any
+    make_memory: Callable[[], Any]
+    encoder: Any = None
+    expert: Any = None
+    hooks: Sequence[RolloutHook] = ()
+    per_step: bool = False
+
+
+@dataclass
+class RolloutJob:
+    """A picklable recipe: ``builder(**kwargs)`` returns the ``RolloutParts`` of one worker."""
+
+    builder: Callable[..., RolloutParts]
+    kwargs: dict[str, Any]
+    keep_frames: int = 0  # keep frames of the first N episodes (by position in the episode list)
+
+    def build(self) -> RolloutParts:
+        return self.builder(**self.kwargs)
+
+
+_WORKER: tuple[RolloutJob, RolloutParts] | None = None
+
+
+def _init_worker(job: RolloutJob) -> None:
+    global _WORKER
+    torch.set_num_threads(1)
+    _WORKER = (job, job.build())
+
+
+def _run_batch(batch: list[tuple[int, Episode]]) -> list[EpisodeResult]:
+    assert _WORKER is not None
+    job, parts = _WORKER
+    keep = {e.episode_id for i, e in batch if i < job.keep_frames}
+    return rollout(
+        parts.sims,
+        [e for _, e in batch],
+        parts.policy,
+        parts.make_memory,
+        encoder=parts.encoder,
+        expert=parts.expert,
+        hooks=parts.hooks,
+        keep_frames=lambda e: e.episode_id in keep,
+        per_step=parts.per_step,
+    )
+
+
+def run_rollouts(
+    job: RolloutJob,
+    episodes: Sequence[Episode],
+    num_workers: int = 1,
+    batch_episodes: int = 8,
+    description: str = "rollouts",
+) -> list[EpisodeResult]:
+    """Run every episode once; results come back in the order of ``episodes``."""
+    indexed = list(enumerate(episodes))
+    batches = [indexed[i: i + batch_episodes] for i in range(0, len(indexed), batch_episodes)]
+    results: list[EpisodeResult] = []
+    if num_workers <= 1:
+        global _WORKER
+        _WORKER = (job, job.build())
+        try:
+            for batch in track(batches, description, unit="batch"):
+                results.extend(_run_batch(batch))
+        finally:
+            _WORKER = None
+    else:
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(num_workers, initializer=_init_worker, initargs=(job,)) as pool:
+            for batch_results in track(pool.imap_unordered(_run_batch, batches), description, len(batches), "batch"):
+                results.extend(batch_results)
+    order = {e.episode_id: i for i, e in enumerate(episodes)}
+    return sorted(results, key=lambda r: order[r.episode_id])

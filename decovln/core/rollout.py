@@ -1,0 +1,239 @@
+"""The one observe → remember → reason → act loop.
+
+``rollout`` drives a batch of simulators ("slots") through a queue of episodes. Every frame is
+encoded once and observed by the slot's memory strategy; at every chunk boundary the memory is
+asked for its selection and the policy, batched over all slots waiting for a decision, returns one
+action chunk per slot, whose actions are then stepped one by one. Evaluation, demonstration
+collection, correction-data collection and deployment all run through this function; what differs
+is the policy and the ``RolloutHook``s that watch (or abort) episodes.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from decovln.core.actions import Action, ActionChunk
+from decovln.core.geometry import position_to_xy
+from decovln.core.interfaces import Encoder, Expert, MemoryStrategy, Policy, PolicyContext, Simulator
+from decovln.core.metrics import episode_metrics
+from decovln.core.types import Episode, FrameRecord, MemorySelection
+
+RECENT_FRAMES = 4
+
+
+@dataclass
+class EpisodeResult:
+    episode_id: str
+    metrics: dict[str, float]
+    trajectory: np.ndarray
+    actions: list[int]
+    decisions: int
+    parse_failures: int
+    aborted: bool = False
+    frames: list[np.ndarray] | None = None
+
+    def record(self) -> dict[str, Any]:
+        """The per-episode JSONL record (besides ``episode_id``)."""
+        return {
+            **self.metrics,
+            "decisions": self.decisions,
+            "parse_failures": self.parse_failures,
+            "aborted": self.aborted,
+        }
+
+
+@dataclass
+class SlotState:
+    """One running episode."""
+
+    episode: Episode
+    memory: MemoryStrategy | None
+    history: list[FrameRecord] = field(default_factory=list)
+    trajectory: list[np.ndarray] = field(default_factory=list)
+    actions: list[int] = field(default_factory=list)
+    pending: deque[Action] = field(default_factory=deque)
+    info: dict[str, Any] = field(default_factory=dict)
+    decisions: int = 0
+    parse_failures: int = 0
+    stopped: bool = False
+    aborted: bool = False
+    done: bool = False
+    selection: MemorySelection | None = None
+
+    @property
+    def t(self) -> int:
+        return len(self.history) - 1
+
+
+class RolloutHook:
+    """Watches episodes; ``on_step`` returning ``False`` aborts the episode (e.g. trust region)."""
+
+    def on_start(self, slot: int, state: SlotState, sim: Simulator) -> None:
+        """After reset, with the first frame observed."""
+
+    def on_decision(self, slot: int, state: SlotState, sim: Simulator) -> bool:
+        """Before the agent acts from ``state.t``; return ``False`` to abort the episode here."""
+        return True
+
+    def on_end(self, slot: int, state: SlotState, result: EpisodeResult, sim: Simulator) -> None:
+        """After the episode ends."""
+
+
+def rollout(
+    sims: Sequence[Simulator],
+    episodes: Iterable[Episode],
+    policy: Policy,
+    make_memory: Callable[[], MemoryStrategy] | None,
+    encoder: Encoder | None = None,
+    expert: Expert | None = None,
+    hooks: Sequence[RolloutHook] = (),
+    keep_frames: Callable[[Episode], bool] = lambda e: False,
+    on_result: Callable[[EpisodeResult], None] | None = None,
+    per_step: bool = False,
+) -> list[EpisodeResult]:
+    """Run every episode to its end and return the results in completion order.
+
+    ``make_memory`` builds one memory strategy per episode (``None``: no historical memory).
+    ``per_step``: hooks see every step (``on_decision`` before each action, as the trust-region
+    algorithm needs), not only chunk boundaries; the policy still decides at chunk boundaries.
+    """
+    queue = deque(episodes)
+    slots: list[SlotState | None] = [None] * len(sims)
+    results: list[EpisodeResult] = []
+    policy.reset(len(sims))
+
+    def start(i: int) -> None:
+        if not queue:
+            slots[i] = None
+            return
+        episode = queue.popleft()
+        obs, info = sims[i].reset(options={"episode": episode})
+        memory = make_memory() if make_memory is not None else None
+        if memory is not None:
+            memory.reset(_encode_text(encoder, episode.instruction.instruction_text))
+        state = SlotState(episode=episode, memory=memory, info=info)
+        slots[i] = state
+        _observe([state], [obs], encoder)
+        state.trajectory.append(np.asarray(sims[i].agent_state.position, dtype=np.float64).copy())
+        for hook in hooks:
+            hook.on_start(i, state, sims[i])
+
+    def finish(i: int) -> None:
+        state = slots[i]
+        assert state is not None
+        result = _result(state, sims[i], keep_frames(state.episode))
+        for hook in hooks:
+            hook.on_end(i, state, result, sims[i])
+        results.append(result)
+        if on_result is not None:
+            on_result(result)
+        start(i)
+
+    for i in range(len(sims)):
+        start(i)
+    while any(s is not None for s in slots):
+        active = [i for i, s in enumerate(slots) if s is not None]
+        for i in active:
+            state = slots[i]
+            if (per_step or not state.pending) and not all(h.on_decision(i, state, sims[i]) for h in hooks):
+                state.aborted = state.done = True
+        deciding = [i for i in active if not slots[i].done and not slots[i].pending]
+        if deciding:
+            _decide([slots[i] for i in deciding], [sims[i] for i in deciding], policy, expert)
+        stepping = [i for i in active if not slots[i].done]
+        observations = []
+        for i in stepping:
+            state = slots[i]
+            action = state.pending.popleft()
+            obs, _, terminated, truncated, info = sims[i].step(int(action))
+            state.actions.append(int(action))
+            state.info = info
+            state.trajectory.append(np.asarray(sims[i].agent_state.position, dtype=np.float64).copy())
+            state.stopped = action == Action.STOP
+            state.done = bool(terminated or truncated or state.stopped)
+            observations.append(obs)
+        _observe([slots[i] for i in stepping], observations, encoder)
+        for i in active:
+            if slots[i].done:
+                finish(i)
+    return results
+
+
+def _encode_text(encoder: Encoder | None, text: str) -> torch.Tensor | None:
+    return None if encoder is None else encoder.encode_texts([text])[0]
+
+
+def _observe(states: list[SlotState], observations: list[dict[str, Any]], encoder: Encoder | None) -> None:
+    """Append each new frame to its slot's history (encoded once, in one batch) and observe it."""
+    if not states:
+        return
+    embeddings = (
+        encoder.encode_images(np.stack([o["rgb"] for o in observations])).cpu().numpy()
+        if encoder is not None else [None] * len(states)
+    )
+    for state, obs, emb in zip(states, observations, embeddings):
+        pose = tuple(float(v) for v in obs["pose"])
+        record = FrameRecord(t=len(state.history), rgb=obs["rgb"], depth=obs.get("depth"), pose=pose, embedding=emb)
+        state.history.append(record)
+        if state.memory is not None:
+            state.memory.observe(record)
+
+
+def _decide(states: list[SlotState], sims: list[Simulator], policy: Policy, expert: Expert | None) -> None:
+    contexts = []
+    for state, sim in zip(states, sims):
+        selection = state.memory.select() if state.memory is not None else MemorySelection([])
+        state.selection = selection
+        expert_action = None
+        if policy.needs_expert:
+            if expert is None:
+                raise ValueError(f"policy {type(policy).__name__} needs an expert; pass expert=")
+            expert_action = expert.next_action(sim, sim.agent_state, state.episode)
+        contexts.append(
+            PolicyContext(
+                episode=state.episode,
+                t=state.t,
+                state=sim.agent_state.copy(),
+                memory=[state.history[j] for j in selection.indices],
+                recent=state.history[-RECENT_FRAMES:],
+                memory_token_mask=selection.token_mask,
+                info=state.info,
+                expert_action=expert_action,
+            )
+        )
+    chunks: list[ActionChunk] = policy.act(contexts)
+    for state, chunk in zip(states, chunks):
+        state.decisions += 1
+        state.parse_failures += int(chunk.malformed)
+        state.pending.extend(chunk.actions)
+
+
+def _result(state: SlotState, sim: Simulator, keep_frames: bool) -> EpisodeResult:
+    episode = state.episode
+    reference = np.array([position_to_xy(p) for p in episode.info.get("gt_locations") or episode.reference_path])
+    goal = position_to_xy(episode.goal_position)
+    metrics = episode_metrics(
+        np.stack(state.trajectory),
+        reference,
+        lambda xy: sim.geodesic_distance(xy, goal),
+        stopped=state.stopped,
+        success_distance=episode.goals[0].radius,
+        steps=len(state.actions),
+        goal=goal,
+    )
+    return EpisodeResult(
+        episode_id=episode.episode_id,
+        metrics=metrics,
+        trajectory=np.stack(state.trajectory),
+        actions=state.actions,
+        decisions=state.decisions,
+        parse_failures=state.parse_failures,
+        aborted=state.aborted,
+        frames=[r.rgb for r in state.history] if keep_frames else None,
+    )

@@ -1,0 +1,120 @@
+"""``task=eval``: batched rollouts of the configured policy + memory through the one loop.
+
+Writes per-episode JSONL, prints the metrics table (mean and 95 % bootstrap CI), saves top-down
+maps and videos of the first ``eval.maps`` episodes, and logs everything. ``eval.shard=i/n`` runs
+every n-th episode; shards of one evaluation meet in one folder and are merged, checked against the
+exact episode set, as soon as the last one finishes.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig
+
+from decovln.core.artifacts import atomic_write_json, config_hash
+from decovln.core.geometry import position_to_xy
+from decovln.core.metrics import METRIC_KEYS, MetricsWriter, aggregate, read_metrics
+from decovln.core.parallel import run_rollouts
+from decovln.core.pipeline import episodes_for, evaluation_job, policy_key
+from decovln.core.progress import print_table
+from decovln.core.rollout import EpisodeResult
+from decovln.core.tasks import TASKS, RunContext
+from decovln.core.visualize import plot_topdown, save_video
+
+TABLE_KEYS = ("ne", "os", "sr", "spl", "ndtw", "sdtw")
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    try:
+        index, count = (int(v) for v in str(text).split("/"))
+    except ValueError:
+        raise ValueError(f"eval.shard={text!r}: expected 'i/n' with 0 <= i < n, e.g. 0/4") from None
+    if not 0 <= index < count:
+        raise ValueError(f"eval.shard={text!r}: expected 'i/n' with 0 <= i < n, e.g. 0/4")
+    return index, count
+
+
+def merge_shards(folder: Path, count: int, expected_ids: list[str]) -> list[dict[str, Any]]:
+    """Union of the shard files; raises unless it is exactly ``expected_ids`` without duplicates."""
+    records: list[dict[str, Any]] = []
+    for i in range(count):
+        records.extend(read_metrics(folder / f"shard-{i}-of-{count}.jsonl"))
+    ids = [r["episode_id"] for r in records]
+    if len(ids) != len(set(ids)):
+        raise ValueError(f"{folder}: shards overlap; duplicate episode ids {sorted({i for i in ids if ids.count(i) > 1})[:5]}")
+    if set(ids) != set(expected_ids):
+        missing, extra = set(expected_ids) - set(ids), set(ids) - set(expected_ids)
+        raise ValueError(f"{folder}: merged shards miss {len(missing)} and add {len(extra)} episodes")
+    order = {e: i for i, e in enumerate(expected_ids)}
+    return sorted(records, key=lambda r: order[r["episode_id"]])
+
+
+def metrics_rows(summary: dict[str, dict[str, float]]) -> list[tuple[str, str]]:
+    return [(k, f"{summary[k]['mean']:.3f} [{summary[k]['ci_low']:.3f}, {summary[k]['ci_high']:.3f}]") for k in TABLE_KEYS]
+
+
+def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict[str, Any]:
+    """Evaluate the configured policy and memory on ``cfg.eval.split``; returns the summary."""
+    index, count = parse_shard(cfg.eval.shard)
+    all_episodes = episodes_for(cfg, ctx, cfg.eval.split)
+    if cfg.eval.num_episodes is not None:
+        all_episodes = all_episodes[: int(cfg.eval.num_episodes)]
+    episodes = all_episodes[index::count]
+    key = {"policy": policy_key(cfg, ctx), "memory": cfg.memory, "simulator": cfg.simulator,
+           "split": cfg.eval.split, "episodes": [e.episode_id for e in all_episodes]}
+    folder = Path(cfg.paths.runs) / "eval" / config_hash(key)
+    shard_path = folder / f"shard-{index}-of-{count}.jsonl"
+    partial = shard_path.with_suffix(".jsonl.partial")
+    if not shard_path.exists():
+        with MetricsWriter(partial) as writer:
+            done = set(writer.ids)
+            todo = [e for e in episodes if e.episode_id not in done]
+            job = evaluation_job(cfg, ctx, keep_frames=max(0, int(cfg.eval.maps) - index))
+            results = run_rollouts(job, todo, int(cfg.eval.num_workers), description=f"eval {label or ''}".strip())
+            for r in results:
+                writer.write(r.episode_id, r.record())
+        os.replace(partial, shard_path)
+        _pictures(cfg, ctx, results, all_episodes)
+    if not all((folder / f"shard-{i}-of-{count}.jsonl").exists() for i in range(count)):
+        print(f"shard {index}/{count} written to {shard_path}; the merge waits for the other shards")
+        return {"shard": shard_path}
+    records = merge_shards(folder, count, [e.episode_id for e in all_episodes])
+    summary = aggregate(records, METRIC_KEYS, seed=int(cfg.seed))
+    summary["parse_failures"] = {"mean": sum(r["parse_failures"] for r in records) / max(1, sum(r["decisions"] for r in records))}
+    atomic_write_json(folder / "summary.json", summary)
+    title = f"{label or cfg.policy.name} on {cfg.eval.split} ({len(records)} episodes, 95 % bootstrap CI)"
+    print_table(title, ["metric", "mean [95 % CI]"], metrics_rows(summary))
+    ctx.logger.log_metrics({f"eval/{cfg.eval.split}/{k}": v["mean"] for k, v in summary.items()})
+    return summary
+
+
+def _pictures(cfg: DictConfig, ctx: RunContext, results: list[EpisodeResult], episodes) -> None:
+    """Top-down maps and videos of the episodes whose frames were kept."""
+    kept = [r for r in results if r.frames is not None]
+    if not kept:
+        return
+    from decovln.core.pipeline import scene_semantics
+
+    by_id = {e.episode_id: e for e in episodes}
+    out = ctx.run_dir / "episodes"
+    out.mkdir(parents=True, exist_ok=True)
+    for r in kept:
+        episode = by_id[r.episode_id]
+        semantics, occupancy = scene_semantics(cfg, episode.scene_id)
+        name = r.episode_id.replace("/", "_")
+        png = out / f"{name}.png"
+        reference = np.array([position_to_xy(p) for p in episode.reference_path])
+        plot_topdown(semantics, png, reference_path=reference, trajectory=r.trajectory,
+                     occupancy=occupancy, title=f"{r.episode_id}  SR={r.metrics['sr']:.0f} NE={r.metrics['ne']:.2f} m")
+        ctx.logger.log_image(f"map/{name}", png)
+        if cfg.eval.video:
+            save_video(r.frames, out / f"{name}.gif")
+
+
+@TASKS.register("eval")
+def eval_stage(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
+    return evaluate(cfg, ctx)

@@ -1,0 +1,79 @@
+"""``task=pipeline`` (the default): generate → pretrain encoder → collect → SFT → eval, then a table.
+
+Each row of ``task.rows`` is a label and a list of overrides (``policy=vlm``, ``memory=uniform``)
+composed on top of the job's own overrides; every row is evaluated on ``eval.split`` and the
+results table (mean and 95 % bootstrap CI per metric) is printed and written as Markdown and CSV.
+Cached stages are skipped, so a second run only prints the table again.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import time
+from typing import Any
+
+from hydra import compose
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from decovln.core.artifacts import atomic_write_text
+from decovln.core.pipeline import demos_artifact, encoder_loader, episodes_for, is_trainable, sft_artifact
+from decovln.core.progress import print_table
+from decovln.core.stages.eval import evaluate
+from decovln.core.tasks import TASKS, RunContext
+
+COLUMNS = ("ne", "os", "sr", "spl", "ndtw")
+
+
+def compose_variant(cfg: DictConfig, overrides: list[str]) -> DictConfig:
+    """The job's config with ``overrides`` applied after the job's own command-line overrides."""
+    if not GlobalHydra.instance().is_initialized():
+        raise RuntimeError("task=pipeline composes its rows with Hydra: run it as `python -m decovln task=pipeline`")
+    job_overrides = list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
+    groups = {o.split("=", 1)[0] for o in overrides}
+    kept = [o for o in job_overrides if o.split("=", 1)[0] not in groups]
+    return compose(config_name="config", overrides=[*kept, *overrides])
+
+
+def cell(summary: dict[str, Any], key: str) -> str:
+    scale = 1 if key == "ne" else 100
+    s = summary[key]
+    return f"{s['mean'] * scale:.1f} [{s['ci_low'] * scale:.1f}, {s['ci_high'] * scale:.1f}]"
+
+
+def table_text(rows: list[tuple[str, dict[str, Any]]], markdown: bool) -> str:
+    header = ["method", *[k.upper() for k in COLUMNS]]
+    body = [[label, *[cell(s, k) for k in COLUMNS]] for label, s in rows]
+    if markdown:
+        lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        lines += ["| " + " | ".join(r) + " |" for r in body]
+        return "\n".join(lines) + "\n"
+    out = io.StringIO()
+    csv.writer(out).writerows([header, *body])
+    return out.getvalue()
+
+
+@TASKS.register("pipeline")
+def pipeline(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
+    start = time.perf_counter()
+    for split in ("train", "val_seen", cfg.eval.split):
+        episodes_for(cfg, ctx, split)
+    encoder_loader(cfg, ctx)
+    demos_artifact(cfg, ctx)
+    results: list[tuple[str, dict[str, Any]]] = []
+    for label, overrides in cfg.task.rows.items():
+        row_cfg = compose_variant(cfg, list(overrides))
+        if is_trainable(row_cfg):
+            sft_artifact(row_cfg, ctx)
+        results.append((label, evaluate(row_cfg, ctx, label=label)))
+    minutes = (time.perf_counter() - start) / 60
+    title = f"{cfg.eval.split}: NE (m), OS/SR/SPL/nDTW (%), mean [95 % bootstrap CI] — {minutes:.1f} min"
+    print_table(title, ["method", *[k.upper() for k in COLUMNS]],
+                [[label, *[cell(s, k) for k in COLUMNS]] for label, s in results])
+    atomic_write_text(ctx.run_dir / "results.md", f"# {title}\n\n" + table_text(results, markdown=True))
+    atomic_write_text(ctx.run_dir / "results.csv", table_text(results, markdown=False))
+    ctx.logger.log_table("results", ["method", *COLUMNS], [[label, *[s[k]["mean"] for k in COLUMNS]] for label, s in results])
+    print(f"results table: {ctx.run_dir / 'results.md'}")
+    return {"rows": dict(results), "minutes": minutes}

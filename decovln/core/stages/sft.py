@@ -1,0 +1,62 @@
+"""``task=sft``: supervised fine-tuning of a trainable policy on expert demos (Lightning).
+
+Samples are taken at chunk boundaries of the demos with the configured memory strategy; the policy
+is built from its config with the train instructions as tokenizer corpus, trained with
+``decovln.core.training.fit`` and saved into the ``sft`` artifact. Lightning checkpoints live in
+``<cache>/sft-checkpoints/<hash>`` so a killed run resumes from its last one.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from omegaconf import DictConfig
+from torch.utils.data import Subset
+
+from decovln.core.artifacts import building, config_hash
+from decovln.core.components import memory_factory, plain
+from decovln.core.demos import ChunkSamples, EpisodeStore
+from decovln.core.interfaces import POLICIES, TrainablePolicy
+from decovln.core.pipeline import demos_artifact, encoder_loader, episodes_for, sft_artifact, sft_key
+from decovln.core.tasks import TASKS, RunContext
+from decovln.core.training import fit
+
+
+def chunk_samples(cfg: DictConfig, ctx: RunContext, demos: Path) -> ChunkSamples:
+    encoder = encoder_loader(cfg, ctx)()
+    return ChunkSamples(EpisodeStore(demos), memory_factory(plain(cfg.memory)), lambda t: encoder.encode_texts([t])[0])
+
+
+def split_by_episode(samples: ChunkSamples, val_fraction: float) -> tuple[Subset, Subset]:
+    """Hold out whole episodes (every ``1/val_fraction``-th, at least one when there are two)."""
+    episodes = sorted({s.episode for s in samples.index})
+    n_val = int(round(len(episodes) * val_fraction)) if len(episodes) > 1 else 0
+    held = set(episodes[len(episodes) - n_val:]) if n_val else set()
+    train = [i for i, s in enumerate(samples.index) if s.episode not in held]
+    val = [i for i, s in enumerate(samples.index) if s.episode in held]
+    return Subset(samples, train), Subset(samples, val)
+
+
+def train_sft(cfg: DictConfig, ctx: RunContext, path: Path) -> None:
+    policy = POLICIES.build(cfg.policy, corpus=[e.instruction.instruction_text for e in episodes_for(cfg, ctx, "train")])
+    if not isinstance(policy, TrainablePolicy):
+        raise ValueError(f"policy {cfg.policy.name!r} is not trainable; task=sft needs e.g. policy=vlm")
+    samples = chunk_samples(cfg, ctx, demos_artifact(cfg, ctx))
+    train, val = split_by_episode(samples, float(cfg.sft.val_fraction))
+    print(f"sft: {len(train)} train / {len(val)} val samples, memory={cfg.memory.name}")
+    ckpt_dir = ctx.cache_dir / "sft-checkpoints" / config_hash(sft_key(cfg))
+    data = {**plain(cfg.sft.data), "seed": int(cfg.seed)}
+    common = dict(logger=ctx.logger, ckpt_dir=ckpt_dir, resume=bool(cfg.sft.resume))
+    if int(os.environ.get("RANK", os.environ.get("LOCAL_RANK", 0))) != 0:  # ddp: rank 0 writes the artifact
+        fit(policy, train, val, cfg.trainer, cfg.sft.optim, data, **common)
+        return
+    with building(path, sft_key(cfg)) as tmp:
+        fit(policy, train, val, cfg.trainer, cfg.sft.optim, data, save_dir=tmp, **common)
+
+
+@TASKS.register("sft")
+def sft(cfg: DictConfig, ctx: RunContext) -> dict[str, str]:
+    path = sft_artifact(cfg, ctx)
+    print(f"sft checkpoint: {path}")
+    return {"path": str(path)}

@@ -1,0 +1,108 @@
+"""The one loop with real parts at smoke scale: houses simulator, expert, memory, demos, eval."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from decovln.core.demos import ChunkSamples, EpisodeStore
+from decovln.core.interfaces import MEMORY
+from decovln.core.loggers import NoLogger
+from decovln.core.metrics import read_metrics
+from decovln.core.parallel import run_rollouts
+from decovln.core.pipeline import demos_artifact, episodes_for, evaluation_job
+from decovln.core.rollout import RolloutHook
+from decovln.core.stages.eval import evaluate, merge_shards
+from decovln.core.tasks import RunContext
+from tests.conftest import compose_config
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("loop_runs")
+
+
+def setup(runs: Path, *overrides: str):
+    cfg = compose_config(["scale=smoke", "logger=none", "eval.num_workers=1", "collect.num_workers=1", *overrides],
+                         runs_dir=runs)
+    ctx = RunContext(runs / "run", Path(cfg.paths.cache), NoLogger())
+    return cfg, ctx
+
+
+class Abort(RolloutHook):
+    """Abort every episode after 5 decisions; counts what it saw."""
+
+    def __init__(self):
+        self.decisions, self.ended = 0, []
+
+    def on_decision(self, slot, state, sim):
+        self.decisions += 1
+        return state.t < 5
+
+    def on_end(self, slot, state, result, sim):
+        self.ended.append(result)
+
+
+def test_expert_rollout_succeeds_and_hooks_abort(runs):
+    cfg, ctx = setup(runs, "policy=expert", "memory=uniform")
+    episodes = episodes_for(cfg, ctx, "val_unseen")
+    results = run_rollouts(evaluation_job(cfg, ctx), episodes, num_workers=1)
+    assert [r.episode_id for r in results] == [e.episode_id for e in episodes]
+    assert all(r.metrics["sr"] == 1.0 and r.metrics["ndtw"] > 0.8 for r in results)
+    assert all(r.actions[-1] == 0 and r.decisions == len(r.actions) for r in results)
+
+    parts = evaluation_job(cfg, ctx).build()
+    hook = Abort()
+    from decovln.core.rollout import rollout
+
+    aborted = rollout(parts.sims, episodes, parts.policy, parts.make_memory, parts.encoder, parts.expert,
+                      hooks=[hook], per_step=True)
+    assert all(r.aborted and len(r.actions) == 5 for r in aborted)
+    assert len(hook.ended) == len(episodes)
+
+
+def test_demos_stream_chunk_samples(runs):
+    cfg, ctx = setup(runs, "memory=amr")
+    store = EpisodeStore(demos_artifact(cfg, ctx))
+    assert len(store) >= 1
+    episode = store.load(0)
+    assert isinstance(episode.rgb, np.memmap) and episode.rgb.shape[0] == len(episode.actions) + 1
+    assert episode.embeddings.shape[0] == episode.rgb.shape[0]
+    samples = ChunkSamples(store, lambda: MEMORY.build(dict(cfg.memory)))
+    first = [(samples[i], samples.index[i]) for i in range(len(samples)) if samples.index[i].episode == 0]
+    assert [s.t for s, _ in first] == list(range(0, len(episode.actions), 4))
+    for s, where in first:
+        assert len(s.target) == min(4, len(episode.actions) - s.t) and s.recent_rgb.shape[0] == min(4, s.t + 1)
+        assert len(s.memory_rgb) == len(where.memory) <= cfg.memory.k
+        assert all(i <= s.t - 4 for i in where.memory)
+    assert first[-1][0].target[-1] == 0  # the last chunk ends with the expert's STOP
+
+
+@pytest.mark.parametrize("policy", ["random", "forward"])
+def test_eval_writes_valid_metrics(runs, policy):
+    cfg, ctx = setup(runs, f"policy={policy}", "memory=recent", "eval.maps=1")
+    summary = evaluate(cfg, ctx)
+    assert 0.0 <= summary["sr"]["mean"] <= 1.0 and np.isfinite(summary["ne"]["mean"])
+    assert any((ctx.run_dir / "episodes").glob("*.png")) and any((ctx.run_dir / "episodes").glob("*.gif"))
+
+
+def test_sharded_eval_merges_exactly(runs):
+    summaries = []
+    for i in range(2):
+        cfg, ctx = setup(runs, "policy=forward", "memory=recent", f"eval.shard={i}/2", "eval.maps=0")
+        summaries.append(evaluate(cfg, ctx))
+    assert "shard" in summaries[0] and "sr" in summaries[1]
+    folder = summaries[0]["shard"].parent
+    expected = [e.episode_id for e in episodes_for(cfg, ctx, "val_unseen")]
+    records = merge_shards(folder, 2, expected)
+    assert [r["episode_id"] for r in records] == expected
+    shard0 = read_metrics(folder / "shard-0-of-2.jsonl")
+    (folder / "shard-1-of-2.jsonl").write_text("".join(__import__("json").dumps(r) + "\n" for r in shard0))
+    with pytest.raises(ValueError, match="overlap"):
+        merge_shards(folder, 2, expected)
+
+
+def test_bad_shard_is_named(runs):
+    cfg, ctx = setup(runs, "policy=forward", "eval.shard=3/2")
+    with pytest.raises(ValueError, match="eval.shard"):
+        evaluate(cfg, ctx)
