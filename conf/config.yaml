@@ -15,6 +15,7 @@ defaults:
   - collect: default
   - sft: default
   - eval: default
+  - ecf: default
   - scale: small
   - _self_
   - experiment: null

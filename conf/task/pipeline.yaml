@@ -6,4 +6,5 @@ rows:
   forward-until-collision: [policy=forward]
   vlm + uniform: [policy=vlm, memory=uniform]
   vlm + AMR: [policy=vlm, memory=amr]
+  AMR + CF: [policy=vlm, memory=amr, correction=trust_region]
   expert (upper bound): [policy=expert]

@@ -41,6 +41,7 @@ class DecoVLNConfig:
     collect: Any = MISSING
     sft: Any = MISSING
     eval: Any = MISSING
+    ecf: Any = MISSING
 
 
 def register_configs() -> None:

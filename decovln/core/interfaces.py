@@ -6,6 +6,7 @@ e.g. ``@MEMORY.register("amr")``. See CONTRIBUTING.md for a worked example.
 
 from __future__ import annotations
 
+import enum
 import os
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
@@ -24,7 +25,6 @@ from decovln.core.types import (
     Episode,
     FrameRecord,
     MemorySelection,
-    StateActionPair,
     TrainingSample,
 )
 
@@ -275,11 +275,31 @@ class Expert(ABC):
 
 
 # --------------------------------------------------------------------------- correction
+class StepLabel(enum.Enum):
+    """What a correction strategy does with one visited state."""
+
+    SKIP = "skip"      # not stored (e.g. on the reference path)
+    STORE = "store"    # stored with the expert's label
+    ABORT = "abort"    # the episode ends here, nothing stored
+
+
 class CorrectionStrategy(ABC):
-    """Collects expert-labelled state-action pairs from policy rollouts, up to a budget."""
+    """Which states of a policy rollout become expert-labelled training pairs.
+
+    The ``ecf`` stage runs the one loop with ``per_step=True``; before every action it measures the
+    deviation ``DM`` from the reference path and asks ``label``; ``expert_acts`` says whether the
+    expert's action replaces the policy's at that step (DAgger's β mixing). ``iterations`` rounds of
+    collect → fine-tune are run, the data aggregated over rounds (``decovln.core.correction``).
+    """
+
+    iterations: int = 1
 
     @abstractmethod
-    def collect(self, rollout: Callable[..., Any], episodes: Sequence[Episode]) -> list[StateActionPair]: ...
+    def label(self, distance_to_path: float) -> StepLabel: ...
+
+    def expert_acts(self, iteration: int, episode_id: str, t: int) -> bool:
+        """Whether the expert's action is executed at step ``t`` of round ``iteration`` (1-based)."""
+        return False
 
 
 # --------------------------------------------------------------------------- registries

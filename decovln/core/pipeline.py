@@ -101,16 +101,29 @@ def sft_artifact(cfg: DictConfig, ctx: RunContext) -> Path:
 
 
 def policy_checkpoint(cfg: DictConfig, ctx: RunContext) -> str | None:
-    """The folder the evaluated policy loads from: ``eval.checkpoint``, or the SFT artifact."""
+    """The folder the evaluated policy loads from: ``eval.checkpoint``, or the ECF artifact (with a
+    ``correction``), or the SFT artifact."""
     if cfg.eval.checkpoint is not None:
         return str(cfg.eval.checkpoint)
-    return str(sft_artifact(cfg, ctx)) if is_trainable(cfg) else None
+    if not is_trainable(cfg):
+        return None
+    if cfg.correction.name != "none":
+        from decovln.core.ecf import ecf_artifact
+
+        return str(ecf_artifact(cfg, ctx))
+    return str(sft_artifact(cfg, ctx))
 
 
 def policy_key(cfg: DictConfig, ctx: RunContext) -> Any:
     if cfg.eval.checkpoint is not None:
         return {"checkpoint": str(Path(cfg.eval.checkpoint).resolve())}
-    return sft_key(cfg) if is_trainable(cfg) else plain(cfg.policy)
+    if not is_trainable(cfg):
+        return plain(cfg.policy)
+    if cfg.correction.name != "none":
+        from decovln.core.ecf import ecf_key
+
+        return ecf_key(cfg)
+    return sft_key(cfg)
 
 
 def evaluation_job(cfg: DictConfig, ctx: RunContext, keep_frames: int = 0) -> RolloutJob:

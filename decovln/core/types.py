@@ -160,6 +160,8 @@ class StateActionPair:
     memory: list[int]
     recent: list[int]
     distance_to_path: float = 0.0
+    target: list[Action] = field(default_factory=list)
+    token_mask: np.ndarray | None = None
 
 
 @dataclass
@@ -169,6 +171,8 @@ class TrainingSample:
     ``memory_rgb`` ``[K, H, W, 3]`` are the memory strategy's frames in time order (K may be 0),
     ``memory_token_mask`` ``[K, tokens]`` optional; ``recent_rgb`` ``[<=4, H, W, 3]`` ends with the
     current frame; ``target`` holds the next expert actions (<= 4, a STOP ends it early).
+    ``answer``: a free-text answer instead of actions (visual-language QA samples; ``instruction``
+    then holds the question and ``target`` is empty).
     """
 
     instruction: str
@@ -178,3 +182,4 @@ class TrainingSample:
     memory_token_mask: np.ndarray | None = None
     episode_id: str = ""
     t: int = 0
+    answer: str | None = None

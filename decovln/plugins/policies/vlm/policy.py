@@ -254,14 +254,14 @@ class VLMPolicy(TrainablePolicy):
         full = self.grid * self.grid
         ids, labels, frames, pooled, keep = [], [], [], [], []
         for s in samples:
-            if not s.target:
-                raise ValueError(f"policy 'vlm': sample {s.episode_id} t={s.t} has an empty target")
+            if not s.target and s.answer is None:
+                raise ValueError(f"policy 'vlm': sample {s.episode_id} t={s.t} has neither a target nor an answer")
             masks = s.memory_token_mask
             if masks is not None and len(masks) != len(s.memory_rgb):
                 raise ValueError(f"policy 'vlm': sample {s.episode_id} t={s.t}: token mask rows != memory frames")
             mem_keep = [self._memory_keep(None if masks is None else masks[i]) for i in range(len(s.memory_rgb))]
             prompt = self.prompt.prompt(s.instruction, [int(k.sum()) for k in mem_keep], [full] * len(s.recent_rgb))
-            answer = self.prompt.answer(s.target)
+            answer = self.prompt.answer(s.target) if s.answer is None else self.prompt.text_answer(s.answer)
             ids.append(prompt + answer)
             labels.append([IGNORE] * len(prompt) + answer)
             frames.extend([*s.memory_rgb, *s.recent_rgb])

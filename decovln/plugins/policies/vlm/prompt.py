@@ -88,6 +88,10 @@ class NavigationPrompt:
     def answer(self, actions: Sequence[Action]) -> list[int]:
         return self._ids(render_actions(actions, self.vocabulary)) + [self.end_id]
 
+    def text_answer(self, text: str) -> list[int]:
+        """A free-text answer (visual-language QA samples) as answer ids."""
+        return self._ids(text.strip()) + [self.end_id]
+
     def decode(self, answer_ids: Sequence[int]) -> str:
         return self.tokenizer.decode([i for i in answer_ids if i != self.end_id], skip_special_tokens=False)
 
