@@ -1,0 +1,62 @@
+"""ECF fine-tuning at smoke scale: stored correction pairs + rendered VL QA, mixed, lower the loss."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch.utils.data import Subset
+
+from decovln.core.components import plain, rollout_parts
+from decovln.core.correction import CorrectionHook, CorrectionSamples, collect_corrections
+from decovln.core.ecf import mixture, probe_loss
+from decovln.core.interfaces import CORRECTIONS, SIMULATORS
+from decovln.core.parallel import RolloutJob
+from decovln.core.training import fit
+from decovln.core.vlqa import QASamples, write_qa_set
+from decovln.plugins.policies.vlm import VLMPolicy
+from tests.correction.test_correction import FORWARD, setup  # noqa: F401  (module fixture)
+
+TINY = dict(image_size=32, patch_size=8, vision_hidden=32, vision_layers=1, vision_heads=2, text_hidden=64,
+            text_layers=2, text_heads=2, text_kv_heads=1, tokenizer_vocab_size=400, device="cpu")
+
+
+def test_vlqa_answers_come_from_the_scene(setup, tmp_path):
+    cfg, _, _ = setup
+    sim = SIMULATORS.build(plain(cfg.simulator))
+    count = write_qa_set(sim, tmp_path, frames_per_scene=3, seed=0)
+    qa = QASamples(tmp_path)
+    assert len(qa) == count == 3 * len(sim.scene_ids("train"))
+    rooms = {r.room_type for s in sim.scene_ids("train") for r in sim.load_scene(s).rooms} | {"hallway"}
+    colours = {o.color for s in sim.scene_ids("train") for o in sim.load_scene(s).objects}
+    for sample in (qa[i] for i in range(len(qa))):
+        assert sample.answer and not sample.target and sample.recent_rgb.shape[0] == 1
+        if sample.instruction == "Which room is this?":
+            assert sample.answer in rooms
+        elif sample.instruction.startswith("What colour"):
+            assert sample.answer in colours
+
+
+def test_ecf_mixture_fine_tuning_lowers_the_loss(setup, tmp_path):
+    cfg, _, episodes = setup
+    torch.manual_seed(0)
+    sim = plain(cfg.simulator)
+    strategy = CORRECTIONS.build({"name": "trust_region", "tau": 3.0})
+    root = tmp_path / "correction"
+    hook = CorrectionHook(strategy, 1, root, plain(cfg.expert), sim["forward_step"], sim["turn_angle"])
+    job = RolloutJob(rollout_parts, dict(simulator=sim, memory=plain(cfg.memory), policy=FORWARD, num_envs=2,
+                                         expert=plain(cfg.expert), hooks=[hook], per_step=True))
+    assert collect_corrections(job, root, episodes, 16, num_workers=1, round_episodes=2) == 16
+    write_qa_set(SIMULATORS.build(sim), tmp_path, frames_per_scene=2, seed=0)
+    correction, qa = CorrectionSamples([root]), QASamples(tmp_path)
+    train, counts = mixture(correction, {"vlqa": (qa, 0.5)}, seed=0)
+    assert counts == {"correction": 16, "vlqa": 8} and len(train) == 24
+
+    corpus = [e.instruction.instruction_text for e in episodes] + [s["question"] + " " + s["answer"] for s in qa.qa]
+    policy = VLMPolicy(corpus=corpus, **TINY)
+    probe = Subset(train, np.arange(0, 24, 3).tolist())
+    before = probe_loss(policy, probe)
+    fit(policy, train, None, {"accelerator": "cpu", "max_steps": 20, "enable_progress_bar": False,
+                              "enable_model_summary": False, "enable_checkpointing": True},
+        {"lr_lm": 3e-3, "lr_vision": 1e-3}, {"batch_size": 4, "augment": True, "seed": 0}, ckpt_dir=tmp_path / "ckpt")
+    after = probe_loss(policy, probe)
+    assert after < 0.8 * before
