@@ -9,7 +9,7 @@ defaults:
   - policy: vlm
   - expert: shortest_path
   - correction: none
-  - task: info
+  - task: pipeline
   - logger: wandb
   - trainer: default
   - collect: default

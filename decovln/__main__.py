@@ -3,16 +3,21 @@
 from __future__ import annotations
 
 import logging
+import os
 import sys
 from pathlib import Path
 
-import hydra
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+# Our own bars show progress; hub/transformers bars (also in spawned workers) would clutter them.
+# Set before anything imports huggingface_hub, which reads it once.
+os.environ.setdefault("HF_HUB_DISABLE_PROGRESS_BARS", "1")
 
-from decovln.core.config import register_configs, validate
-from decovln.core.registry import RegistryError
-from decovln.core.tasks import run_task
+import hydra  # noqa: E402
+from hydra.core.hydra_config import HydraConfig  # noqa: E402
+from omegaconf import DictConfig  # noqa: E402
+
+from decovln.core.config import register_configs, validate  # noqa: E402
+from decovln.core.registry import RegistryError  # noqa: E402
+from decovln.core.tasks import run_task  # noqa: E402
 
 CONFIG_DIR = str(Path(__file__).resolve().parent.parent / "conf")
 log = logging.getLogger("decovln")
@@ -31,9 +36,6 @@ def app(cfg: DictConfig) -> None:
 
 
 def main() -> None:
-    from transformers.utils import logging as hf_logging
-
-    hf_logging.disable_progress_bar()  # our own bars show progress; keep the terminal readable
     app()
 
 

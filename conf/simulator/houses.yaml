@@ -24,3 +24,5 @@ turn_noise: 0.0
 max_depth: 10.0
 # Scenes whose navigation grids (and cached geodesic fields) stay in memory per env.
 scene_cache_size: 8
+# false: black frames without rendering (geometry-only rollouts such as expert ground truth)
+render_observations: true

@@ -188,8 +188,8 @@ class ChunkSamples(Dataset):
         item = self.index[i]
         episode = self._episode(item.episode)
         t = item.t
-        recent = np.asarray(episode.rgb[max(0, t - RECENT_FRAMES + 1): t + 1])
-        memory = np.asarray(episode.rgb[item.memory]) if item.memory else np.zeros((0, *recent.shape[1:]), np.uint8)
+        recent = np.array(episode.rgb[max(0, t - RECENT_FRAMES + 1): t + 1])  # copies out of the memory map
+        memory = np.array(episode.rgb[item.memory]) if item.memory else np.zeros((0, *recent.shape[1:]), np.uint8)
         target = [Action(int(a)) for a in episode.actions[t: t + self.chunk]]
         return TrainingSample(
             instruction=episode.instruction,

@@ -173,7 +173,7 @@ def dataset_splits(cfg: DictConfig) -> list[str]:
 
 def episodes_key(cfg: DictConfig, ground_truth: bool = True) -> dict[str, Any]:
     """What determines the episodes: the simulator (noise aside), the dataset, and the expert for gt."""
-    simulator = {k: v for k, v in _node(cfg.simulator).items() if k not in NOISE_KEYS}
+    simulator = {k: v for k, v in _node(cfg.simulator).items() if k not in (*NOISE_KEYS, "render_observations")}
     key = {"simulator": simulator, "dataset": _node(cfg.dataset)}
     if ground_truth:
         key["expert"] = _node(cfg.expert)
@@ -185,9 +185,11 @@ def episodes_dir(cfg: DictConfig, cache_dir: str | os.PathLike, ground_truth: bo
 
 
 def build_simulator(cfg: DictConfig) -> Simulator:
-    """The configured simulator with step noise off (episodes and gt are noise-free)."""
+    """The configured simulator with step noise off (episodes and gt are noise-free) and, where it
+    can, without rendering observations (generation and ground truth need geometry only)."""
     node = _node(cfg.simulator)
-    return SIMULATORS.build(node, **{k: 0.0 for k in NOISE_KEYS if k in node})
+    blind = {"render_observations": False} if "render_observations" in node else {}
+    return SIMULATORS.build(node, **{k: 0.0 for k in NOISE_KEYS if k in node}, **blind)
 
 
 def split_statistics(episodes: Sequence[Episode]) -> dict[str, float]:

@@ -90,8 +90,15 @@ def run_rollouts(
             _WORKER = None
     else:
         ctx = mp.get_context("spawn")
-        with ctx.Pool(num_workers, initializer=_init_worker, initargs=(job,)) as pool:
+        pool = ctx.Pool(num_workers, initializer=_init_worker, initargs=(job,))
+        try:
             for batch_results in track(pool.imap_unordered(_run_batch, batches), description, len(batches), "batch"):
                 results.extend(batch_results)
+            pool.close()
+        except BaseException:
+            pool.terminate()
+            raise
+        finally:
+            pool.join()
     order = {e.episode_id: i for i, e in enumerate(episodes)}
     return sorted(results, key=lambda r: order[r.episode_id])

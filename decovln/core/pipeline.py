@@ -86,9 +86,15 @@ def is_trainable(cfg: DictConfig) -> bool:
     return issubclass(POLICIES.get(cfg.policy.name), TrainablePolicy)
 
 
+TRAINING_OPTIONS = ("max_epochs", "max_steps", "precision", "accumulate_grad_batches", "gradient_clip_val")
+
+
 def sft_key(cfg: DictConfig) -> dict[str, Any]:
+    """Demos, memory, policy, the SFT options, the trainer options that change the weights, seed."""
+    trainer = {k: v for k, v in plain(cfg.trainer).items() if k in TRAINING_OPTIONS}
+    sft = {k: v for k, v in plain(cfg.sft).items() if k != "resume"}
     return {"demos": demos_key(cfg), "memory": plain(cfg.memory), "policy": plain(cfg.policy),
-            "sft": plain(cfg.sft), "seed": int(cfg.seed)}
+            "sft": sft, "trainer": trainer, "seed": int(cfg.seed)}
 
 
 def sft_artifact(cfg: DictConfig, ctx: RunContext) -> Path:

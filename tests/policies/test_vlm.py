@@ -147,3 +147,28 @@ def test_clear_errors():
         VLMPolicy(corpus=INSTRUCTIONS, vocabulary="emoji", **TINY)
     with pytest.raises(ValueError, match="dtype"):
         VLMPolicy(corpus=INSTRUCTIONS, dtype="int8", **TINY)
+
+
+def test_greedy_equals_token_by_token_decoding_without_cache(policy):
+    """Skipping forced tokens and batching them through the KV cache changes no answer."""
+
+    contexts = batch([0, 5, 2], seed=11)
+    policy.reset(3)
+    fast = [c.actions for c in policy.act(contexts)]
+    policy.reset(3)
+    tokens = policy._cached_tokens(contexts)
+    for c, frame_tokens, actions in zip(contexts, tokens, fast):
+        ids = policy.prompt.prompt(c.episode.instruction.instruction_text,
+                                   [len(t) for t in frame_tokens[: len(c.memory)]],
+                                   [len(t) for t in frame_tokens[len(c.memory):]])
+        node, answer = 0, []
+        while not policy.trie.is_leaf(node):
+            full = torch.tensor([ids + answer])
+            embeds = policy._inputs(full, torch.cat(frame_tokens))
+            with torch.no_grad():
+                logits = policy.model(inputs_embeds=embeds).logits[0, -1]
+            allowed = policy.trie.allowed(node)
+            token = allowed[int(logits[allowed].argmax())]
+            answer.append(token)
+            node = policy.trie.step(node, token)
+        assert parse_actions(policy.prompt.decode(answer), policy.prompt.vocabulary).actions == actions

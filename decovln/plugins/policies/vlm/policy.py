@@ -224,30 +224,45 @@ class VLMPolicy(TrainablePolicy):
         return [parse_actions(self.prompt.decode(a), self.prompt.vocabulary) for a in answers]
 
     def _greedy(self, embeds: torch.Tensor, mask: torch.Tensor) -> list[list[int]]:
-        """Greedy decoding constrained to the answer trie, with a KV cache."""
+        """Greedy decoding constrained to the answer trie, with a KV cache.
+
+        The model is consulted only where the trie branches: a token the trie forces (the rest of
+        an action phrase, a separator) is appended without a decision, and consecutive forced
+        tokens are fed in one forward pass; tokens after which nothing is left to decide are never
+        fed. The answers equal those of token-by-token greedy decoding.
+        """
         positions = self._positions(mask)
         out = self._model(inputs_embeds=embeds, attention_mask=mask, position_ids=positions, use_cache=True, logits_to_keep=1)
         nodes, answers = [0] * len(embeds), [[] for _ in embeds]
+        queued: list[list[int]] = [[] for _ in embeds]  # decided tokens the model has not read yet
         last = positions[:, -1:]
-        for _ in range(self.trie.depth):
+        while True:
             logits = out.logits[:, -1].float().cpu()
-            step = []
-            for b, node in enumerate(nodes):
-                if self.trie.is_leaf(node):
-                    step.append(self.prompt.end_id)
+            for b in range(len(nodes)):
+                if queued[b] or self.trie.is_leaf(nodes[b]):
                     continue
-                allowed = self.trie.allowed(node)
+                allowed = self.trie.allowed(nodes[b])
                 token = allowed[int(logits[b, allowed].argmax())]
-                answers[b].append(token)
-                nodes[b] = self.trie.step(node, token)
-                step.append(token)
-            if all(self.trie.is_leaf(n) for n in nodes):
-                break
-            mask = torch.cat([mask, mask.new_ones(len(mask), 1)], dim=1)
-            last = last + 1
-            next_embeds = self._model.get_input_embeddings()(torch.tensor(step, device=self.device)[:, None])
-            out = self._model(inputs_embeds=next_embeds, attention_mask=mask, position_ids=last, cache=out.cache, use_cache=True)
-        return answers
+                chain = [token]
+                nodes[b] = self.trie.step(nodes[b], token)
+                while len(self.trie.allowed(nodes[b])) == 1:
+                    chain.append(self.trie.allowed(nodes[b])[0])
+                    nodes[b] = self.trie.step(nodes[b], chain[-1])
+                answers[b].extend(chain)
+                if not self.trie.is_leaf(nodes[b]):
+                    queued[b] = chain
+            pending = [len(q) for q in queued if q]
+            if not pending:
+                return answers
+            width = min(pending)
+            step = [q[:width] if q else [self.prompt.end_id] * width for q in queued]
+            queued = [q[width:] for q in queued]
+            mask = torch.cat([mask, mask.new_ones(len(mask), width)], dim=1)
+            offsets = torch.arange(1, width + 1, device=last.device)[None]
+            next_embeds = self._model.get_input_embeddings()(torch.tensor(step, device=self.device))
+            out = self._model(inputs_embeds=next_embeds, attention_mask=mask, position_ids=last + offsets,
+                              cache=out.cache, use_cache=True, logits_to_keep=1)
+            last = last + width
 
     # ------------------------------------------------------------------ training
     def collate(self, samples: Sequence[TrainingSample]) -> dict[str, torch.Tensor]:

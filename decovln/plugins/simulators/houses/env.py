@@ -43,6 +43,8 @@ class HousesEnv(Simulator):
     a blocked move slides along the wall (its x or y component) and sets ``info["collided"]``.
     ``forward_noise`` (m) and ``turn_noise`` (deg) are standard deviations added to each move, drawn
     from the env's ``np_random``. ``trajectory`` holds the start and one position per step.
+    ``render_observations=False`` returns black frames without rendering, for rollouts that only
+    need geometry (expert ground truth); ``render_frame`` still renders.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -52,7 +54,8 @@ class HousesEnv(Simulator):
                  camera_height: float = 1.25, forward_step: float = 0.25, turn_angle: float = 15.0,
                  max_steps: int = 500, success_distance: float = 3.0, agent_radius: float = 0.18,
                  grid_resolution: float = 0.05, forward_noise: float = 0.0, turn_noise: float = 0.0,
-                 max_depth: float = 10.0, scene_cache_size: int = 8, render_mode: str | None = None) -> None:
+                 max_depth: float = 10.0, scene_cache_size: int = 8, render_observations: bool = True,
+                 render_mode: str | None = None) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         for name, value in (("num_train_scenes", num_train_scenes), ("resolution", resolution),
@@ -69,6 +72,7 @@ class HousesEnv(Simulator):
         self.agent_radius, self.grid_resolution = float(agent_radius), float(grid_resolution)
         self.forward_noise, self.turn_noise = float(forward_noise), float(turn_noise)
         self.max_depth = float(max_depth)
+        self.render_observations = bool(render_observations)
         self.render_mode = render_mode
         self.renderer = HouseRenderer(resolution, hfov, camera_height, max_depth=max_depth)
         r = int(resolution)
@@ -334,7 +338,11 @@ class HousesEnv(Simulator):
         return self.renderer.render(np.asarray(state.position), float(state.heading), segmentation=True)
 
     def _observe(self) -> dict[str, Any]:
-        frame = self.renderer.render(self._state.position, self._state.heading)
+        if self.render_observations:
+            frame = self.renderer.render(self._state.position, self._state.heading)
+        else:
+            space = self.observation_space
+            frame = {"rgb": np.zeros(space["rgb"].shape, np.uint8), "depth": np.zeros(space["depth"].shape, np.float32)}
         x, y = self._state.position
         h = self._state.heading
         obs = {
