@@ -7,3 +7,6 @@ waypoint_radius: 0.75
 waypoint_spacing: 2.0
 forward_step: ${simulator.forward_step}
 turn_angle: ${simulator.turn_angle}
+# keep moving forward while the step makes >= cos(heading_tolerance) of a step's progress
+# (7.5 = half a turn: the strict follower, which zig-zags on diagonal paths)
+heading_tolerance: 30.0

@@ -45,7 +45,7 @@ from torch.utils.data import Dataset
 from decovln.core import geometry
 from decovln.core.actions import CHUNK_SIZE, Action
 from decovln.core.artifacts import atomic_write_json
-from decovln.core.demos import EpisodeStore, _folder_name, write_episode
+from decovln.core.demos import EpisodeStore, episode_folder_name, write_episode
 from decovln.core.interfaces import EXPERTS, CorrectionStrategy, Expert, Simulator, StepLabel
 from decovln.core.parallel import RolloutJob, run_rollouts
 from decovln.core.progress import print_table
@@ -130,7 +130,7 @@ class CorrectionHook(RolloutHook):
     def on_end(self, slot: int, state: SlotState, result: EpisodeResult, sim: Simulator) -> None:
         record = self._episodes.pop(slot)
         pairs: list[StateActionPair] = record["pairs"]
-        name = _folder_name(state.episode.episode_id)
+        name = episode_folder_name(state.episode.episode_id)
         if pairs:
             folder = write_episode(self.root / "episodes", state, result)
             write_pairs(folder, pairs)
@@ -212,7 +212,7 @@ def _trim(root: Path, episodes: Sequence[Episode], budget: int) -> int:
     """Keep the first ``budget`` pairs in episode order; drop what came after. Returns the count."""
     have = 0
     for episode in episodes:
-        name = _folder_name(episode.episode_id)
+        name = episode_folder_name(episode.episode_id)
         rec_path = root / "records" / f"{name}.json"
         if not rec_path.exists():
             continue

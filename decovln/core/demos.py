@@ -49,13 +49,14 @@ class RecordedEpisode:
         return FrameRecord(t=t, rgb=self.rgb[t], depth=depth, pose=tuple(map(float, self.poses[t])), embedding=emb)
 
 
-def _folder_name(episode_id: str) -> str:
+def episode_folder_name(episode_id: str) -> str:
+    """A file-system-safe folder name for an episode id (ids may contain slashes)."""
     return episode_id.replace("/", "__")
 
 
 def write_episode(root: str | os.PathLike, state: SlotState, result: EpisodeResult) -> Path:
     """Write one finished episode atomically (temp folder, then rename)."""
-    final = Path(root) / _folder_name(state.episode.episode_id)
+    final = Path(root) / episode_folder_name(state.episode.episode_id)
     tmp = final.with_name(f".{final.name}.tmp-{os.getpid()}")
     tmp.mkdir(parents=True, exist_ok=True)
     history = state.history

@@ -26,6 +26,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from decovln.core.artifacts import COMPLETE_MARKER, artifact_path, atomic_write_json, building, is_complete
+from decovln.core.episodes import simulator_key
 from decovln.core.interfaces import DATASETS, ENCODERS, Encoder, SceneSemantics, SIMULATORS, Simulator, TrainableEncoder
 from decovln.core.loggers import RunLogger
 from decovln.core.progress import console, make_progress, print_table
@@ -129,7 +130,7 @@ def encoder_key(cfg: DictConfig) -> dict[str, Any]:
     """The config that determines a pretrained encoder."""
     return {
         "encoder": OmegaConf.to_container(cfg.encoder, resolve=True),
-        "simulator": OmegaConf.to_container(cfg.simulator, resolve=True),
+        "simulator": simulator_key(cfg),
         "dataset": OmegaConf.to_container(cfg.dataset, resolve=True),
         "seed": cfg.seed,
     }

@@ -40,6 +40,8 @@ from decovln.core.types import Episode, EpisodeError
 
 STAGE = "episodes"
 NOISE_KEYS = ("forward_noise", "turn_noise")
+# Simulator options that change how a run steps, never the scenes it renders: left out of cache keys.
+RUNTIME_KEYS = (*NOISE_KEYS, "render_observations")
 WORD_SPLIT = str.maketrans({c: " " for c in ",.;:!?\"()"})
 
 
@@ -171,10 +173,14 @@ def dataset_splits(cfg: DictConfig) -> list[str]:
     return list(counts.keys())
 
 
+def simulator_key(cfg: DictConfig) -> dict[str, Any]:
+    """The simulator options that determine what it renders and where (``RUNTIME_KEYS`` aside)."""
+    return {k: v for k, v in _node(cfg.simulator).items() if k not in RUNTIME_KEYS}
+
+
 def episodes_key(cfg: DictConfig, ground_truth: bool = True) -> dict[str, Any]:
     """What determines the episodes: the simulator (noise aside), the dataset, and the expert for gt."""
-    simulator = {k: v for k, v in _node(cfg.simulator).items() if k not in (*NOISE_KEYS, "render_observations")}
-    key = {"simulator": simulator, "dataset": _node(cfg.dataset)}
+    key = {"simulator": simulator_key(cfg), "dataset": _node(cfg.dataset)}
     if ground_truth:
         key["expert"] = _node(cfg.expert)
     return key

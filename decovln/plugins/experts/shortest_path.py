@@ -10,8 +10,12 @@ states the policy reached):
    advances waypoint by waypoint as the agent reaches them. A target that is unreachable falls
    back to the goal.
 3. **Direction.** The geodesic field of the target (``Simulator.geodesic_distance``) is sampled one
-   forward step away in every turn direction; the steepest descent is the heading to take. More
-   than half a turn off: turn towards it; else MOVE_FORWARD. No direction makes progress: STOP.
+   forward step away in every turn direction. MOVE_FORWARD while a step ahead makes at least
+   ``cos(heading_tolerance)`` of a step's progress along the field; else turn towards the steepest
+   descent. No direction makes progress: STOP. The tolerance keeps the expert from zig-zagging
+   (forward, right, forward, left, ...) along paths whose direction is no multiple of the turn
+   angle: its chunks become straight runs and clear turns, which a policy can learn from frames.
+   ``heading_tolerance`` = half the turn angle is the strict follower.
 
 Only the ``Simulator`` interface is used, so the expert works with any simulator plugin.
 """
@@ -31,7 +35,8 @@ from decovln.core.types import AgentState, Episode
 @EXPERTS.register("shortest_path")
 class ShortestPathExpert(Expert):
     def __init__(self, goal_radius: float = 0.5, waypoint_radius: float = 0.75, waypoint_spacing: float = 2.0,
-                 forward_step: float = FORWARD_STEP_M, turn_angle: float = TURN_ANGLE_DEG) -> None:
+                 forward_step: float = FORWARD_STEP_M, turn_angle: float = TURN_ANGLE_DEG,
+                 heading_tolerance: float = 30.0) -> None:
         if goal_radius <= 0 or waypoint_radius <= 0 or waypoint_spacing <= 0:
             raise ValueError("expert shortest_path: goal_radius, waypoint_radius and waypoint_spacing must be > 0, "
                              f"got {goal_radius}, {waypoint_radius}, {waypoint_spacing}")
@@ -40,6 +45,9 @@ class ShortestPathExpert(Expert):
         self.waypoint_spacing = float(waypoint_spacing)
         self.forward_step = float(forward_step)
         self.turn = math.radians(turn_angle)
+        if not 0 < heading_tolerance < 90:
+            raise ValueError(f"expert shortest_path: heading_tolerance must be in (0, 90) degrees, got {heading_tolerance}")
+        self.min_progress = self.forward_step * math.cos(math.radians(heading_tolerance))
         self._waypoints: dict[str, np.ndarray] = {}
 
     def waypoints(self, episode: Episode) -> np.ndarray:
@@ -84,6 +92,8 @@ class ShortestPathExpert(Expert):
             ang = state.heading + k * 2 * math.pi / n
             q = p + self.forward_step * np.array([math.cos(ang), math.sin(ang)])
             d = simulator.geodesic_distance(q, target)
+            if k == 0 and here - d >= self.min_progress - 1e-6:
+                return Action.MOVE_FORWARD
             if d < best - 1e-6:
                 best, best_angle = d, ang
         if best_angle is None:
