@@ -100,10 +100,29 @@ def test_noise_off_and_on(make_env):
     assert np.all(steps <= 0.25 + 1e-9) and np.any(np.isclose(steps, 0.25))  # exact steps (or slides)
     noisy = make_env(forward_noise=0.05, turn_noise=3.0)
     a, b = _rollout(noisy, 5, actions), _rollout(noisy, 5, actions)
-    assert np.array_equal(a, b)  # seeded from the env's np_random
+    assert np.array_equal(a, b)  # seeded per (seed, episode)
     assert not np.allclose(a, traj)
     moved = np.linalg.norm(np.diff(a, axis=0), axis=1)
     assert np.any((moved > 0) & (np.abs(moved - 0.25) > 1e-6))
+
+
+def test_noise_does_not_depend_on_what_ran_before(make_env):
+    """A noisy episode's trajectory is the same whichever worker or slot runs it, after whatever."""
+    env = make_env(forward_noise=0.05, turn_noise=3.0)
+    env.reset(seed=1)
+    first = env.episode
+    env.reset(seed=2)
+    second = env.episode
+
+    def walk(episode):
+        env.reset(options={"episode": episode})
+        for a in [1, 2, 1, 1, 3, 1]:
+            env.step(a)
+        return env.trajectory.copy()
+
+    alone = walk(second)
+    walk(first)
+    assert np.array_equal(walk(second), alone)
 
 
 def test_start_in_a_wall_names_episode_and_field(env):

@@ -2,8 +2,9 @@
 
 Writes per-episode JSONL, prints the metrics table (mean and 95 % bootstrap CI), saves top-down
 maps and videos of the first ``eval.maps`` episodes, and logs everything. ``eval.shard=i/n`` runs
-every n-th episode; shards of one evaluation meet in one folder and are merged, checked against the
-exact episode set, as soon as the last one finishes.
+every n-th episode; shards of one evaluation meet in one cache folder (``<cache>/eval/<hash>``) and
+are merged, checked against the exact episode set, as soon as the last one finishes. A finished
+evaluation is not run again: its table is printed from the cache.
 """
 
 from __future__ import annotations
@@ -66,7 +67,7 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
     episodes = all_episodes[index::count]
     key = {"policy": policy_key(cfg, ctx), "memory": cfg.memory, "simulator": cfg.simulator,
            "split": cfg.eval.split, "episodes": [e.episode_id for e in all_episodes]}
-    folder = Path(cfg.paths.runs) / "eval" / config_hash(key)
+    folder = ctx.cache_dir / "eval" / config_hash(key)
     shard_path = folder / f"shard-{index}-of-{count}.jsonl"
     partial = shard_path.with_suffix(".jsonl.partial")
     if not shard_path.exists():

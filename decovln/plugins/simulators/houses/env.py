@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import zlib
 import re
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -42,7 +43,7 @@ class HousesEnv(Simulator):
     Actions: 0 STOP, 1 forward ``forward_step`` m, 2 / 3 turn left / right ``turn_angle`` degrees;
     a blocked move slides along the wall (its x or y component) and sets ``info["collided"]``.
     ``forward_noise`` (m) and ``turn_noise`` (deg) are standard deviations added to each move, drawn
-    from the env's ``np_random``. ``trajectory`` holds the start and one position per step.
+    from a generator seeded by (``seed``, episode id). ``trajectory`` holds the start and one position per step.
     ``render_observations=False`` returns black frames without rendering, for rollouts that only
     need geometry (expert ground truth); ``render_frame`` still renders.
     """
@@ -250,6 +251,8 @@ class HousesEnv(Simulator):
             raise EpisodeError(f"episode {episode.episode_id}: field 'goals[0].position' {episode.goal_position} "
                                f"is not reachable from the start in scene {episode.scene_id}")
         self._episode = episode
+        # step noise drawn per episode, so a rollout does not depend on which worker or slot runs it
+        self._noise = np.random.default_rng([self.seed_base, zlib.crc32(episode.episode_id.encode())])
         self._state = AgentState(start.copy(), geometry.quaternion_to_heading(episode.start_rotation))
         self._positions = [start.copy()]
         self._steps = 0
@@ -272,7 +275,7 @@ class HousesEnv(Simulator):
         elif action == Action.MOVE_FORWARD:
             collided = self._move()
         else:
-            turn = self.turn_angle + (self.np_random.normal(0.0, self.turn_noise) if self.turn_noise else 0.0)
+            turn = self.turn_angle + (self._noise.normal(0.0, self.turn_noise) if self.turn_noise else 0.0)
             sign = 1.0 if action == Action.TURN_LEFT else -1.0
             self._state.heading = geometry.wrap_angle(self._state.heading + sign * math.radians(turn))
         self._steps += 1
@@ -290,7 +293,7 @@ class HousesEnv(Simulator):
 
     def _move(self) -> bool:
         """Forward move with sliding; returns whether the full move was blocked."""
-        step = self.forward_step + (self.np_random.normal(0.0, self.forward_noise) if self.forward_noise else 0.0)
+        step = self.forward_step + (self._noise.normal(0.0, self.forward_noise) if self.forward_noise else 0.0)
         h = self._state.heading
         p = self._state.position
         delta = np.array([math.cos(h), math.sin(h)]) * step

@@ -1,0 +1,37 @@
+"""The main job end to end at smoke scale, in a subprocess as a user runs it; the second run is cached."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+STAGE_WORK = ("pretraining it", "collected", "sft:", "expert ground truth", "eval ")
+
+
+def run_pipeline(runs) -> subprocess.CompletedProcess:
+    args = ["task=pipeline", "scale=smoke", "logger=none", f"paths.runs={runs}", "eval.num_workers=1",
+            "collect.num_workers=1", "ecf.num_workers=1"]
+    env = {**os.environ, "WANDB_MODE": "disabled", "COLUMNS": "200"}
+    return subprocess.run([sys.executable, "-m", "decovln", *args], capture_output=True, text=True, env=env,
+                          timeout=900)
+
+
+@pytest.mark.slow
+def test_pipeline_runs_end_to_end_then_skips_every_cached_stage(tmp_path):
+    first = run_pipeline(tmp_path)
+    assert first.returncode == 0, first.stderr[-3000:]
+    log = first.stdout + first.stderr
+    assert all(word in log for word in ("pretraining it", "collected", "sft:")), log[-3000:]
+    tables = list(tmp_path.glob("pipeline/*/*/results.md"))
+    assert len(tables) == 1
+    text = tables[0].read_text()
+    for row in ("random", "forward-until-collision", "vlm + uniform", "vlm + AMR", "AMR + CF", "expert (upper bound)"):
+        assert f"| {row} |" in text
+
+    second = run_pipeline(tmp_path)
+    assert second.returncode == 0, second.stderr[-3000:]
+    log = second.stdout + second.stderr
+    assert not [w for w in STAGE_WORK if w in log], "a cached stage ran again"
+    again = sorted(tmp_path.glob("pipeline/*/*/results.md"))
+    assert len(again) == 2 and again[0].read_text().split("\n", 1)[1] == again[1].read_text().split("\n", 1)[1]
