@@ -1,6 +1,6 @@
-"""Latency of ``VLMPolicy.act`` per decision (default small config, 64 px, K memory + 4 recent).
+"""Latency of the ``vlm`` policy's ``act`` per decision, both action vocabularies side by side.
 
-    python benchmarks/vlm_act_latency.py [--batch 1] [--memory 8] [--decisions 20] [--threads 2]
+    python benchmarks/vlm_act_latency.py [--scale small] [--batch 1] [--memory 8] [--decisions 20] [--threads 1]
 
 Streams one synthetic episode per batch slot: each decision adds 4 new frames, so with the
 vision-token cache only those are encoded; memory frames come from the history.
@@ -10,45 +10,65 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
+from hydra import compose, initialize_config_dir
 
-from decovln.core.interfaces import PolicyContext
+from decovln.core.config import register_configs
+from decovln.core.interfaces import POLICIES, PolicyContext
+from decovln.core.progress import print_table
 from decovln.core.types import AgentState, Episode, FrameRecord, Goal, Instruction
-from decovln.plugins.policies.vlm import VLMPolicy
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--batch", type=int, default=1)
-    parser.add_argument("--memory", type=int, default=8)
-    parser.add_argument("--decisions", type=int, default=20)
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--device", default="cpu")
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
+def latency(policy, batch: int, memory_k: int, decisions: int) -> np.ndarray:
+    """Milliseconds per ``act`` over a streamed synthetic episode per batch slot (steady state)."""
     text = "walk down the hall, turn left at the kitchen and stop next to the red table"
-    policy = VLMPolicy(corpus=[text], device=args.device)
+    size = policy.image_size
     rng = np.random.default_rng(0)
-    steps = 4 * args.decisions + 4
-    history = [[FrameRecord(t, rng.integers(0, 256, (64, 64, 3), dtype=np.uint8)) for t in range(steps)]
-               for _ in range(args.batch)]
+    steps = 4 * decisions + 4
+    history = [[FrameRecord(t, rng.integers(0, 256, (size, size, 3), dtype=np.uint8)) for t in range(steps)]
+               for _ in range(batch)]
     episodes = [Episode(f"e{i}", 0, "s", [0, 0, 0], [0, 0, 0, 1], [Goal([1, 0, 1])], [[0, 0, 0]], Instruction(text))
-                for i in range(args.batch)]
+                for i in range(batch)]
+    policy.reset(batch)
     times = []
-    for d in range(args.decisions):
+    for d in range(decisions):
         now = 4 * d + 4
-        memory = sorted(set(np.linspace(0, now - 5, args.memory).astype(int))) if now > 4 else []
+        memory = sorted(set(np.linspace(0, now - 5, memory_k).astype(int))) if now > 4 else []
         contexts = [PolicyContext(ep, now - 1, AgentState(np.zeros(2), 0.0), [h[i] for i in memory], h[now - 4:now])
                     for ep, h in zip(episodes, history)]
         start = time.perf_counter()
         policy.act(contexts)
         times.append(time.perf_counter() - start)
-    steady = np.array(times[2:]) * 1000
-    print(f"batch {args.batch}, K={args.memory}, {policy.grid ** 2} tokens/frame, threads {args.threads}: "
-          f"{np.median(steady):.1f} ms per act (median; p90 {np.percentile(steady, 90):.1f} ms), "
-          f"{np.median(steady) / args.batch:.1f} ms per decision; frames encoded {policy.frames_encoded}")
+    return np.array(times[2:]) * 1000
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--scale", default="small", help="the policy sizes of conf/sizes/vlm/<scale>.yaml")
+    parser.add_argument("--batch", type=int, default=1)
+    parser.add_argument("--memory", type=int, default=8)
+    parser.add_argument("--decisions", type=int, default=20)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    register_configs()
+    with initialize_config_dir(config_dir=str(Path(__file__).resolve().parent.parent / "conf"), version_base="1.3"):
+        cfg = compose("config", overrides=[f"scale={args.scale}", "policy=vlm", "policy.device=cpu"])
+    corpus = ["walk down the hall, turn left at the kitchen and stop next to the red table"]
+    rows = []
+    for vocabulary in ("words", "symbols"):
+        policy = POLICIES.build(cfg.policy, corpus=corpus, vocabulary=vocabulary)
+        ms = latency(policy, args.batch, args.memory, args.decisions)
+        rows.append([vocabulary, f"{policy.grid ** 2}", float(np.median(ms)), float(np.percentile(ms, 90)),
+                     float(np.median(ms) / args.batch)])
+    for row in rows:
+        row.append(row[2] / rows[0][2])
+    print_table(f"vlm act latency, scale={args.scale}, batch {args.batch}, K={args.memory} + 4 recent, "
+                f"{args.threads} thread(s)", ["vocabulary", "tokens/frame", "ms/act (median)", "p90",
+                                              "ms/decision", "x words"], rows)
 
 
 if __name__ == "__main__":

@@ -75,7 +75,7 @@ class QASamples(Dataset):
 
     def __getitem__(self, i: int) -> TrainingSample:
         item = self.qa[i]
-        frame = np.asarray(self.frames[i: i + 1])
+        frame = np.array(self.frames[i: i + 1])  # a copy out of the memory map
         return TrainingSample(
             instruction=item["question"], memory_rgb=np.zeros((0, *frame.shape[1:]), np.uint8), recent_rgb=frame,
             target=[], episode_id=f"vlqa/{item['scene_id']}/{i}", answer=item["answer"],
