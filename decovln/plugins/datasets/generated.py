@@ -50,19 +50,22 @@ class GeneratedEpisodes(EpisodeDataset):
 
     name = ""
     style = ""
+    lengths = (7.0, 15.0)  # default geodesic path-length range (m) of the style
 
     def __init__(
         self,
         num_episodes: Mapping[str, int],
         seed: int = 0,
-        min_length: float = 7.0,
-        max_length: float = 15.0,
+        min_length: float | None = None,
+        max_length: float | None = None,
         reverse: bool = False,
         success_distance: float = 3.0,
         waypoint_spacing: float = 2.0,
         goals_per_start: int = 20,
         max_starts_per_episode: int = 50,
     ) -> None:
+        min_length = self.lengths[0] if min_length is None else min_length
+        max_length = self.lengths[1] if max_length is None else max_length
         if not 0 < min_length < max_length:
             raise ValueError(f"dataset {self.name}: need 0 < min_length < max_length, got {min_length}, {max_length}")
         for split, n in dict(num_episodes).items():
@@ -181,18 +184,4 @@ class RxRStyleEpisodes(GeneratedEpisodes):
 
     name = "rxr_style"
     style = "rxr"
-
-    def __init__(
-        self,
-        num_episodes: Mapping[str, int],
-        seed: int = 0,
-        min_length: float = 10.0,
-        max_length: float = 20.0,
-        reverse: bool = False,
-        success_distance: float = 3.0,
-        waypoint_spacing: float = 2.0,
-        goals_per_start: int = 20,
-        max_starts_per_episode: int = 50,
-    ) -> None:
-        super().__init__(num_episodes, seed, min_length, max_length, reverse, success_distance,
-                         waypoint_spacing, goals_per_start, max_starts_per_episode)
+    lengths = (10.0, 20.0)
