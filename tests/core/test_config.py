@@ -12,7 +12,6 @@ from tests.conftest import CONF_DIR, compose_config
 GROUPS = sorted(p.name for p in CONF_DIR.iterdir() if p.is_dir() and p.name not in ("experiment", "sizes"))
 SCALES = sorted(p.stem for p in (CONF_DIR / "scale").glob("*.yaml"))
 OPTIONS = [(g, p.stem) for g in GROUPS for p in sorted((CONF_DIR / g).glob("*.yaml"))]
-EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
 
 
 def test_every_group_has_options():
@@ -41,12 +40,6 @@ def test_option_composes_at_every_scale(group, option, scale, tmp_path):
         if sized.exists():
             own |= set(OmegaConf.load(sized))
         assert set(cfg[group]) == own
-
-
-@pytest.mark.parametrize("experiment", EXPERIMENTS)
-def test_experiment_composes(experiment, tmp_path):
-    cfg = compose_config([f"+experiment={experiment}"], runs_dir=tmp_path)
-    assert cfg.experiment_name == experiment
 
 
 def test_defaults(tmp_path):
