@@ -230,6 +230,9 @@ class Policy(ABC):
     def reset(self, batch_size: int) -> None:
         """Called before a batch of episodes starts."""
 
+    def end_episode(self, episode_id: str) -> None:
+        """Called by the loop when an episode ends (a policy may drop what it cached for it)."""
+
     @abstractmethod
     def act(self, contexts: Sequence[PolicyContext]) -> list[ActionChunk]: ...
 

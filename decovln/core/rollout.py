@@ -128,6 +128,7 @@ def rollout(
         state = slots[i]
         assert state is not None
         result = _result(state, sims[i], keep_frames(state.episode))
+        policy.end_episode(state.episode.episode_id)
         for hook in hooks:
             hook.on_end(i, state, result, sims[i])
         results.append(result)

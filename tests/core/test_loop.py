@@ -106,3 +106,19 @@ def test_bad_shard_is_named(runs):
     cfg, ctx = setup(runs, "policy=forward", "eval.shard=3/2")
     with pytest.raises(ValueError, match="eval.shard"):
         evaluate(cfg, ctx)
+
+
+def test_vlm_encodes_each_frame_once_across_desynchronised_slots(runs):
+    """Episodes end at different times, so slots decide at different steps; no frame is re-encoded."""
+    from decovln.core.interfaces import POLICIES
+    from decovln.core.rollout import rollout
+
+    cfg, ctx = setup(runs, "policy=random", "memory=uniform", "simulator.max_steps=24")
+    episodes = episodes_for(cfg, ctx, "val_unseen") + episodes_for(cfg, ctx, "val_seen")
+    parts = evaluation_job(cfg, ctx).build()
+    vlm = compose_config(["scale=smoke", "policy=vlm"]).policy
+    policy = POLICIES.build(vlm, corpus=[e.instruction.instruction_text for e in episodes])
+    results = rollout(parts.sims[:2], episodes, policy, parts.make_memory, parts.encoder)
+    assert len({len(r.actions) for r in results}) > 1  # the slots did fall out of step
+    assert policy.frames_encoded <= sum(len(r.actions) + 1 for r in results)
+    assert policy._cache == {}  # every finished episode was evicted

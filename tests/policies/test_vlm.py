@@ -71,11 +71,13 @@ def test_each_frame_is_encoded_once_per_episode(policy):
         hook.remove()
 
 
-def test_cache_evicts_finished_episodes(policy):
+def test_cache_keeps_episodes_that_sit_out_and_evicts_finished_ones(policy):
     policy.reset(2)
     policy.act(batch([2, 2]))
     assert {k[0] for k in policy._cache} == {"ep0", "ep1"}
-    policy.act([batch([2, 2])[1]])
+    policy.act([batch([2, 2])[1]])  # ep0 is mid-chunk: not asked, still running
+    assert {k[0] for k in policy._cache} == {"ep0", "ep1"}
+    policy.end_episode("ep0")
     assert {k[0] for k in policy._cache} == {"ep1"}
 
 

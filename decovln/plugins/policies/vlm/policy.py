@@ -9,10 +9,10 @@ Two ways to build it:
   the prompt options saved there).
 
 Memory token masks drop the masked tokens from the sequence (shorter prompts, as pruning intends).
-Visual tokens are cached per ``(episode_id, frame t)`` for as long as the episode is in the batch,
-so no frame is encoded twice; a frame older than the recent window is kept pooled only. ``act``
-evicts the frames of episodes absent from the call (so the loop passes every live episode) and of
-an episode whose ``t`` went back (a new run of the same episode).
+Visual tokens are cached per ``(episode_id, frame t)`` until the episode ends, so no frame is
+encoded twice, also when an episode sits out a call (the loop asks only the slots whose chunk is
+used up); a frame older than the recent window is kept pooled only. ``end_episode`` and ``reset``
+evict, and so does ``act`` for an episode whose ``t`` went back (a new run of the same episode).
 """
 
 from __future__ import annotations
@@ -141,12 +141,10 @@ class VLMPolicy(TrainablePolicy):
 
     def _cached_tokens(self, contexts: Sequence[PolicyContext]) -> list[torch.Tensor]:
         """Per context: memory frames' kept tokens, then recent frames' tokens (prompt order)."""
-        live = {c.episode.episode_id for c in contexts}
-        restarted = {c.episode.episode_id for c in contexts if c.t < self._last_t.get(c.episode.episode_id, -1)}
-        for key in [k for k in self._cache if k[0] not in live or k[0] in restarted]:
-            del self._cache[key]
-            self._pooled.discard(key)
-        self._last_t = {c.episode.episode_id: c.t for c in contexts}
+        for c in contexts:
+            if c.t < self._last_t.get(c.episode.episode_id, -1):
+                self.end_episode(c.episode.episode_id)
+            self._last_t[c.episode.episode_id] = c.t
         missing: dict[tuple[str, int], np.ndarray] = {}
         for c in contexts:
             if not c.recent:
@@ -202,6 +200,12 @@ class VLMPolicy(TrainablePolicy):
         self._cache.clear()
         self._pooled.clear()
         self._last_t.clear()
+
+    def end_episode(self, episode_id: str) -> None:
+        for key in [k for k in self._cache if k[0] == episode_id]:
+            del self._cache[key]
+            self._pooled.discard(key)
+        self._last_t.pop(episode_id, None)
 
     @torch.no_grad()
     def act(self, contexts: Sequence[PolicyContext]) -> list[ActionChunk]:
