@@ -5,16 +5,9 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from omegaconf import DictConfig, OmegaConf
-
 from decovln.core.interfaces import EXPERTS, MEMORY, POLICIES, MemoryStrategy, Simulator, SIMULATORS
 from decovln.core.parallel import RolloutParts
 from decovln.core.rollout import RolloutHook
-
-
-def plain(node: Any) -> dict[str, Any]:
-    """A config node as a plain dict (resolved), so it pickles into worker processes."""
-    return OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else dict(node)
 
 
 def build_simulators(sim_cfg: Mapping[str, Any], count: int, **overrides: Any) -> list[Simulator]:

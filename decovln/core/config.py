@@ -7,11 +7,12 @@ rejects unknown options when the plugin is built.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
+from omegaconf import MISSING, DictConfig, OmegaConf
 
 SCALES = ("smoke", "small", "paper")
 
@@ -52,3 +53,10 @@ def validate(cfg: Any) -> None:
     """Checks the schema types cannot express; raises ``ValueError`` naming the option."""
     if cfg.scale_name not in SCALES:
         raise ValueError(f"scale_name={cfg.scale_name!r}: valid scales are {', '.join(SCALES)}")
+
+
+def plain(node: Mapping[str, Any] | DictConfig | None) -> dict[str, Any]:
+    """A config node as a plain, resolved dict (``{}`` for ``None``), e.g. to pickle into workers."""
+    if isinstance(node, DictConfig):
+        return OmegaConf.to_container(node, resolve=True)
+    return dict(node or {})

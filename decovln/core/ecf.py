@@ -21,7 +21,8 @@ from omegaconf import DictConfig
 from torch.utils.data import ConcatDataset, Dataset, Subset
 
 from decovln.core.artifacts import artifact_path, atomic_write_json, building, config_hash, is_complete
-from decovln.core.components import build_policy, plain, rollout_parts
+from decovln.core.components import build_policy, rollout_parts
+from decovln.core.config import plain
 from decovln.core.correction import (
     CorrectionHook,
     CorrectionSamples,

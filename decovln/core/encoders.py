@@ -23,9 +23,10 @@ from typing import Any
 
 import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from decovln.core.artifacts import COMPLETE_MARKER, artifact_path, atomic_write_json, building, is_complete
+from decovln.core.config import plain
 from decovln.core.episodes import simulator_key
 from decovln.core.interfaces import DATASETS, ENCODERS, Encoder, SceneSemantics, SIMULATORS, Simulator, TrainableEncoder
 from decovln.core.loggers import RunLogger
@@ -129,9 +130,9 @@ def train_contrastive(encoder: TrainableEncoder, images: np.ndarray, captions: S
 def encoder_key(cfg: DictConfig) -> dict[str, Any]:
     """The config that determines a pretrained encoder."""
     return {
-        "encoder": OmegaConf.to_container(cfg.encoder, resolve=True),
+        "encoder": plain(cfg.encoder),
         "simulator": simulator_key(cfg),
-        "dataset": OmegaConf.to_container(cfg.dataset, resolve=True),
+        "dataset": plain(cfg.dataset),
         "seed": cfg.seed,
     }
 

@@ -27,10 +27,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from decovln.core.actions import Action
 from decovln.core.artifacts import artifact_path, atomic_write_bytes, building, is_complete
+from decovln.core.config import plain
 from decovln.core.geometry import position_to_xy, xy_to_position
 from decovln.core.interfaces import DATASETS, EXPERTS, POLICIES, SIMULATORS, EpisodeDataset, Expert, Simulator
 from decovln.core.metrics import dedupe_locations, path_length
@@ -158,10 +159,6 @@ def expert_ground_truth(
 
 
 # --------------------------------------------------------------------------- the cache
-def _node(cfg: Any) -> dict[str, Any]:
-    return OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg)
-
-
 def dataset_splits(cfg: DictConfig) -> list[str]:
     """The splits of the configured dataset: the keys of ``dataset.num_episodes``."""
     counts = cfg.dataset.get("num_episodes")
@@ -175,14 +172,14 @@ def dataset_splits(cfg: DictConfig) -> list[str]:
 
 def simulator_key(cfg: DictConfig) -> dict[str, Any]:
     """The simulator options that determine what it renders and where (``RUNTIME_KEYS`` aside)."""
-    return {k: v for k, v in _node(cfg.simulator).items() if k not in RUNTIME_KEYS}
+    return {k: v for k, v in plain(cfg.simulator).items() if k not in RUNTIME_KEYS}
 
 
 def episodes_key(cfg: DictConfig, ground_truth: bool = True) -> dict[str, Any]:
     """What determines the episodes: the simulator (noise aside), the dataset, and the expert for gt."""
-    key = {"simulator": simulator_key(cfg), "dataset": _node(cfg.dataset)}
+    key = {"simulator": simulator_key(cfg), "dataset": plain(cfg.dataset)}
     if ground_truth:
-        key["expert"] = _node(cfg.expert)
+        key["expert"] = plain(cfg.expert)
     return key
 
 
@@ -193,7 +190,7 @@ def episodes_dir(cfg: DictConfig, cache_dir: str | os.PathLike, ground_truth: bo
 def build_simulator(cfg: DictConfig) -> Simulator:
     """The configured simulator with step noise off (episodes and gt are noise-free) and, where it
     can, without rendering observations (generation and ground truth need geometry only)."""
-    node = _node(cfg.simulator)
+    node = plain(cfg.simulator)
     blind = {"render_observations": False} if "render_observations" in node else {}
     return SIMULATORS.build(node, **{k: 0.0 for k in NOISE_KEYS if k in node}, **blind)
 

@@ -15,7 +15,8 @@ from typing import Any
 from omegaconf import DictConfig
 
 from decovln.core.artifacts import artifact_path, building, is_complete
-from decovln.core.components import plain, rollout_parts
+from decovln.core.components import rollout_parts
+from decovln.core.config import plain
 from decovln.core.demos import EpisodeWriter
 from decovln.core.encoders import encoder_key, ensure_encoder, load_encoder_from
 from decovln.core.episodes import episodes_key, load_episodes, load_ground_truth

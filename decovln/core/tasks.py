@@ -11,8 +11,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
+from decovln.core.config import plain
 from decovln.core.loggers import LOGGERS, RunLogger
 from decovln.core.registry import Registry
 
@@ -29,9 +30,9 @@ TASKS: Registry[Stage] = Registry("task")
 
 
 def build_logger(cfg: DictConfig) -> RunLogger:
-    options = OmegaConf.to_container(cfg.logger, resolve=True)
+    options = plain(cfg.logger)
     if options.get("name") == "wandb":
-        options.setdefault("config", OmegaConf.to_container(cfg, resolve=True))
+        options.setdefault("config", plain(cfg))
     return LOGGERS.build(options)
 
 

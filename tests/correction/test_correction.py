@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from decovln.core.components import plain, rollout_parts
+from decovln.core.components import rollout_parts
+from decovln.core.config import plain
 from decovln.core.correction import (
     CorrectionHook,
     CorrectionSamples,

@@ -6,7 +6,8 @@ import numpy as np
 import torch
 from torch.utils.data import Subset
 
-from decovln.core.components import plain, rollout_parts
+from decovln.core.components import rollout_parts
+from decovln.core.config import plain
 from decovln.core.correction import CorrectionHook, CorrectionSamples, collect_corrections
 from decovln.core.ecf import mixture, probe_loss
 from decovln.core.interfaces import CORRECTIONS, SIMULATORS

@@ -15,7 +15,8 @@ from omegaconf import DictConfig
 from torch.utils.data import Subset
 
 from decovln.core.artifacts import building, config_hash
-from decovln.core.components import memory_factory, plain
+from decovln.core.components import memory_factory
+from decovln.core.config import plain
 from decovln.core.demos import ChunkSamples, EpisodeStore
 from decovln.core.interfaces import POLICIES, TrainablePolicy
 from decovln.core.pipeline import demos_artifact, encoder_loader, episodes_for, sft_artifact, sft_key

@@ -8,21 +8,16 @@ from typing import Any
 
 import lightning as L
 from lightning.pytorch.callbacks import ModelCheckpoint
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from torch.utils.data import Dataset
 
+from decovln.core.config import plain
 from decovln.core.interfaces import TrainablePolicy
 from decovln.core.loggers import RunLogger
 from decovln.core.training.data import PolicyDataModule
 from decovln.core.training.module import OptimConfig, PolicyModule
 
 DATA_OPTIONS = ("batch_size", "num_workers", "augment", "seed")
-
-
-def _plain(node: Mapping[str, Any] | DictConfig | None) -> dict[str, Any]:
-    if isinstance(node, DictConfig):
-        return OmegaConf.to_container(node, resolve=True)
-    return dict(node or {})
 
 
 def fit(
@@ -44,16 +39,16 @@ def fit(
     latest and ``last.ckpt``) go to ``ckpt_dir``; ``resume`` continues from ``last.ckpt`` there when it
     exists. ``save_dir``: global rank 0 writes ``policy.save(save_dir)`` after training.
     """
-    data = _plain(cfg_data)
+    data = plain(cfg_data)
     unknown = sorted(set(data) - set(DATA_OPTIONS))
     if unknown:
         raise ValueError(f"data: unknown option(s) {', '.join(unknown)}; valid: {', '.join(DATA_OPTIONS)}")
     datamodule = PolicyDataModule(train_dataset, val_dataset, policy.collate, **data)
-    module = PolicyModule(policy, OptimConfig.from_mapping(_plain(cfg_optim)))
+    module = PolicyModule(policy, OptimConfig.from_mapping(plain(cfg_optim)))
     ckpt_dir = Path(ckpt_dir)
     checkpoint = ModelCheckpoint(dirpath=ckpt_dir, filename="{epoch}-{step}", save_last=True)
     trainer = L.Trainer(
-        **_plain(cfg_trainer),
+        **plain(cfg_trainer),
         logger=logger.lightning() if isinstance(logger, RunLogger) else logger,
         callbacks=[checkpoint],
         default_root_dir=str(ckpt_dir),
