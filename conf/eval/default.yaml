@@ -4,6 +4,6 @@ num_episodes: null        # null: the whole split
 shard: 0/1                # i/n: this job runs episodes i, i+n, ...; shards merge when all are done
 num_envs: 4
 num_workers: 2
-maps: 4                   # top-down maps and videos of the first N episodes
+maps: 4                   # top-down maps and videos of the first N episodes (of each shard)
 video: true
 checkpoint: null          # a trained policy folder to evaluate instead of the pipeline's SFT artifact

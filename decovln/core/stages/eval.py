@@ -1,8 +1,8 @@
 """``task=eval``: batched rollouts of the configured policy + memory through the one loop.
 
 Writes per-episode JSONL, prints the metrics table (mean and 95 % bootstrap CI), saves top-down
-maps and videos of the first ``eval.maps`` episodes, and logs everything. ``eval.shard=i/n`` runs
-every n-th episode; shards of one evaluation meet in one cache folder (``<cache>/eval/<hash>``) and
+maps and videos of the first ``eval.maps`` episodes (of each shard), and logs everything.
+``eval.shard=i/n`` runs every n-th episode; shards of one evaluation meet in one cache folder (``<cache>/eval/<hash>``) and
 are merged, checked against the exact episode set, as soon as the last one finishes. A finished
 evaluation is not run again: its table is printed from the cache.
 """
@@ -20,7 +20,7 @@ from decovln.core.artifacts import atomic_write_json, config_hash
 from decovln.core.geometry import position_to_xy
 from decovln.core.metrics import METRIC_KEYS, MetricsWriter, aggregate, read_metrics
 from decovln.core.parallel import run_rollouts
-from decovln.core.pipeline import episodes_for, evaluation_job, policy_key
+from decovln.core.pipeline import episodes_for, evaluation_job, policy_key, scene_semantics
 from decovln.core.progress import print_table
 from decovln.core.rollout import EpisodeResult
 from decovln.core.tasks import TASKS, RunContext
@@ -74,7 +74,7 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
         with MetricsWriter(partial) as writer:
             done = set(writer.ids)
             todo = [e for e in episodes if e.episode_id not in done]
-            job = evaluation_job(cfg, ctx, keep_frames=max(0, int(cfg.eval.maps) - index))
+            job = evaluation_job(cfg, ctx, keep_frames=int(cfg.eval.maps))
             results = run_rollouts(job, todo, int(cfg.eval.num_workers), description=f"eval {label or ''}".strip())
             for r in results:
                 writer.write(r.episode_id, r.record())
@@ -98,8 +98,6 @@ def _pictures(cfg: DictConfig, ctx: RunContext, results: list[EpisodeResult], ep
     kept = [r for r in results if r.frames is not None]
     if not kept:
         return
-    from decovln.core.pipeline import scene_semantics
-
     by_id = {e.episode_id: e for e in episodes}
     out = ctx.run_dir / "episodes"
     out.mkdir(parents=True, exist_ok=True)
