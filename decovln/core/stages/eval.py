@@ -2,9 +2,9 @@
 
 Writes per-episode JSONL, prints the metrics table (mean and 95 % bootstrap CI), saves top-down
 maps and videos of the first ``eval.maps`` episodes (of each shard), and logs everything.
-``eval.shard=i/n`` runs every n-th episode; shards of one evaluation meet in one cache folder (``<cache>/eval/<hash>``) and
-are merged, checked against the exact episode set, as soon as the last one finishes. A finished
-evaluation is not run again: its table is printed from the cache.
+``eval.shard=i/n`` runs every n-th episode; shards of one evaluation meet in one cache folder
+(``<cache>/eval/<hash>``) and are merged, checked against the exact episode set, as soon as the last
+one finishes. A finished evaluation is not run again: its table is printed from the cache.
 """
 
 from __future__ import annotations
