@@ -17,6 +17,7 @@ mix:                      # samples per correction pair in the fine-tuning set
   vlqa: 0.25              # visual-language QA frames (against forgetting)
 vlqa_frames_per_scene: 200
 probe_samples: 64         # fixed mixture samples whose loss is reported before / after fine-tuning
+trainer: {}               # Lightning options of the fine-tuning that differ from the trainer group
 optim: ${sft.optim}
 data:
   batch_size: ${sft.data.batch_size}

@@ -9,6 +9,9 @@ name: vlm
 pretrained: null
 vocabulary: words        # words | symbols (action text of the answers)
 pool: 1                  # memory frames pooled to ceil(grid/pool)^2 tokens
+vision_init: encoder     # the vision tower starts from the pipeline's pretrained encoder (as LLaVA's from
+                         #   SigLIP), or from a CLIP/SigLIP checkpoint (folder or hub name): its sizes win
+                         #   over image_size..vision_heads; null: a fresh SigLIP tower of those sizes
 image_size: 64
 patch_size: 8            # (image_size/patch_size)^2 visual tokens per frame
 vision_hidden: 128

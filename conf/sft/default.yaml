@@ -10,5 +10,6 @@ data:
   batch_size: 16
   num_workers: 0           # DataLoader workers
   augment: true            # the paper's augmentation table, training only
+inflection_weight: 3.2     # VLN-CE's loss weight on actions that differ from the previous one (1 = off)
 val_fraction: 0.05         # share of demo episodes held out for validation loss / chunk accuracy
 resume: true               # continue from the last checkpoint of an interrupted run

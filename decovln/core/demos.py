@@ -154,8 +154,20 @@ def replay_selections(
     return out
 
 
+def inflection_weights(actions: Sequence[int], t: int, count: int, weight: float) -> np.ndarray:
+    """Loss weights of ``actions[t : t + count]``: ``weight`` where the action differs from the one
+    before it (the first action of an episode counts as changed), 1 elsewhere. VLN-CE's inflection
+    weighting, against imitation collapsing onto the majority action ("forward")."""
+    steps = np.arange(t, min(t + count, len(actions)))
+    changed = np.array([s == 0 or actions[s] != actions[s - 1] for s in steps], dtype=bool)
+    return np.where(changed, weight, 1.0).astype(np.float32)
+
+
 class ChunkSamples(Dataset):
-    """Training samples at chunk boundaries of recorded episodes, for any memory strategy."""
+    """Training samples at chunk boundaries of recorded episodes, for any memory strategy.
+
+    ``inflection_weight`` > 1 gives each sample ``target_weights`` (see ``inflection_weights``).
+    """
 
     def __init__(
         self,
@@ -163,8 +175,11 @@ class ChunkSamples(Dataset):
         make_memory: Callable[[], MemoryStrategy],
         encode_text: Callable[[str], torch.Tensor] | None = None,
         chunk: int = CHUNK_SIZE,
+        inflection_weight: float = 1.0,
     ) -> None:
-        self.store = store
+        if inflection_weight <= 0:
+            raise ValueError(f"inflection_weight={inflection_weight} must be > 0 (1 = unweighted)")
+        self.store, self.inflection_weight = store, float(inflection_weight)
         self.index: list[SampleIndex] = []
         for e in range(len(store)):
             episode = store.load(e)
@@ -192,6 +207,9 @@ class ChunkSamples(Dataset):
         recent = np.array(episode.rgb[max(0, t - RECENT_FRAMES + 1): t + 1])  # copies out of the memory map
         memory = np.array(episode.rgb[item.memory]) if item.memory else np.zeros((0, *recent.shape[1:]), np.uint8)
         target = [Action(int(a)) for a in episode.actions[t: t + self.chunk]]
+        weights = None
+        if self.inflection_weight != 1.0:
+            weights = inflection_weights(episode.actions, t, self.chunk, self.inflection_weight)
         return TrainingSample(
             instruction=episode.instruction,
             memory_rgb=memory,
@@ -200,4 +218,5 @@ class ChunkSamples(Dataset):
             memory_token_mask=item.token_mask,
             episode_id=episode.episode_id,
             t=t,
+            target_weights=weights,
         )

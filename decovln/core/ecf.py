@@ -67,9 +67,14 @@ def correction_key(cfg: DictConfig, iteration: int) -> dict[str, Any]:
     return {"policy": policy, "correction": plain(cfg.correction), "collect": collect, "round": iteration}
 
 
+def ecf_trainer(cfg: DictConfig) -> dict[str, Any]:
+    """The ``trainer`` group with ``ecf.trainer``'s overrides (e.g. fewer epochs for fine-tuning)."""
+    return {**plain(cfg.trainer), **plain(cfg.ecf.trainer)}
+
+
 def ecf_key(cfg: DictConfig, iteration: int | None = None) -> dict[str, Any]:
     iteration = strategy(cfg).iterations if iteration is None else iteration
-    trainer = {k: v for k, v in plain(cfg.trainer).items() if k in TRAINING_OPTIONS}
+    trainer = {k: v for k, v in ecf_trainer(cfg).items() if k in TRAINING_OPTIONS}
     return {"sft": sft_key(cfg), "data": [correction_key(cfg, j) for j in range(1, iteration + 1)],
             "replay": demos_key(cfg), "train": {k: plain(cfg.ecf)[k] for k in TRAIN_OPTIONS},
             "trainer": trainer, "seed": int(cfg.seed)}
@@ -170,7 +175,7 @@ def train_ecf(cfg: DictConfig, ctx: RunContext, iteration: int, path: Path) -> N
     before = probe_loss(policy, probe)
     key = ecf_key(cfg, iteration)
     with building(path, key) as tmp:
-        fit(policy, train, None, cfg.trainer, cfg.ecf.optim, {**plain(cfg.ecf.data), "seed": int(cfg.seed)},
+        fit(policy, train, None, ecf_trainer(cfg), cfg.ecf.optim, {**plain(cfg.ecf.data), "seed": int(cfg.seed)},
             logger=ctx.logger, ckpt_dir=ctx.cache_dir / "ecf-checkpoints" / config_hash(key),
             resume=bool(cfg.ecf.resume), save_dir=tmp)
         after = probe_loss(policy, probe)

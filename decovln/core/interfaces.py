@@ -154,6 +154,11 @@ class Encoder(ABC):
     @abstractmethod
     def encode_texts(self, texts: Sequence[str]) -> torch.Tensor: ...
 
+    def vision_checkpoint(self) -> str | None:
+        """A transformers checkpoint (folder or hub name) holding this encoder's image tower, from
+        which a policy with ``vision_init: encoder`` starts its vision tower; ``None``: there is none."""
+        return None
+
 
 class TrainableEncoder(Encoder):
     """An encoder trained here by ``task=pretrain_encoder`` on (frame, caption) pairs.

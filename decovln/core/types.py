@@ -172,7 +172,8 @@ class TrainingSample:
     ``memory_token_mask`` ``[K, tokens]`` optional; ``recent_rgb`` ``[<=4, H, W, 3]`` ends with the
     current frame; ``target`` holds the next expert actions (<= 4, a STOP ends it early).
     ``answer``: a free-text answer instead of actions (visual-language QA samples; ``instruction``
-    then holds the question and ``target`` is empty).
+    then holds the question and ``target`` is empty). ``target_weights``: optional loss weight of
+    each target action (inflection weighting); ``None`` weighs every action 1.
     """
 
     instruction: str
@@ -183,3 +184,4 @@ class TrainingSample:
     episode_id: str = ""
     t: int = 0
     answer: str | None = None
+    target_weights: np.ndarray | None = None

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from decovln.core.demos import ChunkSamples, EpisodeStore
+from decovln.core.demos import ChunkSamples, EpisodeStore, inflection_weights
 from decovln.core.interfaces import MEMORY
 from decovln.core.loggers import NoLogger
 from decovln.core.metrics import read_metrics
@@ -76,6 +76,21 @@ def test_demos_stream_chunk_samples(runs):
         assert len(s.memory_rgb) == len(where.memory) <= cfg.memory.k
         assert all(i <= s.t - 4 for i in where.memory)
     assert first[-1][0].target[-1] == 0  # the last chunk ends with the expert's STOP
+    assert all(s.target_weights is None for s, _ in first)
+    weighted = ChunkSamples(store, lambda: MEMORY.build(dict(cfg.memory)), inflection_weight=3.0)
+    for i, (s, _) in enumerate(first):
+        w = weighted[i].target_weights
+        assert len(w) == len(s.target) and set(w.tolist()) <= {1.0, 3.0}
+        assert w[-1] == 3.0 or s.target[-1] != 0  # STOP always follows a move
+
+
+def test_inflection_weights_mark_changed_actions():
+    actions = [2, 2, 1, 1, 1, 3, 1, 0]
+    assert inflection_weights(actions, 0, 4, 3.2).tolist() == pytest.approx([3.2, 1.0, 3.2, 1.0])
+    assert inflection_weights(actions, 4, 4, 2.0).tolist() == [1.0, 2.0, 2.0, 2.0]
+    assert inflection_weights(actions, 6, 4, 2.0).tolist() == [2.0, 2.0]  # chunk cut at the episode end
+    with pytest.raises(ValueError, match="inflection_weight"):
+        ChunkSamples(EpisodeStore.__new__(EpisodeStore), lambda: None, inflection_weight=0)
 
 
 @pytest.mark.parametrize("policy", ["random", "forward"])
@@ -116,7 +131,7 @@ def test_vlm_encodes_each_frame_once_across_desynchronised_slots(runs):
     cfg, ctx = setup(runs, "policy=random", "memory=uniform", "simulator.max_steps=24")
     episodes = episodes_for(cfg, ctx, "val_unseen") + episodes_for(cfg, ctx, "val_seen")
     parts = evaluation_job(cfg, ctx).build()
-    vlm = compose_config(["scale=smoke", "policy=vlm"]).policy
+    vlm = compose_config(["scale=smoke", "policy=vlm", "policy.vision_init=null"]).policy
     policy = POLICIES.build(vlm, corpus=[e.instruction.instruction_text for e in episodes])
     results = rollout(parts.sims[:2], episodes, policy, parts.make_memory, parts.encoder)
     assert len({len(r.actions) for r in results}) > 1  # the slots did fall out of step

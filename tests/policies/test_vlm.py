@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -140,6 +142,71 @@ def test_trainable_parameters_all_get_gradients(policy):
     missing = [n for n, p in policy.model.named_parameters() if p.requires_grad and p.grad is None]
     policy.model.zero_grad()
     assert not missing
+
+
+def test_answer_weights_follow_each_actions_tokens(policy):
+    sym = VLMPolicy(corpus=INSTRUCTIONS, vocabulary="symbols", **TINY)
+    for p in (policy, sym):
+        chunk = [Action.TURN_LEFT, Action.MOVE_FORWARD, Action.STOP]
+        weights = p.prompt.answer_weights(chunk, [3.0, 1.0, 5.0])
+        ids = p.prompt.answer(chunk)
+        assert len(weights) == len(ids) and weights[-1] == 1.0  # the end token
+        first = len(p.prompt.answer(chunk[:1])) - 1
+        assert set(weights[:first]) == {3.0} and weights[first] == 1.0 and 5.0 in weights
+
+
+def test_target_weights_change_the_loss_and_unit_weights_do_not(policy):
+    history = frames(9, 6)
+    base = TrainingSample(INSTRUCTIONS[1], np.stack([f.rgb for f in history[:2]]),
+                          np.stack([f.rgb for f in history[2:]]), [Action.TURN_LEFT, Action.MOVE_FORWARD, Action.STOP])
+    with torch.no_grad():
+        plain_loss, _ = policy.loss(policy.collate([base]))
+        ones = dataclasses.replace(base, target_weights=np.ones(3, np.float32))
+        assert float(policy.loss(policy.collate([ones]))[0]) == pytest.approx(float(plain_loss), rel=1e-6)
+        heavy = dataclasses.replace(base, target_weights=np.array([1.0, 1.0, 50.0], np.float32))
+        assert float(policy.loss(policy.collate([heavy]))[0]) != pytest.approx(float(plain_loss), rel=1e-3)
+    with pytest.raises(ValueError, match="target_weights"):
+        policy.collate([dataclasses.replace(base, target_weights=np.ones(2, np.float32))])
+
+
+@pytest.fixture(scope="module")
+def clip_checkpoint(tmp_path_factory):
+    from transformers import CLIPConfig, CLIPModel
+
+    tower = dict(hidden_size=32, intermediate_size=64, num_hidden_layers=1, num_attention_heads=2)
+    config = CLIPConfig(text_config={**tower, "vocab_size": 100}, vision_config={**tower, "image_size": 32, "patch_size": 8},
+                        projection_dim=16)
+    torch.manual_seed(3)
+    folder = tmp_path_factory.mktemp("clip") / "model"
+    CLIPModel(config).save_pretrained(folder)
+    return folder
+
+
+def test_vision_init_copies_a_pretrained_clip_tower(clip_checkpoint, tmp_path):
+    from transformers import CLIPModel
+
+    source = CLIPModel.from_pretrained(clip_checkpoint).vision_model.state_dict()
+    vlm = VLMPolicy(corpus=INSTRUCTIONS, vision_init=str(clip_checkpoint), **{**TINY, "patch_size": 16})
+    assert vlm.grid == 4  # the checkpoint's sizes win over image_size / patch_size
+    tower = vlm.model.model.vision_tower.state_dict()
+    assert all(torch.equal(tower[k], v) for k, v in source.items())
+    tokens = vlm._cached_tokens(batch([2]))[0]
+    assert [len(t) for t in tokens] == [16] * 6  # CLS dropped: grid**2 tokens per frame
+    contexts = batch([3, 1], seed=4)
+    vlm.reset(2)
+    expected = [c.actions for c in vlm.act(contexts)]
+    vlm.save(tmp_path / "vlm")
+    assert [c.actions for c in VLMPolicy.load(tmp_path / "vlm", device="cpu").act(contexts)] == expected
+
+
+def test_vision_init_errors_name_the_option(tmp_path, policy):
+    with pytest.raises(ValueError, match="vision_init='encoder'"):
+        VLMPolicy(corpus=INSTRUCTIONS, vision_init="encoder", **TINY)
+    with pytest.raises(ValueError, match="vision_init"):
+        VLMPolicy(corpus=INSTRUCTIONS, vision_init=str(tmp_path / "missing"), **TINY)
+    policy.save(tmp_path / "llava")  # a LLaVA checkpoint is no CLIP/SigLIP tower
+    with pytest.raises(ValueError, match="CLIP|clip"):
+        VLMPolicy(corpus=INSTRUCTIONS, vision_init=str(tmp_path / "llava"), **TINY)
 
 
 def test_clear_errors():

@@ -1,3 +1,4 @@
+patch_size: 16             # 16 tokens per 64 px frame (the vlm's vision tower starts from it)
 pretrain:
   frames_per_scene: 100
   val_frames_per_scene: 40

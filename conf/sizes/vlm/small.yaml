@@ -1,5 +1,7 @@
-# 16 visual tokens per frame (64 px, 16 px patches) and a 3-layer LM: ~0.5 s per batch of 16 on 2 cores
+# A 3-layer LM; the vision tower comes from the encoder (64 px, 16 px patches: 16 tokens per frame),
+# memory frames pooled to 4 tokens: ~0.45 s per batch of 16 on 2 cores
 image_size: 64
 patch_size: 16
+pool: 2
 text_hidden: 192
 text_layers: 3

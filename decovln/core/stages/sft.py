@@ -26,7 +26,10 @@ from decovln.core.training import fit
 
 def chunk_samples(cfg: DictConfig, ctx: RunContext, demos: Path) -> ChunkSamples:
     encoder = encoder_loader(cfg, ctx)()
-    return ChunkSamples(EpisodeStore(demos), memory_factory(plain(cfg.memory)), lambda t: encoder.encode_texts([t])[0])
+    return ChunkSamples(
+        EpisodeStore(demos), memory_factory(plain(cfg.memory)), lambda t: encoder.encode_texts([t])[0],
+        inflection_weight=float(cfg.sft.inflection_weight),
+    )
 
 
 def split_by_episode(samples: ChunkSamples, val_fraction: float) -> tuple[Subset, Subset]:
@@ -39,8 +42,23 @@ def split_by_episode(samples: ChunkSamples, val_fraction: float) -> tuple[Subset
     return Subset(samples, train), Subset(samples, val)
 
 
+def vision_source(cfg: DictConfig, ctx: RunContext) -> dict[str, str]:
+    """``policy.vision_init: encoder`` -> the pipeline encoder's image-tower checkpoint (a policy
+    loaded from ``pretrained`` keeps its own tower)."""
+    if cfg.policy.get("vision_init") != "encoder" or cfg.policy.get("pretrained") is not None:
+        return {}
+    source = encoder_loader(cfg, ctx)().vision_checkpoint()
+    if source is None:
+        raise ValueError(
+            f"policy.vision_init=encoder: encoder {cfg.encoder.name!r} has no transformers image tower to start "
+            "from; valid: an encoder that has one (tiny_clip, hf), a checkpoint path or hub name, or null"
+        )
+    return {"vision_init": source}
+
+
 def train_sft(cfg: DictConfig, ctx: RunContext, path: Path) -> None:
-    policy = POLICIES.build(cfg.policy, corpus=[e.instruction.instruction_text for e in episodes_for(cfg, ctx, "train")])
+    corpus = [e.instruction.instruction_text for e in episodes_for(cfg, ctx, "train")]
+    policy = POLICIES.build(cfg.policy, corpus=corpus, **vision_source(cfg, ctx))
     if not isinstance(policy, TrainablePolicy):
         raise ValueError(f"policy {cfg.policy.name!r} is not trainable; task=sft needs e.g. policy=vlm")
     samples = chunk_samples(cfg, ctx, demos_artifact(cfg, ctx))

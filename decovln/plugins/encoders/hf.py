@@ -36,10 +36,14 @@ class HFEncoder(Encoder):
         if not (hasattr(self.model, "get_image_features") and hasattr(self.model, "get_text_features")):
             raise ValueError(f"encoder 'hf': {model!r} is a {type(self.model).__name__}, not a CLIP/SigLIP dual encoder")
         self.device, self.batch_size, self.max_text_length = torch.device(device), batch_size, max_text_length
+        self.checkpoint = model
         self.dim = int(self.model.config.projection_dim if hasattr(self.model.config, "projection_dim")
                        else self.model.config.text_config.hidden_size)
         # SigLIP text towers are trained on max-length padding; CLIP pools at the EOS token
         self.padding = "max_length" if "siglip" in type(self.model).__name__.lower() else True
+
+    def vision_checkpoint(self) -> str | None:
+        return self.checkpoint
 
     def encode_images(self, images: np.ndarray) -> torch.Tensor:
         images = np.asarray(images)

@@ -69,6 +69,7 @@ class TinyClipEncoder(TrainableEncoder):
         self.seed, self.batch_size, self.device = seed, batch_size, torch.device(device)
         self.model = None
         self.tokenizer = None
+        self._saved: Path | None = None
 
     # ------------------------------------------------------------------ building, saving
     def _config(self):
@@ -109,6 +110,11 @@ class TinyClipEncoder(TrainableEncoder):
         self.model = CLIPModel.from_pretrained(directory / "model").to(self.device).eval()
         if self.model.config.vision_config.image_size != self.image_size or self.model.config.projection_dim != self.dim:
             raise ValueError(f"{directory}: saved tiny_clip does not match this config (image_size, embed_dim)")
+        self._saved = directory / "model"
+
+    def vision_checkpoint(self) -> str | None:
+        """The saved ``CLIPModel`` folder (after ``load``): its vision tower can seed a policy's."""
+        return None if self._saved is None else str(self._saved)
 
     def _ready(self):
         if self.model is None:

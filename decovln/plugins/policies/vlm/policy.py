@@ -4,6 +4,7 @@ Two ways to build it:
 
 * ``VLMPolicy(corpus=texts, **sizes)`` trains a tokenizer on ``texts`` (the instructions) plus the
   prompt template and action texts, and builds a tiny model from the size options (``sft`` stage);
+  ``vision_init`` starts the vision tower from a CLIP/SigLIP checkpoint instead (its sizes win);
 * ``VLMPolicy(pretrained=name_or_dir)`` loads a transformers LLaVA-family checkpoint and its
   tokenizer (hub name, or a directory written by ``save``; ``VLMPolicy.load(dir)`` also restores
   the prompt options saved there).
@@ -43,6 +44,8 @@ from decovln.plugins.policies.vlm.vision import (
 DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
 OPTIONS_FILE = "decovln_policy.json"
 IGNORE = -100
+# vision tower families vision_init accepts -> LLaVA feature select strategy (CLIP's CLS token is dropped)
+VISION_TOWERS = {"clip_vision_model": "default", "siglip_vision_model": "full"}
 
 
 @POLICIES.register("vlm")
@@ -53,6 +56,7 @@ class VLMPolicy(TrainablePolicy):
         pretrained: str | None = None,
         vocabulary: str = "words",
         pool: int = 1,
+        vision_init: str | None = None,
         image_size: int = 64,
         patch_size: int = 8,
         vision_hidden: int = 128,
@@ -73,6 +77,8 @@ class VLMPolicy(TrainablePolicy):
             raise ValueError(f"policy 'vlm': dtype={dtype!r}; valid: {', '.join(DTYPES)}")
         if pool < 1:
             raise ValueError(f"policy 'vlm': pool={pool} must be >= 1")
+        if pretrained is not None and vision_init not in (None, "encoder"):
+            raise ValueError(f"policy 'vlm': give pretrained={pretrained!r} or vision_init={vision_init!r}, not both")
         if pretrained is not None:
             model, tokenizer = _load_pretrained(pretrained, DTYPES[dtype])
         elif corpus is None:
@@ -84,10 +90,12 @@ class VLMPolicy(TrainablePolicy):
             from decovln.core.text import train_tokenizer
 
             tokenizer = train_tokenizer([*corpus, *template_texts(vocabulary)], tokenizer_vocab_size, SPECIAL_TOKENS)
-            model = _build_model(
-                tokenizer, image_size, patch_size, vision_hidden, vision_layers, vision_heads,
-                text_hidden, text_layers, text_heads, text_kv_heads, seed,
-            ).to(DTYPES[dtype])
+            vision = (
+                _pretrained_vision(vision_init) if vision_init is not None
+                else _vision_config(image_size, patch_size, vision_hidden, vision_layers, vision_heads)
+            )
+            model = _build_model(tokenizer, vision, text_hidden, text_layers, text_heads, text_kv_heads, seed)
+            model.to(DTYPES[dtype])
         self.tokenizer = tokenizer
         self.prompt = NavigationPrompt(tokenizer, vocabulary)
         self.trie = AnswerTrie(self.prompt)
@@ -187,9 +195,9 @@ class VLMPolicy(TrainablePolicy):
             raise RuntimeError(f"policy 'vlm': {int(slots.sum())} image slots for {len(visual)} visual tokens")
         return embeds.masked_scatter(slots.unsqueeze(-1), visual.to(embeds.dtype))
 
-    def _left_pad(self, rows: Sequence[Sequence[int]], value: int) -> torch.Tensor:
+    def _left_pad(self, rows: Sequence[Sequence[float]], value: float, dtype: torch.dtype = torch.long) -> torch.Tensor:
         width = max(len(r) for r in rows)
-        return torch.tensor([[value] * (width - len(r)) + list(r) for r in rows], dtype=torch.long)
+        return torch.tensor([[value] * (width - len(r)) + list(r) for r in rows], dtype=dtype)
 
     @staticmethod
     def _positions(attention_mask: torch.Tensor) -> torch.Tensor:
@@ -271,7 +279,7 @@ class VLMPolicy(TrainablePolicy):
     # ------------------------------------------------------------------ training
     def collate(self, samples: Sequence[TrainingSample]) -> dict[str, torch.Tensor]:
         full = self.grid * self.grid
-        ids, labels, frames, pooled, keep = [], [], [], [], []
+        ids, labels, weights, frames, pooled, keep = [], [], [], [], [], []
         for s in samples:
             if not s.target and s.answer is None:
                 raise ValueError(f"policy 'vlm': sample {s.episode_id} t={s.t} has neither a target nor an answer")
@@ -281,8 +289,15 @@ class VLMPolicy(TrainablePolicy):
             mem_keep = [self._memory_keep(None if masks is None else masks[i]) for i in range(len(s.memory_rgb))]
             prompt = self.prompt.prompt(s.instruction, [int(k.sum()) for k in mem_keep], [full] * len(s.recent_rgb))
             answer = self.prompt.answer(s.target) if s.answer is None else self.prompt.text_answer(s.answer)
+            if s.answer is None and s.target_weights is not None:
+                if len(s.target_weights) != len(s.target):
+                    raise ValueError(f"policy 'vlm': sample {s.episode_id} t={s.t}: target_weights != target length")
+                answer_weights = self.prompt.answer_weights(s.target, s.target_weights)
+            else:
+                answer_weights = [1.0] * len(answer)
             ids.append(prompt + answer)
             labels.append([IGNORE] * len(prompt) + answer)
+            weights.append([0.0] * len(prompt) + answer_weights)
             frames.extend([*s.memory_rgb, *s.recent_rgb])
             pooled.extend([True] * len(mem_keep) + [False] * len(s.recent_rgb))
             keep.extend([F.pad(k, (0, full - len(k))) for k in mem_keep])
@@ -291,6 +306,7 @@ class VLMPolicy(TrainablePolicy):
             "input_ids": self._left_pad(ids, self.pad_id),
             "attention_mask": self._left_pad([[1] * len(r) for r in ids], 0),
             "labels": self._left_pad(labels, IGNORE),
+            "loss_weights": self._left_pad(weights, 0.0, torch.float32),
             "frames": torch.from_numpy(np.stack(frames)),
             "frame_pooled": torch.tensor(pooled, dtype=torch.bool),
             "token_keep": torch.stack(keep),
@@ -312,7 +328,9 @@ class VLMPolicy(TrainablePolicy):
         keep = int((labels != IGNORE).sum(1).max()) + 1
         out = self._model(inputs_embeds=embeds, attention_mask=mask, position_ids=self._positions(mask), logits_to_keep=keep)
         logits, target = out.logits[:, :-1].float(), labels[:, -(keep - 1):]
-        loss = F.cross_entropy(logits.flatten(0, 1), target.flatten(), ignore_index=IGNORE)
+        loss = F.cross_entropy(logits.flatten(0, 1), target.flatten(), ignore_index=IGNORE, reduction="none")
+        weights = batch["loss_weights"][:, -(keep - 1):].flatten() * (target.flatten() != IGNORE)
+        loss = (loss * weights).sum() / weights.sum()
         correct = ((logits.argmax(-1) == target) | (target == IGNORE)).all(dim=1)
         return loss, correct.float().mean()
 
@@ -330,32 +348,67 @@ class VLMPolicy(TrainablePolicy):
         return groups
 
 
-def _build_model(
-    tokenizer, image_size: int, patch_size: int, vision_hidden: int, vision_layers: int, vision_heads: int,
-    text_hidden: int, text_layers: int, text_heads: int, text_kv_heads: int, seed: int,
-):
-    """A fresh LLaVA with a SigLIP vision tower and a Qwen2 language model, seeded init."""
-    from transformers import LlavaConfig, LlavaForConditionalGeneration, Qwen2Config, SiglipVisionConfig
+def _vision_config(image_size: int, patch_size: int, hidden: int, layers: int, heads: int):
+    """A fresh SigLIP vision tower config (no head: LLaVA reads the patch tokens)."""
+    from transformers import SiglipVisionConfig
 
     if image_size % patch_size:
         raise ValueError(f"policy 'vlm': image_size={image_size} must be a multiple of patch_size={patch_size}")
-    vision = SiglipVisionConfig(
-        image_size=image_size, patch_size=patch_size, hidden_size=vision_hidden, num_hidden_layers=vision_layers,
-        num_attention_heads=vision_heads, intermediate_size=4 * vision_hidden, vision_use_head=False,
+    return SiglipVisionConfig(
+        image_size=image_size, patch_size=patch_size, hidden_size=hidden, num_hidden_layers=layers,
+        num_attention_heads=heads, intermediate_size=4 * hidden, vision_use_head=False,
     )
+
+
+def _pretrained_vision(name: str):
+    """The vision tower of a transformers image-text checkpoint (CLIP or SigLIP family: a dual
+    encoder or its vision model alone) as ``(config, state_dict)``; sizes come from it."""
+    from transformers import AutoModel
+
+    if name == "encoder":
+        raise ValueError(
+            "policy 'vlm': vision_init='encoder' names the pipeline's encoder, which task=sft resolves; "
+            "building the policy directly needs a checkpoint folder or hub name"
+        )
+    try:
+        source = AutoModel.from_pretrained(name)
+    except (OSError, ValueError) as e:
+        raise ValueError(f"policy 'vlm': vision_init={name!r} is not a loadable transformers checkpoint: {e}") from e
+    standalone = source.config.model_type in VISION_TOWERS
+    tower = source if standalone else getattr(source, "vision_model", None)
+    config = source.config if standalone else getattr(source.config, "vision_config", None)
+    if tower is None or config is None or config.model_type not in VISION_TOWERS:
+        raise ValueError(
+            f"policy 'vlm': vision_init={name!r} holds a {type(source).__name__}; "
+            f"valid: a checkpoint of a {' or '.join(VISION_TOWERS)} vision tower (a dual encoder or its vision model)"
+        )
+    return config, tower.state_dict()
+
+
+def _build_model(tokenizer, vision, text_hidden: int, text_layers: int, text_heads: int, text_kv_heads: int, seed: int):
+    """A fresh LLaVA with a Qwen2 language model and ``vision`` (a SigLIP config, or ``(config,
+    weights)`` of a pretrained tower), seeded init."""
+    from transformers import LlavaConfig, LlavaForConditionalGeneration, Qwen2Config
+
+    vision_config, vision_weights = vision if isinstance(vision, tuple) else (vision, None)
     text = Qwen2Config(
         vocab_size=len(tokenizer), hidden_size=text_hidden, num_hidden_layers=text_layers,
         num_attention_heads=text_heads, num_key_value_heads=text_kv_heads, intermediate_size=4 * text_hidden,
         max_position_embeddings=32768, tie_word_embeddings=True, pad_token_id=tokenizer.pad_token_id,
         bos_token_id=tokenizer.bos_token_id, eos_token_id=tokenizer.eos_token_id,
     )
+    grid = vision_config.image_size // vision_config.patch_size
     config = LlavaConfig(
-        vision_config=vision, text_config=text, image_token_id=tokenizer.convert_tokens_to_ids(SPECIAL_TOKENS[0]),
-        vision_feature_select_strategy="full", vision_feature_layer=-1, image_seq_length=(image_size // patch_size) ** 2,
+        vision_config=vision_config, text_config=text, image_token_id=tokenizer.convert_tokens_to_ids(SPECIAL_TOKENS[0]),
+        vision_feature_select_strategy=VISION_TOWERS[vision_config.model_type], vision_feature_layer=-1,
+        image_seq_length=grid * grid,
     )
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        return LlavaForConditionalGeneration(config)
+        model = LlavaForConditionalGeneration(config)
+    if vision_weights is not None:
+        model.model.vision_tower.load_state_dict(vision_weights)
+    return model
 
 
 def _load_pretrained(name: str, dtype: torch.dtype):

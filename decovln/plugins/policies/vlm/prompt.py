@@ -88,6 +88,19 @@ class NavigationPrompt:
     def answer(self, actions: Sequence[Action]) -> list[int]:
         return self._ids(render_actions(actions, self.vocabulary)) + [self.end_id]
 
+    def answer_weights(self, actions: Sequence[Action], weights: Sequence[float]) -> list[float]:
+        """A loss weight per ``answer(actions)`` token: each action's weight on its own tokens (and
+        the separator before it), the end token weighted 1."""
+        ids = self.answer(actions)
+        out, done = [], 0
+        for k, w in enumerate(weights):
+            upto = len(self._ids(render_actions(actions[: k + 1], self.vocabulary)))
+            if ids[done:upto] != self._ids(render_actions(actions[: k + 1], self.vocabulary))[done:]:
+                raise ValueError(f"policy 'vlm': the answer tokens of {list(actions)} do not split per action")
+            out += [float(w)] * (upto - done)
+            done = upto
+        return out + [1.0] * (len(ids) - done)
+
     def text_answer(self, text: str) -> list[int]:
         """A free-text answer (visual-language QA samples) as answer ids."""
         return self._ids(text.strip()) + [self.end_id]
