@@ -98,10 +98,15 @@ def sft_key(cfg: DictConfig) -> dict[str, Any]:
             "sft": sft, "trainer": trainer, "seed": int(cfg.seed)}
 
 
+def sft_path(cfg: DictConfig, ctx: RunContext) -> Path:
+    """Where the SFT artifact of ``cfg`` lives (complete or not)."""
+    return artifact_path(ctx.cache_dir, "sft", sft_key(cfg))
+
+
 def sft_artifact(cfg: DictConfig, ctx: RunContext) -> Path:
     from decovln.core.stages.sft import train_sft
 
-    path = artifact_path(ctx.cache_dir, "sft", sft_key(cfg))
+    path = sft_path(cfg, ctx)
     if not is_complete(path):
         train_sft(cfg, ctx, path)
     return path

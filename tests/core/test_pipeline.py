@@ -11,7 +11,7 @@ STAGE_WORK = ("pretraining it", "collected", "sft:", "expert ground truth", "eva
 
 def run_pipeline(runs) -> subprocess.CompletedProcess:
     args = ["task=pipeline", "scale=smoke", "logger=none", f"paths.runs={runs}", "eval.num_workers=1",
-            "collect.num_workers=1", "ecf.num_workers=1"]
+            "collect.num_workers=1", "ecf.num_workers=1", "sft.val_fraction=0.25"]
     env = {**os.environ, "WANDB_MODE": "disabled", "COLUMNS": "200"}
     return subprocess.run([sys.executable, "-m", "decovln", *args], capture_output=True, text=True, env=env,
                           timeout=900)
@@ -28,6 +28,7 @@ def test_pipeline_runs_end_to_end_then_skips_every_cached_stage(tmp_path):
     text = tables[0].read_text()
     for row in ("random", "forward-until-collision", "vlm + uniform", "vlm + AMR", "AMR + CF", "expert (upper bound)"):
         assert f"| {row} |" in text
+    assert "inputs ablated" in log and len(list(tmp_path.glob("cache/sft/*/input_ablation.json"))) == 2
 
     second = run_pipeline(tmp_path)
     assert second.returncode == 0, second.stderr[-3000:]

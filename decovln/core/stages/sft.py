@@ -8,20 +8,26 @@ is built from its config with the train instructions as tokenizer corpus, traine
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
+from typing import Any
 
 from omegaconf import DictConfig
 from torch.utils.data import Subset
 
-from decovln.core.artifacts import building, config_hash
-from decovln.core.components import memory_factory
+from decovln.core.artifacts import atomic_write_json, building, config_hash, is_complete
+from decovln.core.components import build_policy, memory_factory
 from decovln.core.config import plain
 from decovln.core.demos import ChunkSamples, EpisodeStore
 from decovln.core.interfaces import POLICIES, TrainablePolicy
-from decovln.core.pipeline import demos_artifact, encoder_loader, episodes_for, sft_artifact, sft_key
+from decovln.core.pipeline import demos_artifact, encoder_loader, episodes_for, sft_artifact, sft_key, sft_path
+from decovln.core.progress import print_table
 from decovln.core.tasks import TASKS, RunContext
 from decovln.core.training import fit
+from decovln.core.training.ablation import input_ablation
+
+ABLATION_FILE = "input_ablation.json"
 
 
 def chunk_samples(cfg: DictConfig, ctx: RunContext, demos: Path) -> ChunkSamples:
@@ -72,10 +78,31 @@ def train_sft(cfg: DictConfig, ctx: RunContext, path: Path) -> None:
         return
     with building(path, sft_key(cfg)) as tmp:
         fit(policy, train, val, cfg.trainer, cfg.sft.optim, data, save_dir=tmp, **common)
+        if len(val):
+            atomic_write_json(tmp / ABLATION_FILE, input_ablation(policy, val))
+            report_ablation(json.loads((tmp / ABLATION_FILE).read_text()), ctx)
+
+
+def report_ablation(report: dict[str, dict[str, float]], ctx: RunContext) -> None:
+    """Print and log the held-out input ablation (``decovln.core.training.ablation``)."""
+    print_table("sft: held-out samples with inputs ablated", ["inputs", "loss", "chunk accuracy"],
+                [[name, r["loss"], r["chunk_accuracy"]] for name, r in report.items()])
+    ctx.logger.log_table("sft_input_ablation", ["inputs", "loss", "chunk_accuracy"],
+                         [[name, r["loss"], r["chunk_accuracy"]] for name, r in report.items()])
 
 
 @TASKS.register("sft")
-def sft(cfg: DictConfig, ctx: RunContext) -> dict[str, str]:
+def sft(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
+    """Train (or find cached) and report the input ablation of the held-out demos."""
+    fresh = not is_complete(sft_path(cfg, ctx))
     path = sft_artifact(cfg, ctx)
     print(f"sft checkpoint: {path}")
+    report = path / ABLATION_FILE
+    if not fresh:
+        if report.exists():
+            report_ablation(json.loads(report.read_text()), ctx)
+        else:  # an artifact from before the ablation existed: measure, do not modify it
+            _, val = split_by_episode(chunk_samples(cfg, ctx, demos_artifact(cfg, ctx)), float(cfg.sft.val_fraction))
+            if len(val):
+                report_ablation(input_ablation(build_policy(plain(cfg.policy), str(path)), val), ctx)
     return {"path": str(path)}
