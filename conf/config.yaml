@@ -1,5 +1,6 @@
 # The composed configuration of `python -m decovln`. One group per plugin family; `scale` sets
-# sizes only; `experiment` files (conf/experiment/, `# @package _global_`) come last and win.
+# sizes only; an experiment (`+experiment=<name>`: conf/experiment/, `# @package _global_`) is
+# appended to this list, so it comes last and wins.
 defaults:
   - decovln_schema
   - simulator: houses
@@ -18,7 +19,6 @@ defaults:
   - ecf: default
   - scale: small
   - _self_
-  - experiment: null
 
 seed: 0
 experiment_name: default

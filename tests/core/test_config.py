@@ -66,3 +66,23 @@ def test_unknown_group_option_lists_available():
 def test_unknown_plugin_option_fails():
     with pytest.raises((ConfigCompositionException, ConfigAttributeError), match="no_such_option"):
         compose_config(["memory.no_such_option=3"])
+
+
+EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("name", EXPERIMENTS)
+def test_experiment_composes_and_declares_its_sweep(name, tmp_path):
+    text = (CONF_DIR / "experiment" / f"{name}.yaml").read_text()
+    assert text.startswith("# @package _global_"), f"conf/experiment/{name}.yaml must start with '# @package _global_'"
+    cfg = compose_config([f"+experiment={name}"], runs_dir=tmp_path)
+    assert cfg.experiment_name == name
+    for key, values in OmegaConf.load(CONF_DIR / "experiment" / f"{name}.yaml").hydra.sweeper.params.items():
+        for value in str(values).split(","):  # every swept value composes
+            compose_config([f"+experiment={name}", f"{key}={value}"], runs_dir=tmp_path)
+
+
+def test_ablation_tau_sweeps_the_trust_region():
+    cfg = OmegaConf.load(CONF_DIR / "experiment" / "ablation_tau.yaml")
+    assert cfg.hydra.sweeper.params["correction.tau"] == "1.0,3.0,6.0"
+    assert "override /correction: trust_region" in (CONF_DIR / "experiment" / "ablation_tau.yaml").read_text()
