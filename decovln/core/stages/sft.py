@@ -17,7 +17,7 @@ from omegaconf import DictConfig
 from torch.utils.data import Subset
 
 from decovln.core.artifacts import atomic_write_json, building, config_hash, is_complete
-from decovln.core.components import build_policy, memory_factory
+from decovln.core.components import memory_factory
 from decovln.core.config import plain
 from decovln.core.demos import ChunkSamples, EpisodeStore
 from decovln.core.interfaces import POLICIES, TrainablePolicy
@@ -79,16 +79,16 @@ def train_sft(cfg: DictConfig, ctx: RunContext, path: Path) -> None:
     with building(path, sft_key(cfg)) as tmp:
         fit(policy, train, val, cfg.trainer, cfg.sft.optim, data, save_dir=tmp, **common)
         if len(val):
-            atomic_write_json(tmp / ABLATION_FILE, input_ablation(policy, val))
-            report_ablation(json.loads((tmp / ABLATION_FILE).read_text()), ctx)
+            report = input_ablation(policy, val)
+            atomic_write_json(tmp / ABLATION_FILE, report)
+            report_ablation(report, ctx)
 
 
 def report_ablation(report: dict[str, dict[str, float]], ctx: RunContext) -> None:
     """Print and log the held-out input ablation (``decovln.core.training.ablation``)."""
-    print_table("sft: held-out samples with inputs ablated", ["inputs", "loss", "chunk accuracy"],
-                [[name, r["loss"], r["chunk_accuracy"]] for name, r in report.items()])
-    ctx.logger.log_table("sft_input_ablation", ["inputs", "loss", "chunk_accuracy"],
-                         [[name, r["loss"], r["chunk_accuracy"]] for name, r in report.items()])
+    rows = [[name, r["loss"], r["chunk_accuracy"]] for name, r in report.items()]
+    print_table("sft: held-out samples with inputs ablated", ["inputs", "loss", "chunk accuracy"], rows)
+    ctx.logger.log_table("sft_input_ablation", ["inputs", "loss", "chunk_accuracy"], rows)
 
 
 @TASKS.register("sft")
@@ -98,11 +98,6 @@ def sft(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     path = sft_artifact(cfg, ctx)
     print(f"sft checkpoint: {path}")
     report = path / ABLATION_FILE
-    if not fresh:
-        if report.exists():
-            report_ablation(json.loads(report.read_text()), ctx)
-        else:  # an artifact from before the ablation existed: measure, do not modify it
-            _, val = split_by_episode(chunk_samples(cfg, ctx, demos_artifact(cfg, ctx)), float(cfg.sft.val_fraction))
-            if len(val):
-                report_ablation(input_ablation(build_policy(plain(cfg.policy), str(path)), val), ctx)
+    if not fresh and report.exists():  # a fresh run printed it when it trained
+        report_ablation(json.loads(report.read_text()), ctx)
     return {"path": str(path)}
