@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 from omegaconf import DictConfig
 from torch.utils.data import ConcatDataset, Dataset, Subset
 
@@ -42,7 +41,7 @@ from decovln.core.pipeline import (
 )
 from decovln.core.progress import print_table
 from decovln.core.tasks import RunContext
-from decovln.core.training import fit
+from decovln.core.training import fit, score_samples
 from decovln.core.vlqa import QASamples, write_qa_set
 
 COLLECT_OPTIONS = ("split", "budget", "round_episodes", "forward_noise", "turn_noise")
@@ -148,17 +147,9 @@ def mixture(correction: Dataset, extras: dict[str, tuple[Dataset, float]], seed:
     return ConcatDataset(parts), counts
 
 
-@torch.no_grad()
 def probe_loss(policy: TrainablePolicy, samples: Dataset, batch_size: int = 8) -> float:
     """Mean loss of ``policy`` on ``samples`` (no augmentation), in eval mode."""
-    policy.model.eval()
-    device = next(policy.model.parameters()).device
-    total, count = 0.0, 0
-    for start in range(0, len(samples), batch_size):
-        batch = [samples[i] for i in range(start, min(len(samples), start + batch_size))]
-        loss, _ = policy.loss({k: v.to(device) for k, v in policy.collate(batch).items()})
-        total, count = total + float(loss) * len(batch), count + len(batch)
-    return total / max(1, count)
+    return score_samples(policy, samples, batch_size)["loss"]
 
 
 def train_ecf(cfg: DictConfig, ctx: RunContext, iteration: int, path: Path) -> None:

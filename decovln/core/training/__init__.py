@@ -2,10 +2,10 @@
 
 from decovln.core.training.augment import PaperAugmentation
 from decovln.core.training.data import AugmentedSamples, PolicyDataModule, SeededEpochSampler
-from decovln.core.training.fit import fit
+from decovln.core.training.fit import fit, score_samples
 from decovln.core.training.module import OptimConfig, PolicyModule
 
 __all__ = [
     "AugmentedSamples", "OptimConfig", "PaperAugmentation", "PolicyDataModule", "PolicyModule",
-    "SeededEpochSampler", "fit",
+    "SeededEpochSampler", "fit", "score_samples",
 ]

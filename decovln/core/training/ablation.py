@@ -11,10 +11,10 @@ import dataclasses
 from collections.abc import Callable, Sequence
 
 import numpy as np
-import torch
 from torch.utils.data import Dataset
 
 from decovln.core.interfaces import TrainablePolicy
+from decovln.core.training.fit import score_samples
 from decovln.core.types import TrainingSample
 
 VARIANTS = ("as recorded", "frames blanked", "instructions swapped")
@@ -34,17 +34,6 @@ def _swapped(samples: Sequence[TrainingSample]) -> list[TrainingSample]:
     return out
 
 
-@torch.no_grad()
-def _score(policy: TrainablePolicy, samples: Sequence[TrainingSample], batch_size: int) -> dict[str, float]:
-    policy.model.eval()
-    loss = accuracy = 0.0
-    for start in range(0, len(samples), batch_size):
-        chunk = samples[start: start + batch_size]
-        l, a = policy.loss(policy.collate(chunk))
-        loss, accuracy = loss + float(l) * len(chunk), accuracy + float(a) * len(chunk)
-    return {"loss": loss / len(samples), "chunk_accuracy": accuracy / len(samples)}
-
-
 def input_ablation(
     policy: TrainablePolicy, dataset: Dataset, max_samples: int = 512, batch_size: int = 32,
 ) -> dict[str, dict[str, float]]:
@@ -58,4 +47,4 @@ def input_ablation(
         VARIANTS[1]: lambda: [_blank(s) for s in samples],
         VARIANTS[2]: lambda: _swapped(samples),
     }
-    return {name: _score(policy, make(), batch_size) for name, make in variants.items()}
+    return {name: score_samples(policy, make(), batch_size) for name, make in variants.items()}

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import lightning as L
+import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig
 from torch.utils.data import Dataset
@@ -61,3 +62,18 @@ def fit(
         trainer.strategy.barrier()
     policy.model.eval()
     return policy
+
+
+@torch.no_grad()
+def score_samples(policy: TrainablePolicy, samples: Dataset | Sequence, batch_size: int = 8) -> dict[str, float]:
+    """Sample-weighted mean ``loss`` and ``chunk_accuracy`` of ``policy`` on ``samples`` (no
+    augmentation), in eval mode, batches moved to the model's device."""
+    policy.model.eval()
+    device = next(policy.model.parameters()).device
+    loss = accuracy = 0.0
+    for start in range(0, len(samples), batch_size):
+        batch = [samples[i] for i in range(start, min(len(samples), start + batch_size))]
+        l, a = policy.loss({k: v.to(device) for k, v in policy.collate(batch).items()})
+        loss, accuracy = loss + float(l) * len(batch), accuracy + float(a) * len(batch)
+    count = max(1, len(samples))
+    return {"loss": loss / count, "chunk_accuracy": accuracy / count}

@@ -94,8 +94,9 @@ class NavigationPrompt:
         ids = self.answer(actions)
         out, done = [], 0
         for k, w in enumerate(weights):
-            upto = len(self._ids(render_actions(actions[: k + 1], self.vocabulary)))
-            if ids[done:upto] != self._ids(render_actions(actions[: k + 1], self.vocabulary))[done:]:
+            prefix = self._ids(render_actions(actions[: k + 1], self.vocabulary))
+            upto = len(prefix)
+            if ids[done:upto] != prefix[done:]:
                 raise ValueError(f"policy 'vlm': the answer tokens of {list(actions)} do not split per action")
             out += [float(w)] * (upto - done)
             done = upto
