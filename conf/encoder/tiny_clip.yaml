@@ -15,6 +15,10 @@ max_text_length: 48
 seed: ${seed}
 batch_size: 256          # encoding batch
 device: cpu
+# Dense depth supervision of the image tower: a linear head on the last-layer patch tokens predicts
+# log1p of the mean depth (metres) of depth_cells x depth_cells cells of every patch, L1 loss.
+depth_weight: 0.0        # weight of the depth loss beside the contrastive one (0: contrastive only, no head)
+depth_cells: 2           # depth cells per patch side (must divide patch_size)
 pretrain:
   frames_per_scene: 100      # (frame, caption) pairs rendered per train scene
   val_frames_per_scene: 40   # retrieval frames per val_unseen scene

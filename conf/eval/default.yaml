@@ -6,4 +6,6 @@ num_envs: 4
 num_workers: 2
 maps: 4                   # top-down maps and videos of the first N episodes (of each shard)
 video: true
+step_limit_factor: 3.0    # episodes end after this multiple of the split's longest expert trajectory (null: simulator's max_steps)
+ablate: null              # closed-loop input ablation: frames | memory | history | instruction (null: none)
 checkpoint: null          # a trained policy folder to evaluate instead of the pipeline's SFT artifact

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+from decovln.core.input_ablation import AblatedPolicy
 from decovln.core.interfaces import EXPERTS, MEMORY, POLICIES, MemoryStrategy, Simulator, SIMULATORS
 from decovln.core.parallel import RolloutParts
 from decovln.core.rollout import RolloutHook
@@ -39,14 +40,19 @@ def rollout_parts(
     hooks: Sequence[RolloutHook] = (),
     simulator_overrides: Mapping[str, Any] | None = None,
     per_step: bool = False,
+    step_limit: int | None = None,
+    ablate: str | None = None,
 ) -> RolloutParts:
-    """Everything one rollout worker needs (module-level, so a spawned worker can call it)."""
+    """Everything one rollout worker needs (module-level, so a spawned worker can call it);
+    ``ablate``: the policy is denied one input (``decovln.core.input_ablation``)."""
+    built = build_policy(policy, checkpoint)
     return RolloutParts(
         sims=build_simulators(simulator, num_envs, **dict(simulator_overrides or {})),
-        policy=build_policy(policy, checkpoint),
+        policy=AblatedPolicy(built, ablate) if ablate not in (None, "instruction") else built,
         make_memory=memory_factory(memory),
         encoder=encoder_loader() if encoder_loader is not None else None,
         expert=EXPERTS.build(expert) if expert is not None else None,
         hooks=list(hooks),
         per_step=per_step,
+        step_limit=step_limit,
     )

@@ -200,6 +200,7 @@ class CorrectionSamples(Dataset):
         return TrainingSample(
             instruction=episode.instruction, memory_rgb=memory, recent_rgb=recent, target=list(pair.target),
             memory_token_mask=pair.token_mask, episode_id=pair.episode_id, t=pair.t,
+            history=tuple(int(a) for a in episode.actions[: pair.t]),
         )
 
 

@@ -5,11 +5,15 @@ them without loading the set) plus ``meta.json``:
 
 * ``rgb`` uint8 ``[T+1, H, W, 3]``, ``depth`` float16 ``[T+1, H, W, 1]``, ``poses`` float32
   ``[T+1, 3]`` (x, y, heading): frame ``t`` is what the agent saw before action ``t``;
-* ``actions`` int8 ``[T]``; ``embeddings`` float16 ``[T+1, d]`` (encoder output, once per frame).
+* ``actions`` int8 ``[T]``; ``embeddings`` float16 ``[T+1, d]`` (encoder output, once per frame);
+* ``labels`` int8 ``[T]`` (when the policy was the expert): the expert's action at each state, -1
+  where it was not asked (inside a perturbation, see the ``expert`` policy's ``noise``).
 
-Training samples sit at chunk boundaries ``t = 0, 4, 8, ...``: the target is ``actions[t:t+4]``,
-the recent frames ``t-3..t`` and the memory is the strategy's selection at that moment, replayed
-over the stored frames exactly as the rollout loop feeds them.
+Training samples sit every ``stride`` steps ``t = 0, s, 2s, ...`` (``stride`` 4: the chunk boundaries
+the loop decides at): the target is ``actions[t:t+4]``, the history the actions before ``t``, the
+recent frames ``t-3..t`` and the memory the strategy's selection at that moment, replayed over the
+stored frames exactly as the rollout loop feeds them. With labels, only steps whose next actions
+are all the expert's own are targets; perturbed steps stay in the history and the frames.
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ class RecordedEpisode:
     actions: np.ndarray
     embeddings: np.ndarray | None
     meta: dict[str, Any]
+    labels: np.ndarray | None = None
 
     def frame(self, t: int) -> FrameRecord:
         emb = None if self.embeddings is None else np.asarray(self.embeddings[t], dtype=np.float32)
@@ -65,6 +70,8 @@ def write_episode(root: str | os.PathLike, state: SlotState, result: EpisodeResu
         np.save(tmp / "depth.npy", np.stack([r.depth for r in history]).astype(np.float16))
     np.save(tmp / "poses.npy", np.array([r.pose for r in history], dtype=np.float32))
     np.save(tmp / "actions.npy", np.array(state.actions, dtype=np.int8))
+    if any(label >= 0 for label in state.labels):
+        np.save(tmp / "labels.npy", np.array(state.labels, dtype=np.int8))
     if history[0].embedding is not None:
         np.save(tmp / "embeddings.npy", np.stack([np.asarray(r.embedding) for r in history]).astype(np.float16))
     meta = {
@@ -122,6 +129,7 @@ class EpisodeStore:
             actions=array("actions"),
             embeddings=array("embeddings"),
             meta=meta,
+            labels=array("labels"),
         )
 
 
@@ -163,10 +171,25 @@ def inflection_weights(actions: Sequence[int], t: int, count: int, weight: float
     return np.where(changed, weight, 1.0).astype(np.float32)
 
 
+def expert_steps(episode: RecordedEpisode, stride: int, chunk: int) -> list[int]:
+    """Sample steps ``0, stride, ...`` whose next ``chunk`` actions (up to the episode's end) are
+    the expert's labels (every step when the episode has no labels)."""
+    steps = list(range(0, len(episode.actions), stride))
+    if episode.labels is None:
+        return steps
+    own = np.asarray(episode.actions) == np.asarray(episode.labels)
+    return [t for t in steps if own[t: t + chunk].all()]
+
+
+FrameFeatures = Callable[[int], np.ndarray]
+"""Cached per-frame features of the ``e``-th stored episode, ``[T+1, ...]`` (``frame_features``)."""
+
+
 class ChunkSamples(Dataset):
-    """Training samples at chunk boundaries of recorded episodes, for any memory strategy.
+    """Training samples every ``stride`` steps of recorded episodes, for any memory strategy.
 
     ``inflection_weight`` > 1 gives each sample ``target_weights`` (see ``inflection_weights``).
+    ``features`` (cached frame features per episode) replaces the samples' RGB frames by features.
     """
 
     def __init__(
@@ -176,14 +199,20 @@ class ChunkSamples(Dataset):
         encode_text: Callable[[str], torch.Tensor] | None = None,
         chunk: int = CHUNK_SIZE,
         inflection_weight: float = 1.0,
+        stride: int = CHUNK_SIZE,
+        features: FrameFeatures | None = None,
     ) -> None:
         if inflection_weight <= 0:
             raise ValueError(f"inflection_weight={inflection_weight} must be > 0 (1 = unweighted)")
-        self.store, self.inflection_weight = store, float(inflection_weight)
+        if stride < 1:
+            raise ValueError(f"sample stride={stride} must be >= 1 (4: chunk boundaries only)")
+        self.store, self.inflection_weight, self.features = store, float(inflection_weight), features
         self.index: list[SampleIndex] = []
+        self.scenes: list[str] = []
         for e in range(len(store)):
             episode = store.load(e)
-            steps = list(range(0, len(episode.actions), chunk))
+            self.scenes.append(str(episode.meta.get("scene_id", "")))
+            steps = expert_steps(episode, stride, chunk)
             if not steps:
                 continue
             text_emb = encode_text(episode.instruction) if encode_text is not None else None
@@ -195,6 +224,11 @@ class ChunkSamples(Dataset):
     def __len__(self) -> int:
         return len(self.index)
 
+    def target(self, i: int) -> tuple[Action, ...]:
+        """The target of sample ``i`` without loading its frames."""
+        item = self.index[i]
+        return tuple(Action(int(a)) for a in self._episode(item.episode).actions[item.t: item.t + self.chunk])
+
     def _episode(self, e: int) -> RecordedEpisode:
         if self._cache is None or self._cache[0] != e:
             self._cache = (e, self.store.load(e))
@@ -204,12 +238,20 @@ class ChunkSamples(Dataset):
         item = self.index[i]
         episode = self._episode(item.episode)
         t = item.t
-        recent = np.array(episode.rgb[max(0, t - RECENT_FRAMES + 1): t + 1])  # copies out of the memory map
-        memory = np.array(episode.rgb[item.memory]) if item.memory else np.zeros((0, *recent.shape[1:]), np.uint8)
-        target = [Action(int(a)) for a in episode.actions[t: t + self.chunk]]
+        recent_steps = slice(max(0, t - RECENT_FRAMES + 1), t + 1)
+        memory_features = recent_features = None
+        if self.features is not None:
+            cached = self.features(item.episode)
+            memory_features, recent_features = cached[item.memory], cached[recent_steps]
+            memory = recent = np.zeros((0, *episode.rgb.shape[1:]), np.uint8)
+        else:
+            recent = np.array(episode.rgb[recent_steps])  # copies out of the memory map
+            memory = np.array(episode.rgb[item.memory]) if item.memory else np.zeros((0, *recent.shape[1:]), np.uint8)
+        actions = np.asarray(episode.actions)
+        target = [Action(int(a)) for a in actions[t: t + self.chunk]]
         weights = None
         if self.inflection_weight != 1.0:
-            weights = inflection_weights(episode.actions, t, self.chunk, self.inflection_weight)
+            weights = inflection_weights(actions, t, self.chunk, self.inflection_weight)
         return TrainingSample(
             instruction=episode.instruction,
             memory_rgb=memory,
@@ -219,4 +261,7 @@ class ChunkSamples(Dataset):
             episode_id=episode.episode_id,
             t=t,
             target_weights=weights,
+            history=tuple(int(a) for a in actions[:t]),
+            memory_features=memory_features,
+            recent_features=recent_features,
         )

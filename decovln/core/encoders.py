@@ -8,8 +8,11 @@ encoder it holds just the config. ``load_encoder_from(path)`` rebuilds the encod
 Training data come from the simulator only through its interface: random navigable poses with a
 random heading on the train scenes, ``render_frame``, and a caption made of the room type at the
 pose and the visible objects (instance segmentation), largest first: ``"kitchen: red table, blue
-chair"``. Retrieval is measured text→frame on val_unseen frames: each distinct caption is a query,
-every frame with that caption a positive.
+chair"``; each frame's depth comes along for encoders with dense depth supervision. Retrieval is
+measured text→frame on val_unseen frames: each distinct caption is a query, every frame with that
+caption a positive. For encoders with ``patch_features`` a depth probe (a ridge regression from the
+frozen patch tokens to per-cell log1p depth, fitted on train frames) is scored on val_unseen frames
+against a per-cell constant, before and after training.
 """
 
 from __future__ import annotations
@@ -17,12 +20,13 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from omegaconf import DictConfig
 
 from decovln.core.artifacts import COMPLETE_MARKER, artifact_path, atomic_write_json, building, is_complete
@@ -51,11 +55,12 @@ def caption_frame(segmentation: np.ndarray, semantics: SceneSemantics, position:
 
 
 def render_caption_pairs(simulator: Simulator, split: str, frames_per_scene: int, seed: int,
-                         min_fraction: float, max_objects: int) -> tuple[np.ndarray, list[str]]:
-    """Frames ``[N, H, W, 3]`` at random navigable poses of a split's scenes and their captions."""
+                         min_fraction: float, max_objects: int) -> tuple[np.ndarray, list[str], np.ndarray]:
+    """Frames ``[N, H, W, 3]`` at random navigable poses of a split's scenes, their captions and their
+    depth (float32 ``[N, H, W, 1]`` metres)."""
     scenes = simulator.scene_ids(split)
     rng = np.random.default_rng([seed, len(split), sum(map(ord, split))])
-    images, captions = [], []
+    images, captions, depths = [], [], []
     with make_progress("frame") as progress:
         task = progress.add_task(f"render {split}", total=len(scenes) * frames_per_scene)
         for scene_id in scenes:
@@ -64,9 +69,67 @@ def render_caption_pairs(simulator: Simulator, split: str, frames_per_scene: int
                 xy = simulator.sample_navigable_point(rng)
                 frame = simulator.render_frame(AgentState(np.asarray(xy, dtype=np.float64), float(rng.uniform(-math.pi, math.pi))))
                 images.append(frame["rgb"])
+                depths.append(frame["depth"])
                 captions.append(caption_frame(frame["segmentation"], semantics, xy, min_fraction, max_objects))
                 progress.advance(task)
-    return np.stack(images), captions
+    return np.stack(images), captions, np.stack(depths).astype(np.float32)
+
+
+def cell_log_depth(depth: np.ndarray | torch.Tensor, grid: int, cells: int) -> torch.Tensor:
+    """log1p of the mean depth of every ``cells x cells`` cell of every patch of a ``grid x grid`` patch
+    grid: ``depth`` ``[N, H, W, 1]`` metres → ``[N, grid*grid, cells*cells]``, patches row-major and
+    cells row-major within a patch (the order of a ViT's patch tokens)."""
+    depth = torch.as_tensor(depth, dtype=torch.float32)
+    if depth.ndim != 4 or depth.shape[-1] != 1:
+        raise ValueError(f"depth must be [N, H, W, 1], got {list(depth.shape)}")
+    side = grid * cells
+    mean = F.interpolate(depth.permute(0, 3, 1, 2), size=(side, side), mode="area")  # [N, 1, side, side]
+    mean = mean.reshape(-1, grid, cells, grid, cells).permute(0, 1, 3, 2, 4)
+    return torch.log1p(mean.reshape(-1, grid * grid, cells * cells))
+
+
+def depth_probe(encoder: Encoder, train_images: np.ndarray, train_depth: np.ndarray, val_images: np.ndarray,
+                val_depth: np.ndarray, cells: int = 1, ridge: float = 1e-3,
+                chunk: int = 256) -> dict[str, float]:
+    """How much depth a linear read-out finds in frozen ``encoder.patch_features``.
+
+    A closed-form ridge regression (shared by all patches, intercept included, penalty ``ridge`` x
+    mean feature variance) from each patch token to the log1p mean depth of its ``cells x cells``
+    cells is fitted on the train frames; on the val frames the mean absolute error in metres (expm1
+    of the prediction) is returned beside that of a constant baseline (each cell's train mean of
+    log1p depth).
+    """
+
+    def batches(images: np.ndarray, depth: np.ndarray) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
+        for i in range(0, len(images), chunk):
+            features = encoder.patch_features(images[i : i + chunk]).double()
+            grid = math.isqrt(features.shape[1])
+            if grid * grid != features.shape[1]:
+                raise ValueError(f"patch_features gave {features.shape[1]} tokens, not a square grid")
+            yield features, cell_log_depth(depth[i : i + chunk], grid, cells).double()
+
+    stats = None
+    for x, y in batches(train_images, train_depth):
+        rows_x, rows_y = x.flatten(0, 1), y.flatten(0, 1)
+        batch = [len(y), y.sum(0), len(rows_x), rows_x.sum(0), rows_y.sum(0),
+                 rows_x.T @ rows_x, rows_x.T @ rows_y]
+        stats = batch if stats is None else [a + b for a, b in zip(stats, batch)]
+    frames, cell_sum, n, sum_x, sum_y, sum_xx, sum_xy = stats
+    mean_x, mean_y = sum_x / n, sum_y / n
+    cov_xx = sum_xx - n * torch.outer(mean_x, mean_x)
+    cov_xy = sum_xy - n * torch.outer(mean_x, mean_y)
+    penalty = ridge * torch.trace(cov_xx) / len(cov_xx)
+    weights = torch.linalg.solve(cov_xx + penalty * torch.eye(len(cov_xx), dtype=cov_xx.dtype), cov_xy)
+    constant = torch.expm1(cell_sum / frames)
+    probe_error = constant_error = 0.0
+    count = 0
+    for x, y in batches(val_images, val_depth):
+        truth = torch.expm1(y)
+        probe_error += float((torch.expm1((x - mean_x) @ weights + mean_y) - truth).abs().sum())
+        constant_error += float((constant - truth).abs().sum())
+        count += truth.numel()
+    return {"MAE": probe_error / count, "constant MAE": constant_error / count,
+            "cells": float(constant.numel()), "frames": float(len(val_images))}
 
 
 def retrieval(encoder: Encoder, images: np.ndarray, captions: Sequence[str], ks: Sequence[int] = (1, 5)) -> dict[str, float]:
@@ -87,9 +150,10 @@ def retrieval(encoder: Encoder, images: np.ndarray, captions: Sequence[str], ks:
     return out
 
 
-def train_contrastive(encoder: TrainableEncoder, images: np.ndarray, captions: Sequence[str], seed: int,
-                      logger: RunLogger | None = None) -> list[float]:
-    """AdamW with a cosine schedule over ``epochs`` of shuffled batches; returns the loss per epoch."""
+def train_encoder(encoder: TrainableEncoder, images: np.ndarray, captions: Sequence[str], seed: int,
+                  logger: RunLogger | None = None, depth: np.ndarray | None = None) -> list[float]:
+    """AdamW with a cosine schedule over ``epochs`` of shuffled batches of ``pretrain_loss`` (given the
+    frames' ``depth`` when not ``None``); returns the loss per epoch."""
     opts = encoder.pretrain_options
     rng = np.random.default_rng(seed)
     model = encoder.module()
@@ -111,7 +175,8 @@ def train_contrastive(encoder: TrainableEncoder, images: np.ndarray, captions: S
             losses = []
             for b in range(steps_per_epoch):
                 idx = perm[b * batch : (b + 1) * batch]
-                loss = encoder.contrastive_loss(images[idx], [captions[i] for i in idx])
+                loss = encoder.pretrain_loss(images[idx], [captions[i] for i in idx],
+                                             None if depth is None else depth[idx])
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(params, 1.0)
@@ -142,7 +207,8 @@ def encoder_artifact(cfg: DictConfig, cache_dir: str | Path | None = None) -> Pa
 
 
 def pretrain_encoder(cfg: DictConfig, path: Path, logger: RunLogger | None = None) -> dict[str, Any]:
-    """Render pairs, train the tokenizer and the model, measure retrieval, save all into ``path``."""
+    """Render pairs, train the tokenizer and the model, measure retrieval (and the depth probe of an
+    encoder with ``patch_features``), save all into ``path``."""
     encoder = ENCODERS.build(cfg.encoder)
     if not isinstance(encoder, TrainableEncoder):
         raise TypeError(f"encoder {cfg.encoder.name!r} is not trainable here; only load_encoder it")
@@ -150,14 +216,23 @@ def pretrain_encoder(cfg: DictConfig, path: Path, logger: RunLogger | None = Non
     torch.set_num_threads(max(1, int(opts["num_threads"])))
     simulator = SIMULATORS.build(cfg.simulator)
     pair_opts = dict(seed=int(cfg.seed), min_fraction=opts["min_object_fraction"], max_objects=opts["max_objects"])
-    train_images, train_captions = render_caption_pairs(simulator, "train", opts["frames_per_scene"], **pair_opts)
-    val_images, val_captions = render_caption_pairs(simulator, "val_unseen", opts["val_frames_per_scene"], **pair_opts)
+    train_images, train_captions, train_depth = render_caption_pairs(
+        simulator, "train", opts["frames_per_scene"], **pair_opts)
+    val_images, val_captions, val_depth = render_caption_pairs(
+        simulator, "val_unseen", opts["val_frames_per_scene"], **pair_opts)
     instructions = [e.instruction.instruction_text for e in DATASETS.build(cfg.dataset).episodes("train", simulator)]
     simulator.close()
     encoder.prepare([*train_captions, *instructions])
-    before = retrieval(encoder, val_images, val_captions)
+
+    def probe() -> dict[str, float] | None:
+        if not hasattr(encoder, "patch_features"):
+            return None
+        return depth_probe(encoder, train_images, train_depth, val_images, val_depth,
+                           cells=getattr(encoder, "depth_cells", 1))
+
+    before, probe_before = retrieval(encoder, val_images, val_captions), probe()
     start = time.perf_counter()
-    losses = train_contrastive(encoder, train_images, train_captions, int(cfg.seed), logger)
+    losses = train_encoder(encoder, train_images, train_captions, int(cfg.seed), logger, depth=train_depth)
     seconds = time.perf_counter() - start
     after = retrieval(encoder, val_images, val_captions)
     report = {
@@ -165,6 +240,8 @@ def pretrain_encoder(cfg: DictConfig, path: Path, logger: RunLogger | None = Non
         "val_frames": len(val_captions), "train_seconds": seconds, "loss_first_epoch": losses[0],
         "loss_last_epoch": losses[-1], "untrained": before, "trained": after,
     }
+    if probe_before is not None:
+        report["depth_probe"] = {"untrained": probe_before, "trained": probe()}
     with building(path, encoder_key(cfg)) as tmp:
         encoder.save(tmp)
         atomic_write_json(tmp / "report.json", report)
@@ -210,3 +287,15 @@ def print_retrieval(report: dict[str, Any]) -> None:
             for name in ("untrained", "trained")]
     print_table(f"text→frame retrieval, val_unseen ({int(report['trained']['queries'])} captions, "
                 f"{int(report['trained']['frames'])} frames)", ["encoder", "R@1", "R@5", "chance R@1", "chance R@5"], rows)
+
+
+def print_depth_probe(report: dict[str, Any]) -> None:
+    """The depth probe of a pretraining report, if it has one (encoders with ``patch_features``)."""
+    if "depth_probe" not in report:
+        return
+    probe = report["depth_probe"]
+    trained = probe["trained"]
+    rows = [["constant (train mean per cell)", trained["constant MAE"]],
+            ["untrained patch tokens", probe["untrained"]["MAE"]], ["trained patch tokens", trained["MAE"]]]
+    print_table(f"depth probe, val_unseen ({int(trained['frames'])} frames, {int(trained['cells'])} cells each): "
+                "mean absolute error", ["read-out", "MAE (m)"], rows)

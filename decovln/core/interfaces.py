@@ -165,7 +165,7 @@ class TrainableEncoder(Encoder):
 
     ``pretrain_options`` are its training settings (from its config node, see
     ``decovln.core.encoders``); ``prepare`` builds what depends on the text corpus (a tokenizer) and
-    initialises the weights; ``contrastive_loss`` is the training objective on one batch.
+    initialises the weights; ``pretrain_loss`` is the training objective on one batch.
     """
 
     pretrain_options: dict[str, Any]
@@ -178,7 +178,11 @@ class TrainableEncoder(Encoder):
         """The trainable parameters' owner (put in train/eval mode by the trainer)."""
 
     @abstractmethod
-    def contrastive_loss(self, images: np.ndarray, texts: Sequence[str]) -> torch.Tensor: ...
+    def pretrain_loss(self, images: np.ndarray, texts: Sequence[str],
+                      depth: np.ndarray | None = None) -> torch.Tensor:
+        """The image–text contrastive loss of (uint8 ``[N, H, W, 3]`` frame, caption) pairs, plus the
+        encoder's dense depth term when ``depth`` (float32 ``[N, H, W, 1]`` metres) is given and it
+        has one."""
 
     @abstractmethod
     def save(self, directory: str | os.PathLike) -> None: ...
@@ -212,13 +216,17 @@ class MemoryStrategy(ABC):
 # --------------------------------------------------------------------------- policies
 @dataclass
 class PolicyContext:
-    """Everything a policy may look at for one decision of one episode."""
+    """Everything a policy may look at for one decision of one episode.
+
+    ``actions`` are the actions executed so far in the episode (``t`` of them), oldest first.
+    """
 
     episode: Episode
     t: int
     state: AgentState
     memory: list[FrameRecord]
     recent: list[FrameRecord]
+    actions: Sequence[int] = ()
     memory_token_mask: np.ndarray | None = None
     info: dict[str, Any] = field(default_factory=dict)
     expert_action: Action | None = None
@@ -263,6 +271,12 @@ class TrainablePolicy(Policy):
     @abstractmethod
     def parameter_groups(self, lr_lm: float, lr_vision: float | None) -> list[dict[str, Any]]:
         """AdamW groups; ``lr_vision=None`` freezes the vision tower (no grads, no group)."""
+
+    def frame_features(self, frames: np.ndarray) -> np.ndarray | None:
+        """What a frozen vision tower makes of uint8 ``[N, H, W, 3]`` frames, computed once per demo
+        frame before training and given back in ``TrainingSample.*_features`` (so a training step
+        skips the tower); ``None``: this policy does not cache (the default)."""
+        return None
 
     @abstractmethod
     def save(self, directory: str | Path) -> None:

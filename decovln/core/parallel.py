@@ -29,6 +29,7 @@ class RolloutParts:
     expert: Any = None
     hooks: Sequence[RolloutHook] = ()
     per_step: bool = False
+    step_limit: int | None = None
 
 
 @dataclass
@@ -66,6 +67,7 @@ def _run_batch(batch: list[tuple[int, Episode]]) -> list[EpisodeResult]:
         hooks=parts.hooks,
         keep_frames=lambda e: e.episode_id in keep,
         per_step=parts.per_step,
+        step_limit=parts.step_limit,
     )
 
 

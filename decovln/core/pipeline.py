@@ -66,7 +66,8 @@ def demos_artifact(cfg: DictConfig, ctx: RunContext) -> Path:
             dict(
                 simulator=plain(cfg.simulator),
                 memory=plain(cfg.memory),
-                policy={"name": "expert"},
+                policy={"name": "expert", "noise": float(cfg.collect.noise),
+                        "noise_length": int(cfg.collect.noise_length), "seed": int(cfg.seed)},
                 expert=plain(cfg.expert),
                 num_envs=int(cfg.collect.num_envs),
                 encoder_loader=encoder_loader(cfg, ctx),
@@ -138,7 +139,7 @@ def policy_key(cfg: DictConfig, ctx: RunContext) -> Any:
     return sft_key(cfg)
 
 
-def evaluation_job(cfg: DictConfig, ctx: RunContext, keep_frames: int = 0) -> RolloutJob:
+def evaluation_job(cfg: DictConfig, ctx: RunContext, keep_frames: int = 0, step_limit: int | None = None) -> RolloutJob:
     return RolloutJob(
         rollout_parts,
         dict(
@@ -149,6 +150,8 @@ def evaluation_job(cfg: DictConfig, ctx: RunContext, keep_frames: int = 0) -> Ro
             num_envs=int(cfg.eval.num_envs),
             checkpoint=policy_checkpoint(cfg, ctx),
             encoder_loader=encoder_loader(cfg, ctx),
+            step_limit=step_limit,
+            ablate=cfg.eval.get("ablate"),
         ),
         keep_frames=keep_frames,
     )

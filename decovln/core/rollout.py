@@ -37,6 +37,7 @@ class EpisodeResult:
     parse_failures: int
     aborted: bool = False
     frames: list[np.ndarray] | None = None
+    ended_by: str = "stop"  # "stop" (the policy stopped), "limit" (a step limit), "abort" (a hook)
 
     def record(self) -> dict[str, Any]:
         """The per-episode JSONL record (besides ``episode_id``)."""
@@ -45,6 +46,7 @@ class EpisodeResult:
             "decisions": self.decisions,
             "parse_failures": self.parse_failures,
             "aborted": self.aborted,
+            "ended_by": self.ended_by,
         }
 
 
@@ -57,7 +59,9 @@ class SlotState:
     history: list[FrameRecord] = field(default_factory=list)
     trajectory: list[np.ndarray] = field(default_factory=list)
     actions: list[int] = field(default_factory=list)
+    labels: list[int] = field(default_factory=list)  # the expert's action at each step, -1 where not asked
     pending: deque[Action] = field(default_factory=deque)
+    label: int = -1  # the expert's action for the next step, when the last decision asked it
     info: dict[str, Any] = field(default_factory=dict)
     decisions: int = 0
     parse_failures: int = 0
@@ -96,12 +100,14 @@ def rollout(
     keep_frames: Callable[[Episode], bool] = lambda e: False,
     on_result: Callable[[EpisodeResult], None] | None = None,
     per_step: bool = False,
+    step_limit: int | None = None,
 ) -> list[EpisodeResult]:
     """Run every episode to its end and return the results in completion order.
 
     ``make_memory`` builds one memory strategy per episode (``None``: no historical memory).
     ``per_step``: hooks see every step (``on_decision`` before each action, as the trust-region
     algorithm needs), not only chunk boundaries; the policy still decides at chunk boundaries.
+    ``step_limit``: an episode ends after this many actions (besides the simulator's own limit).
     """
     queue = deque(episodes)
     slots: list[SlotState | None] = [None] * len(sims)
@@ -154,10 +160,13 @@ def rollout(
             action = state.pending.popleft()
             obs, _, terminated, truncated, info = sims[i].step(int(action))
             state.actions.append(int(action))
+            state.labels.append(state.label)
+            state.label = -1
             state.info = info
             state.trajectory.append(np.asarray(sims[i].agent_state.position, dtype=np.float64).copy())
             state.stopped = action == Action.STOP
-            state.done = bool(terminated or truncated or state.stopped)
+            limited = step_limit is not None and len(state.actions) >= step_limit
+            state.done = bool(terminated or truncated or state.stopped or limited)
             observations.append(obs)
         _observe([slots[i] for i in stepping], observations, encoder)
         for i in active:
@@ -196,6 +205,7 @@ def _decide(states: list[SlotState], sims: list[Simulator], policy: Policy, expe
             if expert is None:
                 raise ValueError(f"policy {type(policy).__name__} needs an expert; pass expert=")
             expert_action = expert.next_action(sim, sim.agent_state, state.episode)
+            state.label = int(expert_action)
         contexts.append(
             PolicyContext(
                 episode=state.episode,
@@ -203,6 +213,7 @@ def _decide(states: list[SlotState], sims: list[Simulator], policy: Policy, expe
                 state=sim.agent_state.copy(),
                 memory=[state.history[j] for j in selection.indices],
                 recent=state.history[-RECENT_FRAMES:],
+                actions=tuple(state.actions),
                 memory_token_mask=selection.token_mask,
                 info=state.info,
                 expert_action=expert_action,
@@ -237,4 +248,5 @@ def _result(state: SlotState, sim: Simulator, keep_frames: bool) -> EpisodeResul
         parse_failures=state.parse_failures,
         aborted=state.aborted,
         frames=[r.rgb for r in state.history] if keep_frames else None,
+        ended_by="abort" if state.aborted else "stop" if state.stopped else "limit",
     )

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 
-from tokenizers import Tokenizer, decoders, models, normalizers, pre_tokenizers, trainers
+from tokenizers import AddedToken, Tokenizer, decoders, models, normalizers, pre_tokenizers, trainers
 from transformers import PreTrainedTokenizerFast
 
 PAD, UNK, BOS, EOS = "<pad>", "<unk>", "<s>", "</s>"
@@ -15,8 +15,10 @@ def train_tokenizer(
     vocab_size: int = 2000,
     special_tokens: Sequence[str] = (),
     lowercase: bool = False,
+    added_tokens: Sequence[str] = (),
 ) -> PreTrainedTokenizerFast:
-    """Train a byte-level BPE tokenizer on ``texts``; ``special_tokens`` become single tokens."""
+    """Train a byte-level BPE tokenizer on ``texts``; ``special_tokens`` become single tokens, and so
+    do ``added_tokens`` (plain text, decoded as written: e.g. action symbols, one token each)."""
     specials = [PAD, UNK, BOS, EOS, *[t for t in special_tokens if t not in (PAD, UNK, BOS, EOS)]]
     tok = Tokenizer(models.BPE(unk_token=UNK))
     if lowercase:
@@ -30,7 +32,7 @@ def train_tokenizer(
         show_progress=False,
     )
     tok.train_from_iterator(texts, trainer=trainer)
-    return PreTrainedTokenizerFast(
+    fast = PreTrainedTokenizerFast(
         tokenizer_object=tok,
         pad_token=PAD,
         unk_token=UNK,
@@ -38,3 +40,6 @@ def train_tokenizer(
         eos_token=EOS,
         additional_special_tokens=list(specials[4:]),
     )
+    if added_tokens:
+        fast.add_tokens([AddedToken(t, normalized=False) for t in added_tokens])
+    return fast

@@ -173,7 +173,10 @@ class TrainingSample:
     current frame; ``target`` holds the next expert actions (<= 4, a STOP ends it early).
     ``answer``: a free-text answer instead of actions (visual-language QA samples; ``instruction``
     then holds the question and ``target`` is empty). ``target_weights``: optional loss weight of
-    each target action (inflection weighting); ``None`` weighs every action 1.
+    each target action (inflection weighting); ``None`` weighs every action 1. ``history``: the
+    actions executed before ``t``, oldest first. ``memory_features`` / ``recent_features``: a
+    policy's cached per-frame features of the same frames (a frozen vision tower's output, see
+    ``TrainablePolicy.frame_features``); when set, the RGB arrays may be empty.
     """
 
     instruction: str
@@ -185,3 +188,6 @@ class TrainingSample:
     t: int = 0
     answer: str | None = None
     target_weights: np.ndarray | None = None
+    history: tuple[int, ...] = ()
+    memory_features: np.ndarray | None = None
+    recent_features: np.ndarray | None = None

@@ -133,7 +133,56 @@ def test_vlm_encodes_each_frame_once_across_desynchronised_slots(runs):
     parts = evaluation_job(cfg, ctx).build()
     vlm = compose_config(["scale=smoke", "policy=vlm", "policy.vision_init=null"]).policy
     policy = POLICIES.build(vlm, corpus=[e.instruction.instruction_text for e in episodes])
-    results = rollout(parts.sims[:2], episodes, policy, parts.make_memory, parts.encoder)
+    class EndFirstEarly(RolloutHook):
+        def on_decision(self, slot, state, sim):
+            return not (state.episode.episode_id == episodes[0].episode_id and state.t >= 5)
+
+    results = rollout(parts.sims[:2], episodes, policy, parts.make_memory, parts.encoder, hooks=[EndFirstEarly()])
     assert len({len(r.actions) for r in results}) > 1  # the slots did fall out of step
     assert policy.frames_encoded <= sum(len(r.actions) + 1 for r in results)
     assert policy._cache == {}  # every finished episode was evicted
+
+
+def test_perturbed_demos_record_labels_and_train_only_on_expert_steps(runs):
+    cfg, ctx = setup(runs, "memory=uniform", "collect.noise=0.3", "collect.noise_length=2")
+    store = EpisodeStore(demos_artifact(cfg, ctx))
+    episodes = [store.load(i) for i in range(len(store))]
+    assert all(e.labels is not None and len(e.labels) == len(e.actions) for e in episodes)
+    perturbed = sum(int((np.asarray(e.actions) != np.asarray(e.labels)).sum()) for e in episodes)
+    assert perturbed > 0  # the expert executed random moves, and its labels say where
+    samples = ChunkSamples(store, lambda: MEMORY.build(dict(cfg.memory)), stride=1)
+    assert len(samples) > len(store)
+    for i in range(len(samples)):
+        item = samples.index[i]
+        e = episodes[item.episode]
+        window = slice(item.t, item.t + 4)
+        assert (np.asarray(e.actions[window]) == np.asarray(e.labels[window])).all()
+        sample = samples[i]
+        assert list(sample.target) == [int(a) for a in e.actions[window]]
+        assert sample.history == tuple(int(a) for a in e.actions[: item.t])  # perturbations stay in the history
+
+
+def test_step_limit_ends_episodes_and_says_so(runs):
+    from decovln.core.rollout import rollout
+
+    cfg, ctx = setup(runs, "policy=forward", "memory=uniform")
+    episodes = episodes_for(cfg, ctx, "val_unseen")
+    parts = evaluation_job(cfg, ctx).build()
+    results = rollout(parts.sims, episodes, parts.policy, parts.make_memory, parts.encoder, step_limit=7)
+    assert all(len(r.actions) == 7 and r.ended_by == "limit" and r.record()["ended_by"] == "limit" for r in results)
+    expert_cfg, _ = setup(runs, "policy=expert", "memory=uniform")
+    parts = evaluation_job(expert_cfg, ctx).build()
+    done = rollout(parts.sims, episodes, parts.policy, parts.make_memory, parts.encoder, parts.expert)
+    assert all(r.ended_by == "stop" for r in done)
+
+
+def test_eval_step_limit_follows_the_longest_expert_path(runs):
+    from decovln.core.stages.eval import step_limit
+
+    cfg, ctx = setup(runs, "policy=forward", "eval.step_limit_factor=2")
+    episodes = episodes_for(cfg, ctx, "val_unseen")
+    assert step_limit(cfg, episodes) == 2 * max(len(e.info["gt_locations"]) for e in episodes)
+    summary = evaluate(cfg, ctx)
+    assert summary["ended_by_limit"]["mean"] + summary["ended_by_stop"]["mean"] == pytest.approx(1.0)
+    off, _ = setup(runs, "eval.step_limit_factor=null")
+    assert step_limit(off, episodes) is None

@@ -14,6 +14,9 @@ def test_pretrain_then_memory_demo(make_cfg, tmp_path) -> None:
     trained = report["trained"]
     assert trained["frames"] > 0 and 0.0 <= trained["R@1"] <= trained["R@5"] <= 1.0
     assert trained["chance R@1"] < trained["chance R@5"] < 1.0
+    probe = report["depth_probe"]  # smoke tiny_clip: depth_weight 1, one cell per patch
+    assert probe["trained"]["cells"] == 16 and probe["trained"]["frames"] == trained["frames"]
+    assert probe["trained"]["MAE"] > 0 and probe["trained"]["constant MAE"] == probe["untrained"]["constant MAE"]
     path = encoder_artifact(cfg)
     assert json.loads((tmp_path / "pretrain" / "encoder_report.json").read_text())["artifact"] == str(path)
     encoder = load_encoder_from(path)

@@ -1,4 +1,5 @@
-"""tiny_clip: a real small CLIP trained on synthetic coloured-shape frames, saved and loaded."""
+"""tiny_clip: a real small CLIP trained on synthetic coloured-shape frames (with and without depth),
+saved and loaded."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from decovln.core.encoders import retrieval, train_contrastive
+from decovln.core.encoders import cell_log_depth, depth_probe, retrieval, train_encoder
 from decovln.core.interfaces import ENCODERS
 
 COLOURS = {"red": (220, 30, 30), "green": (30, 200, 40), "blue": (30, 40, 220), "yellow": (230, 220, 30)}
@@ -24,10 +25,18 @@ def shape_frames(n: int, seed: int) -> tuple[np.ndarray, list[str]]:
     return images, captions
 
 
-def small_encoder(**pretrain):
+def shape_depth(images: np.ndarray) -> np.ndarray:
+    """Metres ``[N, H, W, 1]``: the block 1 m away, before a floor from 2 m (bottom row) to 6 m (top)."""
+    rows = images.shape[1]
+    floor = np.broadcast_to(6.0 - 4.0 * np.arange(rows)[:, None] / (rows - 1), images.shape[1:3])
+    return np.where(images.max(axis=-1) > 100, 1.0, floor)[..., None].astype(np.float32)
+
+
+def small_encoder(depth_weight: float = 0.0, depth_cells: int = 2, **pretrain):
     return ENCODERS.build({
         "name": "tiny_clip", "image_size": 16, "patch_size": 4, "hidden_size": 32, "num_layers": 1,
         "num_heads": 2, "embed_dim": 32, "vocab_size": 300, "seed": 0,
+        "depth_weight": depth_weight, "depth_cells": depth_cells,
         "pretrain": {"epochs": 20, "batch_size": 32, "lr": 3e-3, **pretrain},
     })
 
@@ -38,8 +47,26 @@ def trained():
     images, captions = shape_frames(256, 0)
     encoder = small_encoder()
     encoder.prepare(captions + ["walk past the red sofa and stop at the door"])
-    losses = train_contrastive(encoder, images, captions, seed=0)
+    losses = train_encoder(encoder, images, captions, seed=0)
     return encoder, losses
+
+
+@pytest.fixture(scope="module")
+def depth_trained():
+    torch.set_num_threads(1)
+    images, captions = shape_frames(256, 0)
+    encoder = small_encoder(depth_weight=1.0)
+    encoder.prepare(captions)
+    untrained = predict_error(encoder, shape_frames(64, 1)[0])
+    losses = train_encoder(encoder, images, captions, seed=0, depth=shape_depth(images))
+    return encoder, losses, untrained
+
+
+def predict_error(encoder, images: np.ndarray) -> float:
+    """Mean absolute error (m) of the depth head on the 8x8 cells of ``images``."""
+    truth = torch.expm1(cell_log_depth(shape_depth(images), 4, 2))
+    truth = truth.reshape(-1, 4, 4, 2, 2).permute(0, 1, 3, 2, 4).reshape(-1, 8, 8)
+    return float((encoder.predict_depth(images) - truth).abs().mean())
 
 
 def test_training_lowers_loss_and_beats_chance(trained) -> None:
@@ -83,3 +110,60 @@ def test_errors_name_the_problem() -> None:
     encoder.prepare(["a b c"])
     with pytest.raises(ValueError, match=r"uint8 \[N, H, W, 3\]"):
         encoder.encode_images(np.zeros((2, 16, 16), np.float32))
+
+
+def test_cell_log_depth_is_patch_major() -> None:
+    depth = np.arange(16, dtype=np.float32).reshape(1, 4, 4, 1)
+    cells = torch.expm1(cell_log_depth(depth, grid=2, cells=2))
+    assert torch.allclose(cells[0, 1], torch.tensor([2.0, 3.0, 6.0, 7.0]))  # top-right patch, row-major cells
+    assert torch.allclose(cells[0, 2], torch.tensor([8.0, 9.0, 12.0, 13.0]))
+    means = torch.expm1(cell_log_depth(depth, grid=2, cells=1))  # area average over each 2x2 patch
+    assert torch.allclose(means[0, :, 0], torch.tensor([2.5, 4.5, 10.5, 12.5]))
+
+
+def test_depth_head_learns_depth(depth_trained) -> None:
+    encoder, losses, untrained = depth_trained
+    assert losses[-1] < 0.6 * losses[0]
+    images, _ = shape_frames(64, 1)
+    trained = predict_error(encoder, images)
+    assert trained < 0.3 * untrained and trained < 0.3
+    assert encoder.patch_features(images).shape == (64, 16, 32)
+
+
+def test_depth_training_puts_depth_in_the_patch_tokens(depth_trained, trained) -> None:
+    train, _ = shape_frames(128, 2)
+    val, _ = shape_frames(64, 3)
+    probe = depth_probe(depth_trained[0], train, shape_depth(train), val, shape_depth(val), cells=2)
+    contrastive_only = depth_probe(trained[0], train, shape_depth(train), val, shape_depth(val), cells=2)
+    assert probe["cells"] == 64 and probe["frames"] == 64
+    assert probe["constant MAE"] == pytest.approx(contrastive_only["constant MAE"])
+    assert probe["MAE"] < 0.3 * probe["constant MAE"] and probe["MAE"] < 0.5 * contrastive_only["MAE"]
+
+
+def test_depth_head_save_load_roundtrip(depth_trained, tmp_path) -> None:
+    encoder, _, _ = depth_trained
+    encoder.save(tmp_path)
+    assert (tmp_path / "depth_head.safetensors").is_file()
+    again = small_encoder(depth_weight=1.0)
+    again.load(tmp_path)
+    images, _ = shape_frames(4, 4)
+    assert torch.allclose(again.predict_depth(images), encoder.predict_depth(images), atol=1e-6)
+    assert again.vision_checkpoint() == str(tmp_path / "model")
+
+
+def test_missing_depth_head_is_named(trained, tmp_path) -> None:
+    encoder, _ = trained
+    encoder.save(tmp_path)
+    assert not (tmp_path / "depth_head.safetensors").exists()
+    with pytest.raises(FileNotFoundError, match=f"{tmp_path}.*depth_head"):
+        small_encoder(depth_weight=1.0).load(tmp_path)
+    with pytest.raises(RuntimeError, match="depth_weight"):
+        encoder.predict_depth(shape_frames(1, 0)[0])
+
+
+@pytest.mark.parametrize("options,name", [({"depth_weight": -1.0}, "depth_weight"),
+                                          ({"depth_cells": 0}, "depth_cells"),
+                                          ({"depth_cells": 3}, "depth_cells")])
+def test_bad_depth_options_are_named(options, name) -> None:
+    with pytest.raises(ValueError, match=name):
+        small_encoder(**options)

@@ -129,7 +129,45 @@ def test_save_load_and_pretrained_give_identical_actions(policy, tmp_path):
 def test_symbols_vocabulary():
     sym = VLMPolicy(corpus=INSTRUCTIONS, vocabulary="symbols", **TINY)
     chunk = sym.act(batch([1]))[0]
-    assert not chunk.malformed and set(chunk.text.split()) <= {"↑", "←", "→", "STOP"}
+    assert not chunk.malformed and set(chunk.text.replace("STOP", "")) <= {"↑", "←", "→"}
+    assert parse_actions(chunk.text, "symbols").actions == chunk.actions
+
+
+def test_symbols_are_one_token_per_action_everywhere():
+    sym = VLMPolicy(corpus=INSTRUCTIONS, vocabulary="symbols", history=6, **TINY)
+    F, L, R, S = Action.MOVE_FORWARD, Action.TURN_LEFT, Action.TURN_RIGHT, Action.STOP
+    for chunk in ([F, F, L, R], [L, F, S], [S]):
+        assert len(sym.prompt.answer(chunk)) == len(chunk) + 1  # + the end token
+    assert sym.prompt.answer([F, L])[:2] == sym.prompt.answer([L, F])[:2][::-1]  # the same id wherever it stands
+    with_history = sym.prompt.prompt("go", [], [4], history=[R, R, F, F, F, L, L, F])
+    without = sym.prompt.prompt("go", [], [4], history=[])
+    assert len(with_history) - len(without) == 6  # only the last 6 actions, one token each
+    assert "Previous actions: →↑↑↑←←↑" not in sym.tokenizer.decode(with_history)
+    assert "Previous actions: ↑↑↑←←↑" in sym.tokenizer.decode(with_history)
+
+
+def test_history_reaches_the_prediction():
+    sym = VLMPolicy(corpus=INSTRUCTIONS, vocabulary="symbols", history=8, **TINY)
+    history = frames(3, 6)
+    base = TrainingSample(INSTRUCTIONS[0], np.stack([f.rgb for f in history[:2]]),
+                          np.stack([f.rgb for f in history[2:]]), [Action.TURN_LEFT] * 4, history=(1, 1, 2))
+    other = dataclasses.replace(base, history=(3, 3, 3, 3, 1))
+    with torch.no_grad():
+        assert float(sym.loss(sym.collate([base]))[0]) != pytest.approx(float(sym.loss(sym.collate([other]))[0]), rel=1e-4)
+
+
+def test_cached_frame_features_give_the_same_loss_as_frames(policy):
+    history = frames(4, 7)
+    memory, recent = np.stack([f.rgb for f in history[:3]]), np.stack([f.rgb for f in history[3:]])
+    base = TrainingSample(INSTRUCTIONS[2], memory, recent, [Action.MOVE_FORWARD, Action.STOP])
+    empty = np.zeros((0, *recent.shape[1:]), np.uint8)
+    cached = dataclasses.replace(base, memory_rgb=empty, recent_rgb=empty, memory_features=policy.frame_features(memory),
+                                 recent_features=policy.frame_features(recent))
+    with torch.no_grad():
+        from_frames = float(policy.loss(policy.collate([base]))[0])
+        assert float(policy.loss(policy.collate([cached]))[0]) == pytest.approx(from_frames, rel=1e-2)  # float16 cache
+    with pytest.raises(ValueError, match="mixes"):
+        policy.collate([base, cached])
 
 
 def test_trainable_parameters_all_get_gradients(policy):

@@ -32,3 +32,16 @@ def test_no_action_samples_is_an_error(tiny_vlm, samples):
     qa = [TrainingSample("what colour is the sofa?", s.memory_rgb, s.recent_rgb, [], answer="red") for s in samples]
     with pytest.raises(ValueError, match="no action samples"):
         input_ablation(tiny_vlm(), qa)
+
+
+def test_validation_holds_out_whole_houses():
+    from decovln.core.stages.sft import split_by_scene
+
+    class Samples:  # the two attributes split_by_scene reads, as ChunkSamples has them
+        scenes = [f"train_{i % 10:03d}" for i in range(40)]
+        index = [type("Item", (), {"episode": e})() for e in range(40) for _ in range(3)]
+
+    train, val = split_by_scene(Samples(), 0.2)
+    held = {Samples.scenes[Samples.index[i].episode] for i in val.indices}
+    seen = {Samples.scenes[Samples.index[i].episode] for i in train.indices}
+    assert len(held) == 2 and not held & seen and len(train) + len(val) == 120

@@ -9,6 +9,7 @@ one finishes. A finished evaluation is not run again: its table is printed from 
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,7 @@ from omegaconf import DictConfig
 
 from decovln.core.artifacts import atomic_write_json, config_hash
 from decovln.core.geometry import position_to_xy
+from decovln.core.input_ablation import check_ablation, swap_instructions
 from decovln.core.metrics import METRIC_KEYS, MetricsWriter, aggregate, read_metrics
 from decovln.core.parallel import run_rollouts
 from decovln.core.pipeline import episodes_for, evaluation_job, policy_key, scene_semantics
@@ -27,6 +29,7 @@ from decovln.core.tasks import TASKS, RunContext
 from decovln.core.visualize import plot_topdown, save_video
 
 TABLE_KEYS = ("ne", "os", "sr", "spl", "ndtw", "sdtw")
+ENDINGS = ("stop", "limit", "abort")  # how episodes end (EpisodeResult.ended_by)
 
 
 def parse_shard(text: str) -> tuple[int, int]:
@@ -58,15 +61,33 @@ def metrics_rows(summary: dict[str, dict[str, float]]) -> list[tuple[str, str]]:
     return [(k, f"{summary[k]['mean']:.3f} [{summary[k]['ci_low']:.3f}, {summary[k]['ci_high']:.3f}]") for k in TABLE_KEYS]
 
 
+def step_limit(cfg: DictConfig, episodes: list) -> int | None:
+    """``eval.step_limit_factor`` times the longest expert trajectory of the split (its dense
+    ``gt_locations``, one per step), so failing episodes end early; ``None``: the simulator's limit."""
+    factor = cfg.eval.get("step_limit_factor")
+    if factor is None:
+        return None
+    lengths = [len(e.info.get("gt_locations") or ()) for e in episodes]
+    if not lengths or max(lengths) == 0:
+        raise ValueError(f"eval.step_limit_factor={factor}: the split's episodes have no expert trajectories "
+                         "(gt_locations); set eval.step_limit_factor=null")
+    return int(math.ceil(float(factor) * max(lengths)))
+
+
 def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict[str, Any]:
     """Evaluate the configured policy and memory on ``cfg.eval.split``; returns the summary."""
     index, count = parse_shard(cfg.eval.shard)
     all_episodes = episodes_for(cfg, ctx, cfg.eval.split)
     if cfg.eval.num_episodes is not None:
         all_episodes = all_episodes[: int(cfg.eval.num_episodes)]
+    ablate = check_ablation(cfg.eval.get("ablate"))
+    if ablate == "instruction":
+        all_episodes = swap_instructions(all_episodes)
     episodes = all_episodes[index::count]
+    limit = step_limit(cfg, all_episodes)
     key = {"policy": policy_key(cfg, ctx), "memory": cfg.memory, "simulator": cfg.simulator,
-           "split": cfg.eval.split, "episodes": [e.episode_id for e in all_episodes]}
+           "split": cfg.eval.split, "episodes": [e.episode_id for e in all_episodes], "step_limit": limit,
+           "ablate": ablate}
     folder = ctx.cache_dir / "eval" / config_hash(key)
     shard_path = folder / f"shard-{index}-of-{count}.jsonl"
     partial = shard_path.with_suffix(".jsonl.partial")
@@ -74,7 +95,7 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
         with MetricsWriter(partial) as writer:
             done = set(writer.ids)
             todo = [e for e in episodes if e.episode_id not in done]
-            job = evaluation_job(cfg, ctx, keep_frames=int(cfg.eval.maps))
+            job = evaluation_job(cfg, ctx, keep_frames=int(cfg.eval.maps), step_limit=limit)
             results = run_rollouts(job, todo, int(cfg.eval.num_workers), description=f"eval {label or ''}".strip())
             for r in results:
                 writer.write(r.episode_id, r.record())
@@ -86,9 +107,14 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
     records = merge_shards(folder, count, [e.episode_id for e in all_episodes])
     summary = aggregate(records, METRIC_KEYS, seed=int(cfg.seed))
     summary["parse_failures"] = {"mean": sum(r["parse_failures"] for r in records) / max(1, sum(r["decisions"] for r in records))}
+    for ending in ENDINGS:
+        summary[f"ended_by_{ending}"] = {"mean": sum(r.get("ended_by") == ending for r in records) / max(1, len(records))}
     atomic_write_json(folder / "summary.json", summary)
     title = f"{label or cfg.policy.name} on {cfg.eval.split} ({len(records)} episodes, 95 % bootstrap CI)"
-    print_table(title, ["metric", "mean [95 % CI]"], metrics_rows(summary))
+    if ablate is not None:
+        title += f", {ablate} ablated"
+    print_table(title, ["metric", "mean [95 % CI]"], metrics_rows(summary)
+                + [(f"ended by {e}", f"{summary[f'ended_by_{e}']['mean']:.1%}") for e in ENDINGS])
     ctx.logger.log_metrics({f"eval/{cfg.eval.split}/{k}": v["mean"] for k, v in summary.items()})
     return summary
 

@@ -1,4 +1,5 @@
-"""``task=pretrain_encoder``: train the configured trainable encoder (tiny_clip) and report retrieval."""
+"""``task=pretrain_encoder``: train the configured trainable encoder (tiny_clip); report retrieval and
+the depth probe."""
 
 from __future__ import annotations
 
@@ -8,7 +9,12 @@ from typing import Any
 from omegaconf import DictConfig
 
 from decovln.core.artifacts import atomic_write_json, is_complete
-from decovln.core.encoders import encoder_artifact, pretrain_encoder as run_pretraining, print_retrieval
+from decovln.core.encoders import (
+    encoder_artifact,
+    pretrain_encoder as run_pretraining,
+    print_depth_probe,
+    print_retrieval,
+)
 from decovln.core.interfaces import ENCODERS, TrainableEncoder
 from decovln.core.progress import console
 from decovln.core.tasks import TASKS, RunContext
@@ -26,8 +32,12 @@ def pretrain_encoder(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     else:
         report = run_pretraining(cfg, path, ctx.logger)
     print_retrieval(report)
+    print_depth_probe(report)
     trained = report["trained"]
     ctx.logger.log_metrics({f"encoder/val_unseen/{k}": v for k, v in trained.items()})
+    if "depth_probe" in report:
+        probe = report["depth_probe"]["trained"]
+        ctx.logger.log_metrics({f"encoder/val_unseen/depth_probe/{k}": v for k, v in probe.items()})
     ctx.logger.log_table("encoder_retrieval", ["encoder", "R@1", "R@5", "chance R@1", "chance R@5"],
                          [[name, report[name]["R@1"], report[name]["R@5"], report[name]["chance R@1"],
                            report[name]["chance R@5"]] for name in ("untrained", "trained")])

@@ -13,16 +13,20 @@ import os
 from pathlib import Path
 from typing import Any
 
+from collections import Counter
+
+import numpy as np
 from omegaconf import DictConfig
 from torch.utils.data import Subset
 
 from decovln.core.artifacts import atomic_write_json, building, config_hash, is_complete
 from decovln.core.components import memory_factory
 from decovln.core.config import plain
-from decovln.core.demos import ChunkSamples, EpisodeStore
+from decovln.core.actions import Action
+from decovln.core.demos import ChunkSamples, EpisodeStore, FrameFeatures
 from decovln.core.interfaces import POLICIES, TrainablePolicy
 from decovln.core.pipeline import demos_artifact, encoder_loader, episodes_for, sft_artifact, sft_key, sft_path
-from decovln.core.progress import print_table
+from decovln.core.progress import print_table, track
 from decovln.core.tasks import TASKS, RunContext
 from decovln.core.training import fit
 from decovln.core.training.ablation import input_ablation
@@ -30,22 +34,50 @@ from decovln.core.training.ablation import input_ablation
 ABLATION_FILE = "input_ablation.json"
 
 
-def chunk_samples(cfg: DictConfig, ctx: RunContext, demos: Path) -> ChunkSamples:
+def chunk_samples(cfg: DictConfig, ctx: RunContext, demos: Path, policy: TrainablePolicy | None = None) -> ChunkSamples:
+    """The SFT samples of ``demos``; with ``sft.optim.freeze_vision`` and a policy that caches frame
+    features, every frame goes through its vision tower once, here, instead of at every step."""
     encoder = encoder_loader(cfg, ctx)()
+    store = EpisodeStore(demos)
+    features = None
+    if policy is not None and bool(cfg.sft.optim.freeze_vision):
+        features = cached_frame_features(policy, store)
     return ChunkSamples(
-        EpisodeStore(demos), memory_factory(plain(cfg.memory)), lambda t: encoder.encode_texts([t])[0],
-        inflection_weight=float(cfg.sft.inflection_weight),
+        store, memory_factory(plain(cfg.memory)), lambda t: encoder.encode_texts([t])[0],
+        inflection_weight=float(cfg.sft.inflection_weight), stride=int(cfg.sft.sample_stride),
+        features=features,
     )
 
 
-def split_by_episode(samples: ChunkSamples, val_fraction: float) -> tuple[Subset, Subset]:
-    """Hold out whole episodes (every ``1/val_fraction``-th, at least one when there are two)."""
-    episodes = sorted({s.episode for s in samples.index})
-    n_val = int(round(len(episodes) * val_fraction)) if len(episodes) > 1 else 0
-    held = set(episodes[len(episodes) - n_val:]) if n_val else set()
-    train = [i for i, s in enumerate(samples.index) if s.episode not in held]
-    val = [i for i, s in enumerate(samples.index) if s.episode in held]
+def cached_frame_features(policy: TrainablePolicy, store: EpisodeStore) -> FrameFeatures | None:
+    """Every stored frame's ``policy.frame_features``, held in memory (``None``: the policy does not cache)."""
+    if policy.frame_features(np.asarray(store.load(0).rgb[:1])) is None:
+        return None
+    arrays = [policy.frame_features(np.asarray(store.load(e).rgb)) for e in track(range(len(store)), "frame features", unit="episode")]
+    return arrays.__getitem__
+
+
+def split_by_scene(samples: ChunkSamples, val_fraction: float) -> tuple[Subset, Subset]:
+    """Hold out whole houses: ``val_fraction`` of the demos' scenes (at least one when there are
+    two or more), spread evenly over the sorted scene ids, so validation is on unseen houses."""
+    scenes = sorted(set(samples.scenes))
+    n_val = max(1, int(round(len(scenes) * val_fraction))) if len(scenes) > 1 and val_fraction > 0 else 0
+    held = {scenes[int(i)] for i in np.linspace(0, len(scenes) - 1, n_val).round()} if n_val else set()
+    train = [i for i, s in enumerate(samples.index) if samples.scenes[s.episode] not in held]
+    val = [i for i, s in enumerate(samples.index) if samples.scenes[s.episode] in held]
     return Subset(samples, train), Subset(samples, val)
+
+
+def majority_baseline(samples: ChunkSamples, train: Subset, val: Subset) -> dict[str, float]:
+    """Chunk and per-action accuracy on ``val`` of always answering the most common train chunk."""
+    targets = [samples.target(i) for i in train.indices]
+    if not targets or not len(val):
+        return {"chunk_accuracy": 0.0, "action_accuracy": 0.0}
+    majority = Counter(targets).most_common(1)[0][0]
+    held = [samples.target(i) for i in val.indices]
+    chunk = sum(t == majority for t in held) / len(held)
+    action = sum(sum(a == b for a, b in zip(t, majority)) for t in held) / max(1, sum(len(t) for t in held))
+    return {"chunk_accuracy": chunk, "action_accuracy": action}
 
 
 def vision_source(cfg: DictConfig, ctx: RunContext) -> dict[str, str]:
@@ -67,9 +99,11 @@ def train_sft(cfg: DictConfig, ctx: RunContext, path: Path) -> None:
     policy = POLICIES.build(cfg.policy, corpus=corpus, **vision_source(cfg, ctx))
     if not isinstance(policy, TrainablePolicy):
         raise ValueError(f"policy {cfg.policy.name!r} is not trainable; task=sft needs e.g. policy=vlm")
-    samples = chunk_samples(cfg, ctx, demos_artifact(cfg, ctx))
-    train, val = split_by_episode(samples, float(cfg.sft.val_fraction))
-    print(f"sft: {len(train)} train / {len(val)} val samples, memory={cfg.memory.name}")
+    samples = chunk_samples(cfg, ctx, demos_artifact(cfg, ctx), policy)
+    train, val = split_by_scene(samples, float(cfg.sft.val_fraction))
+    stops = sum(Action.STOP in samples.target(i) for i in train.indices) / max(1, len(train))
+    print(f"sft: {len(train)} train / {len(val)} val samples (val: unseen houses), memory={cfg.memory.name}, "
+          f"{stops:.1%} of train targets end with STOP")
     ckpt_dir = ctx.cache_dir / "sft-checkpoints" / config_hash(sft_key(cfg))
     data = {**plain(cfg.sft.data), "seed": int(cfg.seed)}
     common = dict(logger=ctx.logger, ckpt_dir=ckpt_dir, resume=bool(cfg.sft.resume))
@@ -79,16 +113,17 @@ def train_sft(cfg: DictConfig, ctx: RunContext, path: Path) -> None:
     with building(path, sft_key(cfg)) as tmp:
         fit(policy, train, val, cfg.trainer, cfg.sft.optim, data, save_dir=tmp, **common)
         if len(val):
-            report = input_ablation(policy, val)
+            report = {**input_ablation(policy, val), "majority chunk (baseline)": majority_baseline(samples, train, val)}
             atomic_write_json(tmp / ABLATION_FILE, report)
             report_ablation(report, ctx)
 
 
 def report_ablation(report: dict[str, dict[str, float]], ctx: RunContext) -> None:
     """Print and log the held-out input ablation (``decovln.core.training.ablation``)."""
-    rows = [[name, r["loss"], r["chunk_accuracy"]] for name, r in report.items()]
-    print_table("sft: held-out samples with inputs ablated", ["inputs", "loss", "chunk accuracy"], rows)
-    ctx.logger.log_table("sft_input_ablation", ["inputs", "loss", "chunk_accuracy"], rows)
+    columns = ["loss", "chunk_accuracy", "action_accuracy"]
+    rows = [[name, *[r.get(c, float("nan")) for c in columns]] for name, r in report.items()]
+    print_table("sft: held-out houses, inputs ablated", ["inputs", *[c.replace("_", " ") for c in columns]], rows)
+    ctx.logger.log_table("sft_input_ablation", ["inputs", *columns], rows)
 
 
 @TASKS.register("sft")

@@ -1,8 +1,8 @@
 """Input ablation: does a trained policy use its frames and its instruction?
 
-The held-out samples are scored three times with the policy's own loss and exact-chunk accuracy:
-as recorded, with every frame blanked (mid-grey), and with each instruction swapped for another
-episode's. A policy that has learned only the label prior scores the same on all three.
+The held-out samples are scored with the policy's own loss and exact-chunk accuracy: as recorded,
+with every frame blanked (mid-grey), with each instruction swapped for another episode's, and with
+the action history emptied. A policy that has learned only the label prior scores the same on all.
 """
 
 from __future__ import annotations
@@ -17,12 +17,18 @@ from decovln.core.interfaces import TrainablePolicy
 from decovln.core.training.fit import score_samples
 from decovln.core.types import TrainingSample
 
-VARIANTS = ("as recorded", "frames blanked", "instructions swapped")
+VARIANTS = ("as recorded", "frames blanked", "instructions swapped", "history emptied")
 
 
-def _blank(sample: TrainingSample) -> TrainingSample:
+def _blank(policy: TrainablePolicy, sample: TrainingSample) -> TrainingSample:
+    """Every frame mid-grey (cached features: the policy's features of a grey frame)."""
     grey = lambda x: np.full_like(x, 128)
-    return dataclasses.replace(sample, memory_rgb=grey(sample.memory_rgb), recent_rgb=grey(sample.recent_rgb))
+    if sample.recent_features is None:
+        return dataclasses.replace(sample, memory_rgb=grey(sample.memory_rgb), recent_rgb=grey(sample.recent_rgb))
+    blank = policy.frame_features(np.full((1, *sample.recent_rgb.shape[1:]), 128, np.uint8))[0]
+    fill = lambda x: np.broadcast_to(blank, x.shape).copy()
+    return dataclasses.replace(sample, memory_features=fill(sample.memory_features),
+                               recent_features=fill(sample.recent_features))
 
 
 def _swapped(samples: Sequence[TrainingSample]) -> list[TrainingSample]:
@@ -37,14 +43,16 @@ def _swapped(samples: Sequence[TrainingSample]) -> list[TrainingSample]:
 def input_ablation(
     policy: TrainablePolicy, dataset: Dataset, max_samples: int = 512, batch_size: int = 32,
 ) -> dict[str, dict[str, float]]:
-    """``{variant: {"loss", "chunk_accuracy"}}`` over the first ``max_samples`` action samples."""
-    samples = [dataset[i] for i in range(min(len(dataset), max_samples))]
-    samples = [s for s in samples if s.answer is None]
+    """``{variant: {"loss", "chunk_accuracy"}}`` over ``max_samples`` action samples spread evenly
+    over ``dataset``."""
+    picks = np.unique(np.linspace(0, len(dataset) - 1, min(len(dataset), max_samples)).astype(int)) if len(dataset) else []
+    samples = [s for s in (dataset[int(i)] for i in picks) if s.answer is None]
     if not samples:
         raise ValueError("input_ablation: the dataset has no action samples")
     variants: dict[str, Callable[[], list[TrainingSample]]] = {
         VARIANTS[0]: lambda: samples,
-        VARIANTS[1]: lambda: [_blank(s) for s in samples],
+        VARIANTS[1]: lambda: [_blank(policy, s) for s in samples],
         VARIANTS[2]: lambda: _swapped(samples),
+        VARIANTS[3]: lambda: [dataclasses.replace(s, history=()) for s in samples],
     }
     return {name: score_samples(policy, make(), batch_size) for name, make in variants.items()}

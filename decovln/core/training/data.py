@@ -22,7 +22,8 @@ from decovln.core.types import TrainingSample
 
 
 class AugmentedSamples(Dataset):
-    """Wraps a sample dataset; an ``(index, seed)`` key gives the sample with its frames augmented."""
+    """Wraps a sample dataset; an ``(index, seed)`` key gives the sample with its frames augmented
+    (samples that carry cached frame features are returned as they are)."""
 
     def __init__(self, samples: Dataset, augment: Callable[..., torch.Tensor] | None) -> None:
         self.samples, self.augment = samples, augment
@@ -33,8 +34,8 @@ class AugmentedSamples(Dataset):
     def __getitem__(self, key: int | tuple[int, int]) -> TrainingSample:
         index, seed = key if isinstance(key, tuple) else (key, None)
         sample = self.samples[index]
-        if self.augment is None or seed is None:
-            return sample
+        if self.augment is None or seed is None or sample.recent_features is not None:
+            return sample  # cached features were computed from the frames as recorded
         g = torch.Generator().manual_seed(seed)
         memory = self.augment(sample.memory_rgb, g).numpy()
         recent = self.augment(sample.recent_rgb, g).numpy()

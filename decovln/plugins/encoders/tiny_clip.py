@@ -2,14 +2,17 @@
 
 Built from a small config (default: 64 px images, 8 px patches, width 128, 3 layers per tower);
 ``prepare`` trains the tokenizer on the caption corpus and initialises the weights from ``seed``;
-``task=pretrain_encoder`` trains it contrastively (see ``decovln.core.encoders``). Saved with
-``save_pretrained`` (safetensors).
+``task=pretrain_encoder`` trains it contrastively (see ``decovln.core.encoders``) and, with
+``depth_weight > 0``, with dense depth supervision: a linear head on the vision tower's last-layer
+patch tokens predicts log1p of the mean depth of ``depth_cells x depth_cells`` cells of every patch,
+so the tokens a policy's vision tower starts from carry geometry. Saved with ``save_pretrained``
+(safetensors) into ``model/`` (a plain ``CLIPModel``), ``tokenizer/`` and ``depth_head.safetensors``.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from decovln.core.encoders import cell_log_depth
 from decovln.core.interfaces import ENCODERS, TrainableEncoder
 from decovln.core.text import train_tokenizer
 
@@ -31,11 +35,16 @@ PRETRAIN_DEFAULTS: dict[str, Any] = {
     "weight_decay": 0.05,
     "num_threads": 2,
 }
+DEPTH_HEAD = "depth_head.safetensors"
 
 
 @ENCODERS.register("tiny_clip")
 class TinyClipEncoder(TrainableEncoder):
-    """Small CLIP trained here; ``dim`` = ``embed_dim``; images are resized to ``image_size``."""
+    """Small CLIP trained here; ``dim`` = ``embed_dim``; images are resized to ``image_size``.
+
+    ``depth_weight``: weight of the L1 depth loss on log1p metres (0: contrastive only, no head);
+    ``depth_cells``: depth cells per patch side (must divide ``patch_size``).
+    """
 
     def __init__(
         self,
@@ -50,10 +59,18 @@ class TinyClipEncoder(TrainableEncoder):
         seed: int = 0,
         batch_size: int = 256,
         device: str = "cpu",
+        depth_weight: float = 0.0,
+        depth_cells: int = 2,
         pretrain: dict[str, Any] | None = None,
     ) -> None:
         if image_size % patch_size:
             raise ValueError(f"encoder 'tiny_clip': image_size {image_size} must be a multiple of patch_size {patch_size}")
+        if not depth_weight >= 0:
+            raise ValueError(f"encoder 'tiny_clip': depth_weight must be >= 0, got {depth_weight}")
+        if depth_cells < 1 or patch_size % depth_cells:
+            raise ValueError(
+                f"encoder 'tiny_clip': depth_cells must be >= 1 and divide patch_size {patch_size}, got {depth_cells}"
+            )
         if hidden_size % num_heads:
             raise ValueError(f"encoder 'tiny_clip': hidden_size {hidden_size} must be a multiple of num_heads {num_heads}")
         unknown = sorted(set(pretrain or {}) - set(PRETRAIN_DEFAULTS))
@@ -67,7 +84,10 @@ class TinyClipEncoder(TrainableEncoder):
         self.hidden_size, self.num_layers, self.num_heads = hidden_size, num_layers, num_heads
         self.dim, self.vocab_size, self.max_text_length = embed_dim, vocab_size, max_text_length
         self.seed, self.batch_size, self.device = seed, batch_size, torch.device(device)
+        self.grid = image_size // patch_size
+        self.depth_weight, self.depth_cells = float(depth_weight), depth_cells
         self.model = None
+        self.depth_head: torch.nn.Linear | None = None
         self.tokenizer = None
         self._saved: Path | None = None
 
@@ -94,15 +114,31 @@ class TinyClipEncoder(TrainableEncoder):
             raise RuntimeError("tokenizer EOS id must not be 2 for CLIP pooling")
         torch.manual_seed(self.seed)
         self.model = CLIPModel(self._config()).to(self.device).eval()
+        self.depth_head = self._new_depth_head()
+
+    def _new_depth_head(self) -> torch.nn.Linear | None:
+        """``Linear(hidden_size, depth_cells**2)`` when ``depth_weight > 0`` (from the seeded global RNG)."""
+        if self.depth_weight == 0:
+            return None
+        return torch.nn.Linear(self.hidden_size, self.depth_cells**2).to(self.device)
 
     def module(self) -> torch.nn.Module:
-        return self._ready()
+        model = self._ready()
+        if self.depth_head is None:
+            return model
+        return torch.nn.ModuleDict({"clip": model, "depth_head": self.depth_head})
 
     def save(self, directory: str | os.PathLike) -> None:
+        from safetensors.torch import save_file
+
         self._ready().save_pretrained(Path(directory) / "model", safe_serialization=True)
         self.tokenizer.save_pretrained(Path(directory) / "tokenizer")
+        if self.depth_head is not None:
+            weights = {k: v.detach().cpu() for k, v in self.depth_head.state_dict().items()}
+            save_file(weights, Path(directory) / DEPTH_HEAD)
 
     def load(self, directory: str | os.PathLike) -> None:
+        from safetensors.torch import load_file
         from transformers import CLIPModel, PreTrainedTokenizerFast
 
         directory = Path(directory)
@@ -110,6 +146,14 @@ class TinyClipEncoder(TrainableEncoder):
         self.model = CLIPModel.from_pretrained(directory / "model").to(self.device).eval()
         if self.model.config.vision_config.image_size != self.image_size or self.model.config.projection_dim != self.dim:
             raise ValueError(f"{directory}: saved tiny_clip does not match this config (image_size, embed_dim)")
+        self.depth_head = self._new_depth_head()
+        if self.depth_head is not None:
+            if not (directory / DEPTH_HEAD).is_file():
+                raise FileNotFoundError(
+                    f"{directory}: no {DEPTH_HEAD} for tiny_clip with depth_weight {self.depth_weight} "
+                    "(saved by an encoder trained without depth)"
+                )
+            self.depth_head.load_state_dict(load_file(directory / DEPTH_HEAD))
         self._saved = directory / "model"
 
     def vision_checkpoint(self) -> str | None:
@@ -149,16 +193,36 @@ class TinyClipEncoder(TrainableEncoder):
     def _image_features(self, pixels: torch.Tensor) -> torch.Tensor:
         return F.normalize(self._ready().get_image_features(pixel_values=pixels).pooler_output, dim=-1)
 
+    def _patch_tokens(self, pixels: torch.Tensor) -> torch.Tensor:
+        return self._ready().vision_model(pixel_values=pixels).last_hidden_state[:, 1:]
+
     def _text_features(self, texts: Sequence[str]) -> torch.Tensor:
         return F.normalize(self._ready().get_text_features(**self._tokens(texts)).pooler_output, dim=-1)
 
-    def encode_images(self, images: np.ndarray) -> torch.Tensor:
-        model = self._ready()
-        model.eval()
+    def _over_images(self, images: np.ndarray, features: Callable[[torch.Tensor], torch.Tensor],
+                     empty: tuple[int, ...]) -> torch.Tensor:
+        """``features(pixels)`` over batches of ``images`` in inference mode, concatenated on the CPU."""
+        self._ready().eval()
         with torch.inference_mode():
-            out = [self._image_features(self._pixels(images[i : i + self.batch_size]))
+            out = [features(self._pixels(images[i : i + self.batch_size]))
                    for i in range(0, len(images), self.batch_size)]
-        return torch.cat(out).float().cpu() if out else torch.empty(0, self.dim)
+        return torch.cat(out).float().cpu() if out else torch.empty(0, *empty)
+
+    def encode_images(self, images: np.ndarray) -> torch.Tensor:
+        return self._over_images(images, self._image_features, (self.dim,))
+
+    def patch_features(self, images: np.ndarray) -> torch.Tensor:
+        """Last-layer patch tokens ``[N, grid*grid, hidden_size]`` (CLS dropped, row-major patch grid):
+        what a policy's vision tower started from this encoder reads."""
+        return self._over_images(images, self._patch_tokens, (self.grid**2, self.hidden_size))
+
+    def predict_depth(self, images: np.ndarray) -> torch.Tensor:
+        """The depth head's estimate, metres ``[N, grid*depth_cells, grid*depth_cells]`` (mean per cell)."""
+        if self.depth_head is None:
+            raise RuntimeError("encoder 'tiny_clip' has no depth head: set depth_weight > 0 and pretrain it")
+        g, c = self.grid, self.depth_cells
+        log_depth = self._over_images(images, lambda px: self.depth_head(self._patch_tokens(px)), (g * g, c * c))
+        return torch.expm1(log_depth).reshape(-1, g, g, c, c).permute(0, 1, 3, 2, 4).reshape(-1, g * c, g * c)
 
     def encode_texts(self, texts: Sequence[str]) -> torch.Tensor:
         model = self._ready()
@@ -168,14 +232,23 @@ class TinyClipEncoder(TrainableEncoder):
             out = [self._text_features(texts[i : i + self.batch_size]) for i in range(0, len(texts), self.batch_size)]
         return torch.cat(out).float().cpu() if out else torch.empty(0, self.dim)
 
-    def contrastive_loss(self, images: np.ndarray, texts: Sequence[str]) -> torch.Tensor:
-        """Symmetric InfoNCE where every pair with the same caption counts as a positive."""
-        img = self._image_features(self._pixels(images))
+    def pretrain_loss(self, images: np.ndarray, texts: Sequence[str],
+                      depth: np.ndarray | None = None) -> torch.Tensor:
+        """Symmetric InfoNCE where every pair with the same caption counts as a positive, plus
+        ``depth_weight`` x L1 between the depth head and log1p cell depth when ``depth`` is given."""
+        model = self._ready()
+        vision = model.get_image_features(pixel_values=self._pixels(images))
+        img = F.normalize(vision.pooler_output, dim=-1)
         txt = self._text_features(texts)
-        logits = self._ready().logit_scale.exp().clamp(max=100.0) * txt @ img.T
+        logits = model.logit_scale.exp().clamp(max=100.0) * txt @ img.T
         codes = {t: i for i, t in enumerate(dict.fromkeys(texts))}
         ids = torch.tensor([codes[t] for t in texts], device=logits.device)
         same = (ids[:, None] == ids[None, :]).float()
         target = same / same.sum(dim=1, keepdim=True)
-        return 0.5 * (torch.sum(-target * F.log_softmax(logits, dim=1), dim=1).mean()
+        loss = 0.5 * (torch.sum(-target * F.log_softmax(logits, dim=1), dim=1).mean()
                       + torch.sum(-target * F.log_softmax(logits.T, dim=1), dim=1).mean())
+        if depth is None or self.depth_head is None:
+            return loss
+        predicted = self.depth_head(vision.last_hidden_state[:, 1:])
+        truth = cell_log_depth(depth, self.grid, self.depth_cells).to(predicted.device)
+        return loss + self.depth_weight * F.l1_loss(predicted, truth)

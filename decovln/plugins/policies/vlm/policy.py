@@ -32,13 +32,19 @@ from decovln.core.actions import ActionChunk, parse_actions
 from decovln.core.artifacts import atomic_write_json
 from decovln.core.interfaces import POLICIES, PolicyContext, TrainablePolicy
 from decovln.core.types import TrainingSample
-from decovln.plugins.policies.vlm.prompt import SPECIAL_TOKENS, AnswerTrie, NavigationPrompt, template_texts
+from decovln.plugins.policies.vlm.prompt import (
+    SPECIAL_TOKENS,
+    AnswerTrie,
+    NavigationPrompt,
+    action_tokens,
+    template_texts,
+)
 from decovln.plugins.policies.vlm.vision import (
-    frame_features,
     pool_tokens,
     pooled_grid,
     preprocess,
     resize_mask,
+    vision_features,
 )
 
 DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
@@ -56,6 +62,7 @@ class VLMPolicy(TrainablePolicy):
         pretrained: str | None = None,
         vocabulary: str = "words",
         pool: int = 1,
+        history: int = 0,
         vision_init: str | None = None,
         image_size: int = 64,
         patch_size: int = 8,
@@ -89,7 +96,8 @@ class VLMPolicy(TrainablePolicy):
         else:
             from decovln.core.text import train_tokenizer
 
-            tokenizer = train_tokenizer([*corpus, *template_texts(vocabulary)], tokenizer_vocab_size, SPECIAL_TOKENS)
+            tokenizer = train_tokenizer([*corpus, *template_texts(vocabulary)], tokenizer_vocab_size, SPECIAL_TOKENS,
+                                        added_tokens=action_tokens(vocabulary))
             vision = (
                 _pretrained_vision(vision_init) if vision_init is not None
                 else _vision_config(image_size, patch_size, vision_hidden, vision_layers, vision_heads)
@@ -97,7 +105,7 @@ class VLMPolicy(TrainablePolicy):
             model = _build_model(tokenizer, vision, text_hidden, text_layers, text_heads, text_kv_heads, seed)
             model.to(DTYPES[dtype])
         self.tokenizer = tokenizer
-        self.prompt = NavigationPrompt(tokenizer, vocabulary)
+        self.prompt = NavigationPrompt(tokenizer, vocabulary, history)
         self.trie = AnswerTrie(self.prompt)
         self.pad_id = tokenizer.pad_token_id if tokenizer.pad_token_id is not None else self.prompt.end_id
         _freeze_unused_vision(model)
@@ -107,7 +115,7 @@ class VLMPolicy(TrainablePolicy):
         vision = model.config.vision_config
         self.image_size, self.grid, self.pool = vision.image_size, vision.image_size // vision.patch_size, pool
         self.options: dict[str, Any] = {
-            "vocabulary": vocabulary, "pool": pool, "image_mean": list(image_mean),
+            "vocabulary": vocabulary, "pool": pool, "history": history, "image_mean": list(image_mean),
             "image_std": list(image_std), "dtype": dtype,
         }
         self._cache: dict[tuple[str, int], torch.Tensor] = {}
@@ -137,12 +145,25 @@ class VLMPolicy(TrainablePolicy):
         return cls(pretrained=str(directory), **{**options, **overrides})
 
     # ------------------------------------------------------------------ visual tokens
-    def _features(self, frames: torch.Tensor) -> torch.Tensor:
-        """uint8 ``[N, H, W, 3]`` -> projected tokens ``[N, grid**2, D]``."""
+    def _vision(self, frames: torch.Tensor) -> torch.Tensor:
+        """uint8 ``[N, H, W, 3]`` -> the vision tower's selected features ``[N, grid**2, hidden]``."""
         vision_dtype = next(self._model.model.vision_tower.parameters()).dtype
         pixels = preprocess(frames.to(self.device), self.image_size, self.options["image_mean"], self.options["image_std"])
         self.frames_encoded += len(frames)
-        return frame_features(self._model, pixels.to(vision_dtype))
+        return vision_features(self._model, pixels.to(vision_dtype))
+
+    def _features(self, frames: torch.Tensor) -> torch.Tensor:
+        """uint8 ``[N, H, W, 3]`` -> projected tokens ``[N, grid**2, D]``."""
+        return self._model.model.multi_modal_projector(self._vision(frames))
+
+    @torch.no_grad()
+    def frame_features(self, frames: np.ndarray) -> np.ndarray:
+        """The vision tower's features of ``frames`` (before the projector, which keeps training),
+        float16 ``[N, grid**2, hidden]``, in batches."""
+        self._model.eval()
+        out = [self._vision(torch.from_numpy(np.array(frames[i: i + 256]))).float().cpu().numpy()
+               for i in range(0, len(frames), 256)]
+        return np.concatenate(out).astype(np.float16) if out else np.zeros((0, self.grid**2, 0), np.float16)
 
     def _memory_keep(self, mask_row: np.ndarray | None) -> torch.Tensor:
         return resize_mask(mask_row, pooled_grid(self.grid, self.pool))
@@ -226,6 +247,7 @@ class VLMPolicy(TrainablePolicy):
                 c.episode.instruction.instruction_text,
                 [len(t) for t in frame_tokens[: len(c.memory)]],
                 [len(t) for t in frame_tokens[len(c.memory):]],
+                c.actions,
             )
             for c, frame_tokens in zip(contexts, tokens)
         ]
@@ -279,15 +301,19 @@ class VLMPolicy(TrainablePolicy):
     # ------------------------------------------------------------------ training
     def collate(self, samples: Sequence[TrainingSample]) -> dict[str, torch.Tensor]:
         full = self.grid * self.grid
+        cached = [s.recent_features is not None for s in samples]
+        if any(cached) and not all(cached):
+            raise ValueError("policy 'vlm': a batch mixes samples with cached frame features and samples with frames")
         ids, labels, weights, frames, pooled, keep = [], [], [], [], [], []
         for s in samples:
             if not s.target and s.answer is None:
                 raise ValueError(f"policy 'vlm': sample {s.episode_id} t={s.t} has neither a target nor an answer")
+            memory, recent = (s.memory_features, s.recent_features) if cached[0] else (s.memory_rgb, s.recent_rgb)
             masks = s.memory_token_mask
-            if masks is not None and len(masks) != len(s.memory_rgb):
+            if masks is not None and len(masks) != len(memory):
                 raise ValueError(f"policy 'vlm': sample {s.episode_id} t={s.t}: token mask rows != memory frames")
-            mem_keep = [self._memory_keep(None if masks is None else masks[i]) for i in range(len(s.memory_rgb))]
-            prompt = self.prompt.prompt(s.instruction, [int(k.sum()) for k in mem_keep], [full] * len(s.recent_rgb))
+            mem_keep = [self._memory_keep(None if masks is None else masks[i]) for i in range(len(memory))]
+            prompt = self.prompt.prompt(s.instruction, [int(k.sum()) for k in mem_keep], [full] * len(recent), s.history)
             answer = self.prompt.answer(s.target) if s.answer is None else self.prompt.text_answer(s.answer)
             if s.answer is None and s.target_weights is not None:
                 if len(s.target_weights) != len(s.target):
@@ -298,22 +324,26 @@ class VLMPolicy(TrainablePolicy):
             ids.append(prompt + answer)
             labels.append([IGNORE] * len(prompt) + answer)
             weights.append([0.0] * len(prompt) + answer_weights)
-            frames.extend([*s.memory_rgb, *s.recent_rgb])
-            pooled.extend([True] * len(mem_keep) + [False] * len(s.recent_rgb))
+            frames.extend([*memory, *recent])
+            pooled.extend([True] * len(mem_keep) + [False] * len(recent))
             keep.extend([F.pad(k, (0, full - len(k))) for k in mem_keep])
-            keep.extend([torch.ones(full, dtype=torch.bool)] * len(s.recent_rgb))
+            keep.extend([torch.ones(full, dtype=torch.bool)] * len(recent))
         return {
             "input_ids": self._left_pad(ids, self.pad_id),
             "attention_mask": self._left_pad([[1] * len(r) for r in ids], 0),
             "labels": self._left_pad(labels, IGNORE),
             "loss_weights": self._left_pad(weights, 0.0, torch.float32),
-            "frames": torch.from_numpy(np.stack(frames)),
+            ("features" if cached[0] else "frames"): torch.from_numpy(np.stack(frames)),
             "frame_pooled": torch.tensor(pooled, dtype=torch.bool),
             "token_keep": torch.stack(keep),
         }
 
     def _batch_tokens(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        feats = self._features(batch["frames"])
+        if "features" in batch:  # cached by frame_features: only the projector runs
+            projector = self._model.model.multi_modal_projector
+            feats = projector(batch["features"].to(next(projector.parameters()).dtype))
+        else:
+            feats = self._features(batch["frames"])
         is_pooled = batch["frame_pooled"]
         pooled = pool_tokens(feats[is_pooled], self.pool)
         rows, pooled_iter = [], iter(pooled)

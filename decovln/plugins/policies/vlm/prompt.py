@@ -8,6 +8,7 @@ Chat layout (Qwen2 role markers; ``<image>`` repeated once per visual token)::
     Instruction: {instruction}
     Action space: {Move Forward 25cm, Turn Left 15 degrees, Turn Right 15 degrees, Stop}
     Predict the next 4 actions.
+    Previous actions: {the last `history` executed actions}      (only when history > 0)
     Historical memory:
     <image>...<image>
     ...
@@ -16,6 +17,10 @@ Chat layout (Qwen2 role markers; ``<image>`` repeated once per visual token)::
     ...<|im_end|>
     <|im_start|>assistant
     Move Forward 25cm, Move Forward 25cm, Turn Left 15 degrees, Stop<|im_end|>
+
+In the ``symbols`` vocabulary the actions are written without separators (``↑↑←STOP``) and each
+symbol is one added token of a tokenizer trained here (``action_tokens``): one token per action,
+the same in the answer and in the history.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Sequence
 
-from decovln.core.actions import CHUNK_SIZE, SEPARATORS, VOCABULARIES, Action, render_actions
+from decovln.core.actions import CHUNK_SIZE, SEPARATORS, VOCABULARIES, Action
 
 IMAGE_TOKEN, IM_START, IM_END = "<image>", "<|im_start|>", "<|im_end|>"
 SPECIAL_TOKENS = (IMAGE_TOKEN, IM_START, IM_END)
@@ -39,6 +44,20 @@ def valid_chunks(chunk_size: int = CHUNK_SIZE) -> list[tuple[Action, ...]]:
     return full + stopped
 
 
+ANSWER_SEPARATORS = {"words": ", ", "symbols": ""}
+
+
+def answer_text(actions: Sequence[Action], vocabulary: str) -> str:
+    """Actions as the policy reads and writes them (``symbols``: no separators)."""
+    words = VOCABULARIES[vocabulary]
+    return ANSWER_SEPARATORS[vocabulary].join(words[Action(int(a))] for a in actions)
+
+
+def action_tokens(vocabulary: str) -> list[str]:
+    """Texts a tokenizer trained here keeps as single tokens (``symbols``: the four symbols)."""
+    return [VOCABULARIES[vocabulary][a] for a in ACTION_ORDER] if vocabulary == "symbols" else []
+
+
 def prompt_pieces(vocabulary: str) -> dict[str, str]:
     """The fixed texts of the prompt around the instruction and the frames."""
     if vocabulary not in VOCABULARIES:
@@ -47,7 +66,9 @@ def prompt_pieces(vocabulary: str) -> dict[str, str]:
     space = SEPARATORS[vocabulary].join(words[a] for a in ACTION_ORDER)
     return {
         "head": f"{IM_START}system\n{SYSTEM_MESSAGE}{IM_END}\n{IM_START}user\nInstruction: ",
-        "task": f"\nAction space: {{{space}}}\nPredict the next {CHUNK_SIZE} actions.\nHistorical memory:\n",
+        "task": f"\nAction space: {{{space}}}\nPredict the next {CHUNK_SIZE} actions.\n",
+        "history": "Previous actions: ",
+        "memory": "Historical memory:\n",
         "current": "Current observation:\n",
         "newline": "\n",
         "tail": f"{IM_END}\n{IM_START}assistant\n",
@@ -56,17 +77,22 @@ def prompt_pieces(vocabulary: str) -> dict[str, str]:
 
 def template_texts(vocabulary: str) -> list[str]:
     """Every fixed prompt piece and every valid answer: the tokenizer corpus besides instructions."""
-    return [*prompt_pieces(vocabulary).values(), *(render_actions(c, vocabulary) for c in valid_chunks())]
+    return [*prompt_pieces(vocabulary).values(), *(answer_text(c, vocabulary) for c in valid_chunks())]
 
 
 class NavigationPrompt:
-    """Builds prompt and answer token ids with a tokenizer that knows ``SPECIAL_TOKENS``."""
+    """Builds prompt and answer token ids with a tokenizer that knows ``SPECIAL_TOKENS``.
 
-    def __init__(self, tokenizer, vocabulary: str) -> None:
+    ``history``: how many of the last executed actions the prompt shows (0: no history line).
+    """
+
+    def __init__(self, tokenizer, vocabulary: str, history: int = 0) -> None:
+        if history < 0:
+            raise ValueError(f"policy 'vlm': history={history} must be >= 0")
         missing = [t for t in SPECIAL_TOKENS if tokenizer.convert_tokens_to_ids(t) in (None, tokenizer.unk_token_id)]
         if missing:
             raise ValueError(f"policy 'vlm': the tokenizer lacks the special token(s) {', '.join(missing)}")
-        self.tokenizer, self.vocabulary = tokenizer, vocabulary
+        self.tokenizer, self.vocabulary, self.history = tokenizer, vocabulary, int(history)
         self.image_id = tokenizer.convert_tokens_to_ids(IMAGE_TOKEN)
         self.end_id = tokenizer.convert_tokens_to_ids(IM_END)
         self._pieces = {k: self._ids(v) for k, v in prompt_pieces(vocabulary).items()}
@@ -74,10 +100,16 @@ class NavigationPrompt:
     def _ids(self, text: str) -> list[int]:
         return self.tokenizer(text, add_special_tokens=False)["input_ids"]
 
-    def prompt(self, instruction: str, memory_tokens: Sequence[int], recent_tokens: Sequence[int]) -> list[int]:
-        """Prompt ids with ``n`` image placeholders per frame (memory frames, then recent frames)."""
+    def prompt(self, instruction: str, memory_tokens: Sequence[int], recent_tokens: Sequence[int],
+               history: Sequence[int] = ()) -> list[int]:
+        """Prompt ids with ``n`` image placeholders per frame (memory frames, then recent frames);
+        ``history``: the actions executed so far (the last ``self.history`` are shown)."""
         p = self._pieces
         ids = p["head"] + self._ids(instruction.strip()) + p["task"]
+        if self.history:
+            shown = list(history)[-self.history:]
+            ids += p["history"] + (self._ids(answer_text(shown, self.vocabulary)) if shown else []) + p["newline"]
+        ids += p["memory"]
         for n in memory_tokens:
             ids += [self.image_id] * n + p["newline"]
         ids += p["current"]
@@ -86,7 +118,7 @@ class NavigationPrompt:
         return ids + p["tail"]
 
     def answer(self, actions: Sequence[Action]) -> list[int]:
-        return self._ids(render_actions(actions, self.vocabulary)) + [self.end_id]
+        return self._ids(answer_text(actions, self.vocabulary)) + [self.end_id]
 
     def answer_weights(self, actions: Sequence[Action], weights: Sequence[float]) -> list[float]:
         """A loss weight per ``answer(actions)`` token: each action's weight on its own tokens (and
@@ -94,7 +126,7 @@ class NavigationPrompt:
         ids = self.answer(actions)
         out, done = [], 0
         for k, w in enumerate(weights):
-            prefix = self._ids(render_actions(actions[: k + 1], self.vocabulary))
+            prefix = self._ids(answer_text(actions[: k + 1], self.vocabulary))
             upto = len(prefix)
             if ids[done:upto] != prefix[done:]:
                 raise ValueError(f"policy 'vlm': the answer tokens of {list(actions)} do not split per action")

@@ -25,13 +25,14 @@ def preprocess(frames: torch.Tensor, size: int, mean: Sequence[float], std: Sequ
     return (x - mean_t) / std_t
 
 
-def frame_features(model, pixels: torch.Tensor) -> torch.Tensor:
-    """LLaVA image features ``[N, tokens, hidden]``: vision tower layer, select strategy, projector."""
+def vision_features(model, pixels: torch.Tensor) -> torch.Tensor:
+    """LLaVA's vision features ``[N, tokens, vision hidden]`` (the selected tower layer and select
+    strategy), the projector's input."""
     cfg = model.config
     hidden = model.model.vision_tower(pixels, output_hidden_states=True).hidden_states[cfg.vision_feature_layer]
     if cfg.vision_feature_select_strategy == "default":
         hidden = hidden[:, 1:]
-    return model.model.multi_modal_projector(hidden)
+    return hidden
 
 
 def pooled_grid(grid: int, pool: int) -> int:
