@@ -229,7 +229,12 @@ def test_vision_init_copies_a_pretrained_clip_tower(clip_checkpoint, tmp_path):
     tower = vlm.model.model.vision_tower.state_dict()
     assert all(torch.equal(tower[k], v) for k, v in source.items())
     tokens = vlm._cached_tokens(batch([2]))[0]
-    assert [len(t) for t in tokens] == [16] * 6  # CLS dropped: grid**2 tokens per frame
+    assert [len(t) for t in tokens] == [17] * 6  # CLS kept first: 1 + grid**2 tokens per frame
+    vlm.pool = 2
+    vlm.reset(1)
+    pooled = vlm._cached_tokens(batch([2]))[0]
+    assert [len(t) for t in pooled] == [5, 5, 17, 17, 17, 17]  # memory: CLS + 2x2 pooled patches
+    vlm.pool = 1
     contexts = batch([3, 1], seed=4)
     vlm.reset(2)
     expected = [c.actions for c in vlm.act(contexts)]
@@ -279,3 +284,25 @@ def test_greedy_equals_token_by_token_decoding_without_cache(policy):
             answer.append(token)
             node = policy.trie.step(node, token)
         assert parse_actions(policy.prompt.decode(answer), policy.prompt.vocabulary).actions == actions
+
+
+def test_instruction_loss_trains_on_the_instruction_and_scores_only_answers():
+    aux = VLMPolicy(corpus=INSTRUCTIONS, vocabulary="symbols", instruction_loss=0.5, **TINY)
+    history = frames(5, 6)
+    sample = TrainingSample(INSTRUCTIONS[1], np.stack([f.rgb for f in history[:2]]),
+                            np.stack([f.rgb for f in history[2:]]), [Action.TURN_RIGHT, Action.STOP])
+    batch_ = aux.collate([sample])
+    start, end = aux.prompt.instruction_span(INSTRUCTIONS[1])
+    labelled = (batch_["labels"][0] != -100).nonzero().flatten().tolist()
+    assert labelled == [*range(start, end), *range(len(batch_["labels"][0]) - 3, len(batch_["labels"][0]))]
+    aux.model.train()
+    with torch.no_grad():
+        train_loss = float(aux.loss(batch_)[0])
+    aux.model.eval()
+    with torch.no_grad():
+        eval_loss = float(aux.loss(batch_)[0])
+        aux.options["instruction_loss"] = 0.0
+        answers_only = float(aux.loss(aux.collate([sample]))[0])
+    assert eval_loss == pytest.approx(answers_only, rel=1e-6) and train_loss != pytest.approx(eval_loss, rel=1e-4)
+    with pytest.raises(ValueError, match="instruction_loss"):
+        VLMPolicy(corpus=INSTRUCTIONS, instruction_loss=-1, **TINY)

@@ -50,8 +50,10 @@ from decovln.plugins.policies.vlm.vision import (
 DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
 OPTIONS_FILE = "decovln_policy.json"
 IGNORE = -100
-# vision tower families vision_init accepts -> LLaVA feature select strategy (CLIP's CLS token is dropped)
-VISION_TOWERS = {"clip_vision_model": "default", "siglip_vision_model": "full"}
+# vision tower families vision_init accepts -> LLaVA feature select strategy ("full" keeps CLIP's CLS
+# token, the one its contrastive loss trains, as the frame's first token; SigLIP has none)
+VISION_TOWERS = {"clip_vision_model": "full", "siglip_vision_model": "full"}
+CLS_TOWERS = ("clip_vision_model",)
 
 
 @POLICIES.register("vlm")
@@ -63,6 +65,7 @@ class VLMPolicy(TrainablePolicy):
         vocabulary: str = "words",
         pool: int = 1,
         history: int = 0,
+        instruction_loss: float = 0.0,
         vision_init: str | None = None,
         image_size: int = 64,
         patch_size: int = 8,
@@ -84,6 +87,8 @@ class VLMPolicy(TrainablePolicy):
             raise ValueError(f"policy 'vlm': dtype={dtype!r}; valid: {', '.join(DTYPES)}")
         if pool < 1:
             raise ValueError(f"policy 'vlm': pool={pool} must be >= 1")
+        if instruction_loss < 0:
+            raise ValueError(f"policy 'vlm': instruction_loss={instruction_loss} must be >= 0 (0: answers only)")
         if pretrained is not None and vision_init not in (None, "encoder"):
             raise ValueError(f"policy 'vlm': give pretrained={pretrained!r} or vision_init={vision_init!r}, not both")
         if pretrained is not None:
@@ -114,8 +119,12 @@ class VLMPolicy(TrainablePolicy):
         self._model = model.to(device).eval()
         vision = model.config.vision_config
         self.image_size, self.grid, self.pool = vision.image_size, vision.image_size // vision.patch_size, pool
+        keeps_cls = model.config.vision_feature_select_strategy == "full" and vision.model_type in CLS_TOWERS
+        self.prefix = 1 if keeps_cls else 0  # global tokens before each frame's patch grid
+        self.frame_tokens = self.prefix + self.grid**2
         self.options: dict[str, Any] = {
-            "vocabulary": vocabulary, "pool": pool, "history": history, "image_mean": list(image_mean),
+            "vocabulary": vocabulary, "pool": pool, "history": history,
+            "instruction_loss": float(instruction_loss), "image_mean": list(image_mean),
             "image_std": list(image_std), "dtype": dtype,
         }
         self._cache: dict[tuple[str, int], torch.Tensor] = {}
@@ -163,10 +172,10 @@ class VLMPolicy(TrainablePolicy):
         self._model.eval()
         out = [self._vision(torch.from_numpy(np.array(frames[i: i + 256]))).float().cpu().numpy()
                for i in range(0, len(frames), 256)]
-        return np.concatenate(out).astype(np.float16) if out else np.zeros((0, self.grid**2, 0), np.float16)
+        return np.concatenate(out).astype(np.float16) if out else np.zeros((0, self.frame_tokens, 0), np.float16)
 
     def _memory_keep(self, mask_row: np.ndarray | None) -> torch.Tensor:
-        return resize_mask(mask_row, pooled_grid(self.grid, self.pool))
+        return resize_mask(mask_row, pooled_grid(self.grid, self.pool), self.prefix)
 
     def _cached_tokens(self, contexts: Sequence[PolicyContext]) -> list[torch.Tensor]:
         """Per context: memory frames' kept tokens, then recent frames' tokens (prompt order)."""
@@ -195,7 +204,7 @@ class VLMPolicy(TrainablePolicy):
             tokens = []
             for i, rec in enumerate(c.memory):
                 key = (eid, rec.t)
-                pooled = self._cache[key] if key in self._pooled else pool_tokens(self._cache[key][None], self.pool)[0]
+                pooled = self._cache[key] if key in self._pooled else pool_tokens(self._cache[key][None], self.pool, self.prefix)[0]
                 if rec.t < oldest_recent and key not in self._pooled:
                     self._cache[key] = pooled
                     self._pooled.add(key)
@@ -300,11 +309,12 @@ class VLMPolicy(TrainablePolicy):
 
     # ------------------------------------------------------------------ training
     def collate(self, samples: Sequence[TrainingSample]) -> dict[str, torch.Tensor]:
-        full = self.grid * self.grid
+        full = self.frame_tokens
         cached = [s.recent_features is not None for s in samples]
         if any(cached) and not all(cached):
             raise ValueError("policy 'vlm': a batch mixes samples with cached frame features and samples with frames")
-        ids, labels, weights, frames, pooled, keep = [], [], [], [], [], []
+        ids, labels, weights, answers, frames, pooled, keep = [], [], [], [], [], [], []
+        aux = self.options["instruction_loss"]
         for s in samples:
             if not s.target and s.answer is None:
                 raise ValueError(f"policy 'vlm': sample {s.episode_id} t={s.t} has neither a target nor an answer")
@@ -321,9 +331,14 @@ class VLMPolicy(TrainablePolicy):
                 answer_weights = self.prompt.answer_weights(s.target, s.target_weights)
             else:
                 answer_weights = [1.0] * len(answer)
+            prompt_labels, prompt_weights = [IGNORE] * len(prompt), [0.0] * len(prompt)
+            if aux:  # next-token prediction on the instruction's own tokens, beside the answer
+                start, end = self.prompt.instruction_span(s.instruction)
+                prompt_labels[start:end], prompt_weights[start:end] = prompt[start:end], [aux] * (end - start)
             ids.append(prompt + answer)
-            labels.append([IGNORE] * len(prompt) + answer)
-            weights.append([0.0] * len(prompt) + answer_weights)
+            labels.append(prompt_labels + answer)
+            weights.append(prompt_weights + answer_weights)
+            answers.append([False] * len(prompt) + [True] * len(answer))
             frames.extend([*memory, *recent])
             pooled.extend([True] * len(mem_keep) + [False] * len(recent))
             keep.extend([F.pad(k, (0, full - len(k))) for k in mem_keep])
@@ -333,6 +348,7 @@ class VLMPolicy(TrainablePolicy):
             "attention_mask": self._left_pad([[1] * len(r) for r in ids], 0),
             "labels": self._left_pad(labels, IGNORE),
             "loss_weights": self._left_pad(weights, 0.0, torch.float32),
+            "answer_mask": self._left_pad(answers, False, torch.bool),
             ("features" if cached[0] else "frames"): torch.from_numpy(np.stack(frames)),
             "frame_pooled": torch.tensor(pooled, dtype=torch.bool),
             "token_keep": torch.stack(keep),
@@ -345,7 +361,7 @@ class VLMPolicy(TrainablePolicy):
         else:
             feats = self._features(batch["frames"])
         is_pooled = batch["frame_pooled"]
-        pooled = pool_tokens(feats[is_pooled], self.pool)
+        pooled = pool_tokens(feats[is_pooled], self.pool, self.prefix)
         rows, pooled_iter = [], iter(pooled)
         for frame, flag, keep in zip(feats, is_pooled.tolist(), batch["token_keep"]):
             tokens = next(pooled_iter) if flag else frame
@@ -353,15 +369,22 @@ class VLMPolicy(TrainablePolicy):
         return torch.cat(rows)
 
     def loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Weighted cross-entropy of the labelled tokens (in train mode the instruction's too, when
+        ``instruction_loss`` > 0; in eval mode the answer only) and exact-answer accuracy."""
         ids, mask, labels = batch["input_ids"], batch["attention_mask"], batch["labels"]
+        answer = batch["answer_mask"]
+        if not self._model.training:
+            labels = labels.masked_fill(~answer, IGNORE)
         embeds = self._inputs(ids, self._batch_tokens(batch))
-        keep = int((labels != IGNORE).sum(1).max()) + 1
+        labelled = labels != IGNORE
+        keep = ids.shape[1] - int(labelled.float().argmax(1).min()) + 1
         out = self._model(inputs_embeds=embeds, attention_mask=mask, position_ids=self._positions(mask), logits_to_keep=keep)
         logits, target = out.logits[:, :-1].float(), labels[:, -(keep - 1):]
         loss = F.cross_entropy(logits.flatten(0, 1), target.flatten(), ignore_index=IGNORE, reduction="none")
         weights = batch["loss_weights"][:, -(keep - 1):].flatten() * (target.flatten() != IGNORE)
         loss = (loss * weights).sum() / weights.sum()
-        correct = ((logits.argmax(-1) == target) | (target == IGNORE)).all(dim=1)
+        scored = answer[:, -(keep - 1):]
+        correct = ((logits.argmax(-1) == target) | ~scored).all(dim=1)
         return loss, correct.float().mean()
 
     def parameter_groups(self, lr_lm: float, lr_vision: float | None) -> list[dict[str, Any]]:
@@ -431,7 +454,7 @@ def _build_model(tokenizer, vision, text_hidden: int, text_layers: int, text_hea
     config = LlavaConfig(
         vision_config=vision_config, text_config=text, image_token_id=tokenizer.convert_tokens_to_ids(SPECIAL_TOKENS[0]),
         vision_feature_select_strategy=VISION_TOWERS[vision_config.model_type], vision_feature_layer=-1,
-        image_seq_length=grid * grid,
+        image_seq_length=grid * grid + (vision_config.model_type in CLS_TOWERS),
     )
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)

@@ -117,6 +117,11 @@ class NavigationPrompt:
             ids += [self.image_id] * n + p["newline"]
         return ids + p["tail"]
 
+    def instruction_span(self, instruction: str) -> tuple[int, int]:
+        """Where the instruction's tokens sit in ``prompt(instruction, ...)``: ``[start, end)``."""
+        start = len(self._pieces["head"])
+        return start, start + len(self._ids(instruction.strip()))
+
     def answer(self, actions: Sequence[Action]) -> list[int]:
         return self._ids(answer_text(actions, self.vocabulary)) + [self.end_id]
 

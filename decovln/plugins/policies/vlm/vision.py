@@ -1,8 +1,10 @@
 """Frames to visual tokens: preprocessing, the LLaVA feature path, pooling and token masks.
 
-A frame gives ``grid**2`` projected tokens (row-major patch grid). Memory frames may be pooled
-(bilinear, as LLaVA-Video's 2-D pooling) to ``ceil(grid / pool)**2`` tokens; a memory token mask
-(any square size) is resized onto that grid and masked tokens are dropped from the sequence.
+A frame gives ``prefix + grid**2`` projected tokens: ``prefix`` global tokens (CLIP's CLS token,
+which carries what the contrastive loss trained), then the row-major patch grid. Memory frames may
+be pooled (bilinear, as LLaVA-Video's 2-D pooling) to ``prefix + ceil(grid / pool)**2`` tokens; a
+memory token mask (any square size) is resized onto the patch grid (global tokens are always kept)
+and masked tokens are dropped from the sequence.
 """
 
 from __future__ import annotations
@@ -39,10 +41,13 @@ def pooled_grid(grid: int, pool: int) -> int:
     return math.ceil(grid / pool)
 
 
-def pool_tokens(tokens: torch.Tensor, pool: int) -> torch.Tensor:
-    """``[N, grid**2, D]`` -> ``[N, ceil(grid/pool)**2, D]`` by bilinear resizing of the token grid."""
+def pool_tokens(tokens: torch.Tensor, pool: int, prefix: int = 0) -> torch.Tensor:
+    """``[N, prefix + grid**2, D]`` -> ``[N, prefix + ceil(grid/pool)**2, D]`` by bilinear resizing
+    of the patch grid (the ``prefix`` global tokens pass unchanged)."""
     if pool == 1:
         return tokens
+    if prefix:
+        return torch.cat([tokens[:, :prefix], pool_tokens(tokens[:, prefix:], pool)], dim=1)
     n, count, dim = tokens.shape
     grid = math.isqrt(count)
     side = pooled_grid(grid, pool)
@@ -51,9 +56,11 @@ def pool_tokens(tokens: torch.Tensor, pool: int) -> torch.Tensor:
     return x.reshape(n, dim, side * side).transpose(1, 2)
 
 
-def resize_mask(mask: np.ndarray | torch.Tensor | None, side: int) -> torch.Tensor:
-    """A token keep-mask of any square length -> bool ``[side**2]`` (a cell is kept if any of its
-    source tokens is kept); ``None`` keeps every token."""
+def resize_mask(mask: np.ndarray | torch.Tensor | None, side: int, prefix: int = 0) -> torch.Tensor:
+    """A patch keep-mask of any square length -> bool ``[prefix + side**2]`` (a cell is kept if any
+    of its source tokens is kept; the ``prefix`` global tokens always are); ``None`` keeps every token."""
+    if prefix:
+        return torch.cat([torch.ones(prefix, dtype=torch.bool), resize_mask(mask, side)])
     if mask is None:
         return torch.ones(side * side, dtype=torch.bool)
     m = torch.as_tensor(np.asarray(mask)).bool().flatten()
