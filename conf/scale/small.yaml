@@ -1,5 +1,14 @@
 # @package _global_
-# The default main job: minutes on a 2-core CPU. Plugin sizes: conf/sizes/<plugin>/small.yaml.
+# The default main job: at most 30 minutes on a 2-core CPU. Plugin sizes: conf/sizes/<plugin>/small.yaml.
+# The VLM's vision tower (the pretrained tiny_clip, which learned depth from RGB) is frozen and every
+# demo frame goes through it once before SFT, so the minutes buy language-model steps; DART-perturbed
+# demos show the states a learned policy drifts into; one epoch over samples at the chunk boundaries.
 scale_name: small
 trainer:
-  max_epochs: 2
+  max_epochs: 1
+collect:
+  noise: 0.1
+  noise_length: 3
+sft:
+  optim:
+    freeze_vision: true

@@ -10,7 +10,7 @@ data:
   batch_size: 16
   num_workers: 0           # DataLoader workers
   augment: true            # the paper's augmentation table, training only
-inflection_weight: 3.2     # VLN-CE's loss weight on actions that differ from the previous one (1 = off)
+inflection_weight: 1.0     # VLN-CE's loss weight on actions that differ from the previous one (1 = off; VLN-CE: 3.2)
 val_fraction: 0.1          # share of the demos' houses held out (whole houses) for validation and the input ablation
 sample_stride: 4           # a training sample every N steps of a demo (4: the chunk boundaries the loop decides at)
 resume: true               # continue from the last checkpoint of an interrupted run

@@ -31,8 +31,8 @@ from omegaconf import DictConfig
 
 from decovln.core.artifacts import COMPLETE_MARKER, artifact_path, atomic_write_json, building, is_complete
 from decovln.core.config import plain
-from decovln.core.episodes import simulator_key
-from decovln.core.interfaces import DATASETS, ENCODERS, Encoder, SceneSemantics, SIMULATORS, Simulator, TrainableEncoder
+from decovln.core.episodes import load_episodes, simulator_key
+from decovln.core.interfaces import ENCODERS, Encoder, SceneSemantics, SIMULATORS, Simulator, TrainableEncoder
 from decovln.core.loggers import RunLogger
 from decovln.core.progress import console, make_progress, print_table
 from decovln.core.types import AgentState
@@ -206,9 +206,10 @@ def encoder_artifact(cfg: DictConfig, cache_dir: str | Path | None = None) -> Pa
     return artifact_path(cache_dir if cache_dir is not None else cfg.paths.cache, STAGE, encoder_key(cfg))
 
 
-def pretrain_encoder(cfg: DictConfig, path: Path, logger: RunLogger | None = None) -> dict[str, Any]:
-    """Render pairs, train the tokenizer and the model, measure retrieval (and the depth probe of an
-    encoder with ``patch_features``), save all into ``path``."""
+def pretrain_encoder(cfg: DictConfig, path: Path, logger: RunLogger | None = None,
+                     cache_dir: str | Path | None = None) -> dict[str, Any]:
+    """Render pairs, train the tokenizer (captions and the cached train instructions) and the model,
+    measure retrieval (and the depth probe of an encoder with ``patch_features``), save all into ``path``."""
     encoder = ENCODERS.build(cfg.encoder)
     if not isinstance(encoder, TrainableEncoder):
         raise TypeError(f"encoder {cfg.encoder.name!r} is not trainable here; only load_encoder it")
@@ -220,8 +221,9 @@ def pretrain_encoder(cfg: DictConfig, path: Path, logger: RunLogger | None = Non
         simulator, "train", opts["frames_per_scene"], **pair_opts)
     val_images, val_captions, val_depth = render_caption_pairs(
         simulator, "val_unseen", opts["val_frames_per_scene"], **pair_opts)
-    instructions = [e.instruction.instruction_text for e in DATASETS.build(cfg.dataset).episodes("train", simulator)]
     simulator.close()
+    cached = load_episodes(cfg, "train", cache_dir if cache_dir is not None else cfg.paths.cache)
+    instructions = [e.instruction.instruction_text for e in cached]
     encoder.prepare([*train_captions, *instructions])
 
     def probe() -> dict[str, float] | None:
@@ -256,7 +258,7 @@ def ensure_encoder(cfg: DictConfig, cache_dir: str | Path | None = None, logger:
         return path
     if isinstance(ENCODERS.build(cfg.encoder), TrainableEncoder):
         console.print(f"[bold]encoder[/bold] {cfg.encoder.name}: no artifact at {path}, pretraining it")
-        pretrain_encoder(cfg, path, logger)
+        pretrain_encoder(cfg, path, logger, cache_dir)
     else:
         with building(path, encoder_key(cfg)):
             pass

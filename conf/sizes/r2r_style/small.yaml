@@ -1,4 +1,4 @@
 num_episodes:
-  train: 400
+  train: 1000
   val_seen: 50
   val_unseen: 100

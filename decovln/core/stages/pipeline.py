@@ -43,9 +43,17 @@ def cell(summary: dict[str, Any], key: str) -> str:
     return f"{s['mean'] * scale:.1f} [{s['ci_low'] * scale:.1f}, {s['ci_high'] * scale:.1f}]"
 
 
+def row_cells(summary: dict[str, Any]) -> list[str]:
+    """The metric cells of one row, then the share of episodes the policy ended by STOP."""
+    return [*[cell(summary, k) for k in COLUMNS], f"{100 * summary['ended_by_stop']['mean']:.0f}"]
+
+
+HEADER = ["method", *[k.upper() for k in COLUMNS], "ended by STOP"]
+
+
 def table_text(rows: list[tuple[str, dict[str, Any]]], markdown: bool) -> str:
-    header = ["method", *[k.upper() for k in COLUMNS]]
-    body = [[label, *[cell(s, k) for k in COLUMNS]] for label, s in rows]
+    header = HEADER
+    body = [[label, *row_cells(s)] for label, s in rows]
     if markdown:
         lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         lines += ["| " + " | ".join(r) + " |" for r in body]
@@ -70,8 +78,7 @@ def pipeline(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
         results.append((label, evaluate(row_cfg, ctx, label=label)))
     minutes = (time.perf_counter() - start) / 60
     title = f"{cfg.eval.split}: NE (m), OS/SR/SPL/nDTW (%), mean [95 % bootstrap CI] — {minutes:.1f} min"
-    print_table(title, ["method", *[k.upper() for k in COLUMNS]],
-                [[label, *[cell(s, k) for k in COLUMNS]] for label, s in results])
+    print_table(title, HEADER, [[label, *row_cells(s)] for label, s in results])
     atomic_write_text(ctx.run_dir / "results.md", f"# {title}\n\n" + table_text(results, markdown=True))
     atomic_write_text(ctx.run_dir / "results.csv", table_text(results, markdown=False))
     ctx.logger.log_table("results", ["method", *COLUMNS], [[label, *[s[k]["mean"] for k in COLUMNS]] for label, s in results])
