@@ -6,6 +6,7 @@ defaults:
 split: train
 budget: 180000            # state-action pairs per method (all DAgger rounds together); paper: 180K / 240K
 round_episodes: 64        # episodes per collection round; the budget is checked between rounds
+max_pairs_per_episode: null  # an episode ends once it has given this many pairs (null: no cap)
 num_envs: 4               # simulators per worker = policy batch
 num_workers: 2            # rollout processes
 forward_noise: 0.0        # action noise off during ECF collection (paper); visual augmentation stays

@@ -15,6 +15,10 @@ the ``CorrectionStrategy`` for a ``StepLabel``:
   walls is not modelled; the expert keeps clear of walls, so it rarely matters.)
 * ``ABORT``: the episode ends here (trust region left).
 
+``max_pairs_per_episode`` caps what one episode gives: when it has stored that many pairs it ends
+(counted as ``capped``, not as an abort). Without a cap a policy stalled inside the region (say
+against a wall) stores the same state and label at every step until the budget is full.
+
 ``expert_acts`` (DAgger's β) makes the expert's action the one executed: it goes to the head of the
 slot's pending actions and the rest of the policy's chunk is dropped, so the policy decides again
 from the state actually reached.
@@ -86,7 +90,11 @@ class CorrectionHook(RolloutHook):
     """
 
     def __init__(self, strategy: CorrectionStrategy, iteration: int, root: str | Path,
-                 expert_cfg: Mapping[str, Any], forward_step: float, turn_angle: float) -> None:
+                 expert_cfg: Mapping[str, Any], forward_step: float, turn_angle: float,
+                 max_pairs_per_episode: int | None = None) -> None:
+        if max_pairs_per_episode is not None and max_pairs_per_episode < 1:
+            raise ValueError(f"ecf.max_pairs_per_episode={max_pairs_per_episode} must be >= 1 or null (no cap)")
+        self.max_pairs = max_pairs_per_episode
         self.strategy, self.iteration, self.root = strategy, int(iteration), Path(root)
         self.expert_cfg = dict(expert_cfg)
         self.forward_step, self.turn_angle = float(forward_step), float(turn_angle)
@@ -100,10 +108,13 @@ class CorrectionHook(RolloutHook):
         return self._expert
 
     def on_start(self, slot: int, state: SlotState, sim: Simulator) -> None:
-        self._episodes[slot] = {"path": reference_xy(state.episode), "dm": [], "labels": [], "pairs": []}
+        self._episodes[slot] = {"path": reference_xy(state.episode), "dm": [], "labels": [], "pairs": [], "capped": False}
 
     def on_decision(self, slot: int, state: SlotState, sim: Simulator) -> bool:
         record, episode, t = self._episodes[slot], state.episode, state.t
+        if self.max_pairs is not None and len(record["pairs"]) >= self.max_pairs:
+            record["capped"] = True
+            return False
         agent = sim.agent_state
         dm = float(sim.distance_to_path(agent.position, record["path"]))
         label = self.strategy.label(dm)
@@ -136,7 +147,8 @@ class CorrectionHook(RolloutHook):
             write_pairs(folder, pairs)
         atomic_write_json(self.root / "records" / f"{name}.json", {
             "episode_id": state.episode.episode_id, "dm": record["dm"], "labels": record["labels"],
-            "pairs": len(pairs), "aborted": result.aborted, "steps": len(result.actions), "sr": result.metrics["sr"],
+            "pairs": len(pairs), "aborted": result.aborted and not record["capped"], "capped": record["capped"],
+            "steps": len(result.actions), "sr": result.metrics["sr"],
         })
 
 
@@ -266,6 +278,7 @@ def collection_stats(root: str | Path, stats_tau: float, on_path_tolerance: floa
         "pairs": int(pairs.sum()),
         "pairs_per_episode": float(pairs.mean()) if len(pairs) else 0.0,
         "abort_rate": float(np.mean([r["aborted"] and not r.get("budget_stop") for r in records])) if records else 0.0,
+        "capped_rate": float(np.mean([bool(r.get("capped")) for r in records])) if records else 0.0,
         "steps": len(dm),
         "stored_fraction": labels.count(StepLabel.STORE.value) / steps,
         "in_trust_region_fraction": float(np.mean((dm > on_path_tolerance) & (dm <= stats_tau))) if len(dm) else 0.0,

@@ -44,7 +44,7 @@ from decovln.core.tasks import RunContext
 from decovln.core.training import fit, score_samples
 from decovln.core.vlqa import QASamples, write_qa_set
 
-COLLECT_OPTIONS = ("split", "budget", "round_episodes", "forward_noise", "turn_noise")
+COLLECT_OPTIONS = ("split", "budget", "round_episodes", "forward_noise", "turn_noise", "max_pairs_per_episode")
 TRAIN_OPTIONS = ("mix", "optim", "data", "vlqa_frames_per_scene")
 
 
@@ -95,7 +95,8 @@ def correction_artifact(cfg: DictConfig, ctx: RunContext, iteration: int) -> Pat
     sim = plain(cfg.simulator)
     with building(path, key) as tmp:
         hook = CorrectionHook(strategy(cfg), iteration, tmp, plain(cfg.expert),
-                              forward_step=float(sim["forward_step"]), turn_angle=float(sim["turn_angle"]))
+                              forward_step=float(sim["forward_step"]), turn_angle=float(sim["turn_angle"]),
+                              max_pairs_per_episode=cfg.ecf.get("max_pairs_per_episode"))
         job = RolloutJob(rollout_parts, dict(
             simulator=sim, memory=plain(cfg.memory), policy=plain(cfg.policy), expert=plain(cfg.expert),
             num_envs=int(cfg.ecf.num_envs), checkpoint=str(checkpoint), encoder_loader=encoder_loader(cfg, ctx),

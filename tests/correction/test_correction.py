@@ -138,3 +138,19 @@ def sim_expert_action(cfg, sim, pair, episode):
     from decovln.core.interfaces import EXPERTS
 
     return EXPERTS.build(plain(cfg.expert)).next_action(sim, pair.state, episode)
+
+
+def test_pairs_per_episode_are_capped_and_capped_episodes_are_not_aborts(setup, tmp_path):
+    cfg, _, episodes = setup
+    strategy = CORRECTIONS.build({"name": "trust_region", "tau": 50.0, "on_path_tolerance": 0.0})
+    sim = plain(cfg.simulator)
+    hook = CorrectionHook(strategy, 1, tmp_path, plain(cfg.expert), sim["forward_step"], sim["turn_angle"],
+                          max_pairs_per_episode=3)
+    run(cfg, hook, episodes)
+    stats = collection_stats(tmp_path, 50.0, 0.0)
+    assert stats["pairs"] <= 3 * len(episodes) and stats["capped_rate"] > 0
+    assert stats["abort_rate"] == 0.0  # nothing left the (huge) region: every early end was the cap
+    for folder in (tmp_path / "episodes").iterdir():
+        assert len(read_pairs(folder)) <= 3
+    with pytest.raises(ValueError, match="max_pairs_per_episode"):
+        CorrectionHook(strategy, 1, tmp_path, plain(cfg.expert), 0.25, 15.0, max_pairs_per_episode=0)

@@ -120,7 +120,7 @@ def train_sft(cfg: DictConfig, ctx: RunContext, path: Path) -> None:
 
 def report_ablation(report: dict[str, dict[str, float]], ctx: RunContext) -> None:
     """Print and log the held-out input ablation (``decovln.core.training.ablation``)."""
-    columns = ["loss", "chunk_accuracy", "action_accuracy"]
+    columns = ["loss", "chunk_accuracy"]
     rows = [[name, *[r.get(c, float("nan")) for c in columns]] for name, r in report.items()]
     print_table("sft: held-out houses, inputs ablated", ["inputs", *[c.replace("_", " ") for c in columns]], rows)
     ctx.logger.log_table("sft_input_ablation", ["inputs", *columns], rows)

@@ -1,0 +1,82 @@
+"""The small-scale learning curve: closed-loop SR and held-out chunk accuracy of ``vlm + AMR``
+against the number of demonstrations (and houses), at equal SFT compute.
+
+Each point takes the first N train episodes (``collect.num_episodes``; episodes are spread evenly
+over houses in id order, so fewer episodes also means fewer houses) and trains for
+``1000 / N`` epochs, so every point sees about the same number of sample passes; the 1,000-episode
+point is the main job's own SFT. Every stage is cached, so a rerun only prints and plots::
+
+    python docs/learning_curve.py --runs runs          # after `python -m decovln`
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from hydra import compose, initialize_config_dir  # noqa: E402
+
+from decovln.core.config import register_configs  # noqa: E402
+from decovln.core.loggers import NoLogger  # noqa: E402
+from decovln.core.demos import EpisodeStore  # noqa: E402
+from decovln.core.pipeline import demos_artifact, sft_path  # noqa: E402
+from decovln.core.progress import print_table  # noqa: E402
+from decovln.core.stages.eval import evaluate  # noqa: E402
+from decovln.core.stages.sft import ABLATION_FILE  # noqa: E402
+from decovln.core.tasks import RunContext  # noqa: E402
+
+CONF = Path(__file__).resolve().parent.parent / "conf"
+POINTS = ((250, 4), (500, 2), (1000, 1))  # (train episodes, epochs): equal compute
+
+
+def measure(runs: Path, episodes: int, epochs: int) -> dict[str, float]:
+    overrides = [f"paths.runs={runs}", "logger=none", "memory=amr", "policy=vlm", f"trainer.max_epochs={epochs}",
+                 f"collect.num_episodes={episodes if episodes < 1000 else 'null'}"]
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=overrides)
+    ctx = RunContext(runs / "learning_curve", Path(cfg.paths.cache), NoLogger())
+    summary = evaluate(cfg, ctx, label=f"vlm + AMR, {episodes} demos")
+    ablation = json.loads((sft_path(cfg, ctx) / ABLATION_FILE).read_text())
+    demos = EpisodeStore(demos_artifact(cfg, ctx))
+    houses = len({demos.load(i).meta["scene_id"] for i in range(len(demos))})
+    return {"episodes": episodes, "epochs": epochs, "sr": summary["sr"]["mean"], "sr_low": summary["sr"]["ci_low"],
+            "sr_high": summary["sr"]["ci_high"], "os": summary["os"]["mean"],
+            "chunk_accuracy": ablation["as recorded"]["chunk_accuracy"],
+            "majority": ablation["majority chunk (baseline)"]["chunk_accuracy"], "houses": houses}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=Path, default=Path("runs"))
+    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "learning_curve.png")
+    args = parser.parse_args()
+    register_configs()
+    points = [measure(args.runs.resolve(), n, e) for n, e in POINTS]
+    print_table("vlm + AMR on val_unseen against demonstrations (equal SFT compute)",
+                ["demos", "houses", "epochs", "SR [95 % CI]", "OS", "held-out chunk acc.", "majority chunk"],
+                [[p["episodes"], p["houses"], p["epochs"], f"{100 * p['sr']:.1f} [{100 * p['sr_low']:.1f}, {100 * p['sr_high']:.1f}]",
+                  f"{100 * p['os']:.1f}", f"{100 * p['chunk_accuracy']:.1f}", f"{100 * p['majority']:.1f}"] for p in points])
+    fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.6))
+    x = [p["episodes"] for p in points]
+    left.errorbar(x, [100 * p["sr"] for p in points],
+                  yerr=[[100 * (p["sr"] - p["sr_low"]) for p in points], [100 * (p["sr_high"] - p["sr"]) for p in points]],
+                  marker="o", capsize=4)
+    left.set(xscale="log", xlabel="train demonstrations (houses: " + ", ".join(str(p["houses"]) for p in points) + ")", ylabel="SR on val_unseen (%)", title="closed loop")
+    right.plot(x, [100 * p["chunk_accuracy"] for p in points], marker="o", label="policy")
+    right.plot(x, [100 * p["majority"] for p in points], marker="x", linestyle="--", label="majority chunk")
+    right.set(xscale="log", xlabel="train demonstrations", ylabel="chunk accuracy (%)", title="held-out houses, teacher-forced")
+    right.legend()
+    for ax in (left, right):
+        ax.set_xticks(x, [str(v) for v in x])
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=120)
+    print(f"learning curve: {args.out}")
+
+
+if __name__ == "__main__":
+    main()
