@@ -54,9 +54,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=Path, default=Path("runs"))
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "learning_curve.png")
+    parser.add_argument("--points", nargs="+", default=[f"{n}:{e}" for n, e in POINTS],
+                        help="train episodes:epochs per point (default: %(default)s)")
     args = parser.parse_args()
     register_configs()
-    points = [measure(args.runs.resolve(), n, e) for n, e in POINTS]
+    points = [measure(args.runs.resolve(), *(int(v) for v in p.split(":"))) for p in args.points]
     print_table("vlm + AMR on val_unseen against demonstrations (equal SFT compute)",
                 ["demos", "houses", "epochs", "SR [95 % CI]", "OS", "held-out chunk acc.", "majority chunk"],
                 [[p["episodes"], p["houses"], p["epochs"], f"{100 * p['sr']:.1f} [{100 * p['sr_low']:.1f}, {100 * p['sr_high']:.1f}]",
