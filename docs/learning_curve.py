@@ -35,10 +35,11 @@ POINTS = ((250, 4), (500, 2), (1000, 1))  # (train episodes, epochs): equal comp
 
 
 def measure(runs: Path, episodes: int, epochs: int) -> dict[str, float]:
-    overrides = [f"paths.runs={runs}", "logger=none", "memory=amr", "policy=vlm", f"trainer.max_epochs={epochs}",
-                 f"collect.num_episodes={episodes if episodes < 1000 else 'null'}"]
+    overrides = [f"paths.runs={runs}", "logger=none", "memory=amr", "policy=vlm", f"trainer.max_epochs={epochs}"]
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose(config_name="config", overrides=overrides)
+        if episodes < int(cfg.dataset.num_episodes.train):  # every train episode: the main job's own demos
+            cfg = compose(config_name="config", overrides=[*overrides, f"collect.num_episodes={episodes}"])
     ctx = RunContext(runs / "learning_curve", Path(cfg.paths.cache), NoLogger())
     summary = evaluate(cfg, ctx, label=f"vlm + AMR, {episodes} demos")
     ablation = json.loads((sft_path(cfg, ctx) / ABLATION_FILE).read_text())

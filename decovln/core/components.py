@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from decovln.core.input_ablation import AblatedPolicy
+from decovln.core.input_ablation import ablated_policy
 from decovln.core.interfaces import EXPERTS, MEMORY, POLICIES, MemoryStrategy, Simulator, SIMULATORS
 from decovln.core.parallel import RolloutParts
 from decovln.core.rollout import RolloutHook
@@ -45,10 +45,9 @@ def rollout_parts(
 ) -> RolloutParts:
     """Everything one rollout worker needs (module-level, so a spawned worker can call it);
     ``ablate``: the policy is denied one input (``decovln.core.input_ablation``)."""
-    built = build_policy(policy, checkpoint)
     return RolloutParts(
         sims=build_simulators(simulator, num_envs, **dict(simulator_overrides or {})),
-        policy=AblatedPolicy(built, ablate) if ablate not in (None, "instruction") else built,
+        policy=ablated_policy(build_policy(policy, checkpoint), ablate),
         make_memory=memory_factory(memory),
         encoder=encoder_loader() if encoder_loader is not None else None,
         expert=EXPERTS.build(expert) if expert is not None else None,

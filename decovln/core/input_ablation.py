@@ -56,6 +56,12 @@ class AblatedPolicy(Policy):
         return self.policy.act([self._ablated(c) for c in contexts])
 
 
+def ablated_policy(policy: Policy, ablate: str | None) -> Policy:
+    """``policy`` wrapped for a policy-side ablation; unchanged for none and for ``instruction``
+    (which rewrites the episodes instead, ``swap_instructions``)."""
+    return policy if check_ablation(ablate) in (None, "instruction") else AblatedPolicy(policy, ablate)
+
+
 def swap_instructions(episodes: Sequence[Episode]) -> list[Episode]:
     """Each episode with the instruction of the episode half the list away (never its own, when
     there are two or more)."""
