@@ -38,7 +38,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -49,7 +49,7 @@ from torch.utils.data import Dataset
 from decovln.core import geometry
 from decovln.core.actions import CHUNK_SIZE, Action
 from decovln.core.artifacts import atomic_write_json
-from decovln.core.demos import EpisodeStore, episode_folder_name, write_episode
+from decovln.core.demos import EpisodeStore, FrameFeatures, episode_folder_name, write_episode
 from decovln.core.interfaces import EXPERTS, CorrectionStrategy, Expert, Simulator, StepLabel
 from decovln.core.parallel import RolloutJob, run_rollouts
 from decovln.core.progress import print_table
@@ -213,6 +213,37 @@ class CorrectionSamples(Dataset):
             instruction=episode.instruction, memory_rgb=memory, recent_rgb=recent, target=list(pair.target),
             memory_token_mask=pair.token_mask, episode_id=pair.episode_id, t=pair.t,
             history=tuple(int(a) for a in episode.actions[: pair.t]),
+        )
+
+
+class CorrectionEpisodes(Dataset):
+    """The stored correction episodes as whole-episode samples, for policies that ``trains_on``
+    episodes (VLN-CE's DAgger): the trajectory as executed, with the frames' cached features
+    (``features_of(store)``, e.g. ``demos.cached_frame_features``), cut after its last pair; each
+    pair's step has the expert's action as target, weight 1, every other step weight 0."""
+
+    def __init__(self, roots: Sequence[str | Path], features_of: Callable[[EpisodeStore], FrameFeatures | None]) -> None:
+        self.stores = [EpisodeStore(Path(r) / "episodes") for r in roots if (Path(r) / "episodes").is_dir()]
+        self.features = [features_of(store) for store in self.stores]
+        self.index = [(s, e, read_pairs(folder)) for s, store in enumerate(self.stores)
+                      for e, folder in enumerate(store.folders)]
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, i: int) -> TrainingSample:
+        s, e, pairs = self.index[i]
+        episode = self.stores[s].load(e)
+        steps = max(p.t for p in pairs) + 1
+        actions = np.asarray(episode.actions[:steps], dtype=np.int64)
+        target, weights = actions.copy(), np.zeros(steps, np.float32)
+        for p in pairs:
+            target[p.t], weights[p.t] = int(p.expert_action), 1.0
+        empty = np.zeros((0, *episode.rgb.shape[1:]), np.uint8)
+        return TrainingSample(
+            instruction=episode.instruction, memory_rgb=empty, recent_rgb=empty,
+            target=[Action(int(a)) for a in target], episode_id=episode.episode_id, target_weights=weights,
+            history=tuple(int(a) for a in actions), recent_features=self.features[s](e)[: steps + 1],
         )
 
 

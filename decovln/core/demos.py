@@ -14,6 +14,9 @@ the loop decides at): the target is ``actions[t:t+4]``, the history the actions 
 recent frames ``t-3..t`` and the memory the strategy's selection at that moment, replayed over the
 stored frames exactly as the rollout loop feeds them. With labels, only steps whose next actions
 are all the expert's own are targets; perturbed steps stay in the history and the frames.
+
+Recurrent policies (``trains_on = "episodes"``) train on ``EpisodeSamples`` instead: one sample per
+episode, a target at every step.
 """
 
 from __future__ import annotations
@@ -31,7 +34,8 @@ import torch
 from torch.utils.data import Dataset
 
 from decovln.core.actions import CHUNK_SIZE, Action
-from decovln.core.interfaces import MemoryStrategy
+from decovln.core.interfaces import MemoryStrategy, TrainablePolicy
+from decovln.core.progress import track
 from decovln.core.rollout import RECENT_FRAMES, EpisodeResult, RolloutHook, SlotState
 from decovln.core.types import FrameRecord, TrainingSample
 
@@ -52,6 +56,10 @@ class RecordedEpisode:
         emb = None if self.embeddings is None else np.asarray(self.embeddings[t], dtype=np.float32)
         depth = None if self.depth is None else np.asarray(self.depth[t], dtype=np.float32)
         return FrameRecord(t=t, rgb=self.rgb[t], depth=depth, pose=tuple(map(float, self.poses[t])), embedding=emb)
+
+    def frames(self) -> list[FrameRecord]:
+        """Every stored frame as the loop saw it (``T+1`` records)."""
+        return [self.frame(t) for t in range(len(self.rgb))]
 
 
 def episode_folder_name(episode_id: str) -> str:
@@ -185,6 +193,14 @@ FrameFeatures = Callable[[int], np.ndarray]
 """Cached per-frame features of the ``e``-th stored episode, ``[T+1, ...]`` (``frame_features``)."""
 
 
+def cached_frame_features(policy: TrainablePolicy, store: EpisodeStore) -> FrameFeatures | None:
+    """Every stored frame's ``policy.frame_features``, held in memory (``None``: the policy does not cache)."""
+    if not len(store) or policy.frame_features(store.load(0).frames()[:1]) is None:
+        return None
+    arrays = [policy.frame_features(store.load(e).frames()) for e in track(range(len(store)), "frame features", unit="episode")]
+    return arrays.__getitem__
+
+
 class ChunkSamples(Dataset):
     """Training samples every ``stride`` steps of recorded episodes, for any memory strategy.
 
@@ -229,6 +245,10 @@ class ChunkSamples(Dataset):
         item = self.index[i]
         return tuple(Action(int(a)) for a in self._episode(item.episode).actions[item.t: item.t + self.chunk])
 
+    def decisions(self, i: int) -> list[tuple[Action, ...]]:
+        """The policy decisions sample ``i`` trains: its one chunk."""
+        return [self.target(i)]
+
     def _episode(self, e: int) -> RecordedEpisode:
         if self._cache is None or self._cache[0] != e:
             self._cache = (e, self.store.load(e))
@@ -264,4 +284,61 @@ class ChunkSamples(Dataset):
             history=tuple(int(a) for a in actions[:t]),
             memory_features=memory_features,
             recent_features=recent_features,
+        )
+
+
+class EpisodeSamples(Dataset):
+    """One training sample per recorded episode, for policies that read a whole episode in order.
+
+    Sample ``e`` has ``t = 0``, ``recent_features`` = the cached features of every frame ``[T+1, ...]``,
+    ``history`` = the ``T`` executed actions and ``target`` = the expert's label at each of the ``T``
+    steps, with ``target_weights`` 0 where the expert was not asked (inside a perturbation; the
+    executed action stands in as the target there) and 1 elsewhere. Attributes shared with
+    ``ChunkSamples``: ``index`` (one ``SampleIndex`` per sample), ``scenes``, ``target(i)``.
+    """
+
+    def __init__(self, store: EpisodeStore, features: FrameFeatures) -> None:
+        self.store, self.features = store, features
+        self.index: list[SampleIndex] = []
+        self.scenes: list[str] = []
+        for e in range(len(store)):
+            episode = store.load(e)
+            self.scenes.append(str(episode.meta.get("scene_id", "")))
+            if len(episode.actions):
+                self.index.append(SampleIndex(e, 0, [], None))
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def _labels(self, episode: RecordedEpisode) -> tuple[np.ndarray, np.ndarray]:
+        actions = np.asarray(episode.actions, dtype=np.int64)
+        if episode.labels is None:
+            return actions, np.ones(len(actions), np.float32)
+        labels = np.asarray(episode.labels, dtype=np.int64)
+        asked = labels >= 0
+        return np.where(asked, labels, actions), asked.astype(np.float32)
+
+    def target(self, i: int) -> tuple[Action, ...]:
+        """The expert's labelled actions of sample ``i`` (steps it was not asked left out)."""
+        labels, asked = self._labels(self.store.load(self.index[i].episode))
+        return tuple(Action(int(a)) for a in labels[asked > 0])
+
+    def decisions(self, i: int) -> list[tuple[Action, ...]]:
+        """The policy decisions sample ``i`` trains: one single-action chunk per labelled step."""
+        return [(a,) for a in self.target(i)]
+
+    def __getitem__(self, i: int) -> TrainingSample:
+        e = self.index[i].episode
+        episode = self.store.load(e)
+        labels, weights = self._labels(episode)
+        empty = np.zeros((0, *episode.rgb.shape[1:]), np.uint8)
+        return TrainingSample(
+            instruction=episode.instruction,
+            memory_rgb=empty,
+            recent_rgb=empty,
+            target=[Action(int(a)) for a in labels],
+            episode_id=episode.episode_id,
+            target_weights=weights,
+            history=tuple(int(a) for a in episode.actions),
+            recent_features=self.features(e),
         )

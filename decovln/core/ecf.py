@@ -7,6 +7,8 @@ the policy of round ``i - 1`` (round 0 = the SFT artifact) into
 samples and the VL QA set into ``<cache>/ecf/<hash>``. Every method's final checkpoint is thus SFT
 plus one fine-tuning on exactly ``ecf.budget`` pairs (split evenly over the rounds), so methods
 compare at equal data and equal training. A τ sweep reuses the SFT checkpoint and the demos.
+A policy that ``trains_on`` episodes gets each correction episode whole, its pairs' steps labelled
+(``CorrectionEpisodes``), and replayed demo episodes; ``ecf.mix`` ratios then count episodes.
 """
 
 from __future__ import annotations
@@ -22,7 +24,9 @@ from torch.utils.data import ConcatDataset, Dataset, Subset
 from decovln.core.artifacts import artifact_path, atomic_write_json, building, config_hash, is_complete
 from decovln.core.components import build_policy, rollout_parts
 from decovln.core.config import plain
+from decovln.core.demos import cached_frame_features
 from decovln.core.correction import (
+    CorrectionEpisodes,
     CorrectionHook,
     CorrectionSamples,
     collect_corrections,
@@ -153,16 +157,29 @@ def probe_loss(policy: TrainablePolicy, samples: Dataset, batch_size: int = 8) -
     return score_samples(policy, samples, batch_size)["loss"]
 
 
-def train_ecf(cfg: DictConfig, ctx: RunContext, iteration: int, path: Path) -> None:
+def correction_samples(cfg: DictConfig, ctx: RunContext, iteration: int, policy: TrainablePolicy) -> tuple[Dataset, dict[str, tuple[Dataset, float]]]:
+    """The correction data of rounds ``1..iteration`` in the form the policy trains on (pairs, or
+    whole episodes with the pairs' steps labelled) and the extra sets mixed in beside it."""
     from decovln.core.stages.sft import chunk_samples
 
-    correction = CorrectionSamples([correction_artifact(cfg, ctx, j) for j in range(1, iteration + 1)])
+    roots = [correction_artifact(cfg, ctx, j) for j in range(1, iteration + 1)]
+    if policy.trains_on == "episodes":
+        if float(cfg.ecf.mix.vlqa):
+            raise ValueError(f"ecf.mix.vlqa={cfg.ecf.mix.vlqa}: policy {cfg.policy.name!r} trains on episodes and "
+                             "cannot answer VL questions; set ecf.mix.vlqa=0")
+        correction = CorrectionEpisodes(roots, lambda store: cached_frame_features(policy, store))
+        return correction, {"replay": (chunk_samples(cfg, ctx, demos_artifact(cfg, ctx), policy), cfg.ecf.mix.replay)}
+    correction = CorrectionSamples(roots)
+    return correction, {"replay": (chunk_samples(cfg, ctx, demos_artifact(cfg, ctx)), cfg.ecf.mix.replay),
+                        "vlqa": (QASamples(vlqa_artifact(cfg, ctx)), cfg.ecf.mix.vlqa)}
+
+
+def train_ecf(cfg: DictConfig, ctx: RunContext, iteration: int, path: Path) -> None:
+    policy = build_policy(plain(cfg.policy), str(sft_artifact(cfg, ctx)))
+    correction, extras = correction_samples(cfg, ctx, iteration, policy)
     if not len(correction):
         raise ValueError(f"{cfg.correction.name}: no correction pairs were collected; nothing to fine-tune on")
-    extras = {"replay": (chunk_samples(cfg, ctx, demos_artifact(cfg, ctx)), cfg.ecf.mix.replay),
-              "vlqa": (QASamples(vlqa_artifact(cfg, ctx)), cfg.ecf.mix.vlqa)}
     train, counts = mixture(correction, extras, int(cfg.seed))
-    policy = build_policy(plain(cfg.policy), str(sft_artifact(cfg, ctx)))
     probe = Subset(train, np.random.default_rng([int(cfg.seed), 7]).permutation(len(train))[: int(cfg.ecf.probe_samples)].tolist())
     before = probe_loss(policy, probe)
     key = ecf_key(cfg, iteration)

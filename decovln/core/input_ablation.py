@@ -1,7 +1,7 @@
 """Closed-loop input ablations: what a policy scores when it is denied one of its inputs.
 
-``eval.ablate`` names one: ``frames`` (every frame the policy sees is mid-grey; the memory strategy
-still sees the real ones), ``memory`` (no historical memory frames), ``history`` (no executed
+``eval.ablate`` names one: ``frames`` (every frame the policy sees is mid-grey, without depth or
+encoder embedding; the memory strategy still sees the real ones), ``memory`` (no historical memory frames), ``history`` (no executed
 actions) or ``instruction`` (each episode carries another episode's instruction, for the memory
 strategy too). The first three wrap the policy; the last rewrites the episodes.
 """
@@ -26,8 +26,9 @@ def check_ablation(name: str | None) -> str | None:
     return name
 
 
-def _grey(record: FrameRecord) -> FrameRecord:
-    return dataclasses.replace(record, rgb=np.full_like(record.rgb, 128))
+def blank_frame(record: FrameRecord) -> FrameRecord:
+    """The record with nothing to see: mid-grey RGB, no depth, no encoder embedding."""
+    return dataclasses.replace(record, rgb=np.full_like(record.rgb, 128), depth=None, embedding=None)
 
 
 class AblatedPolicy(Policy):
@@ -47,7 +48,7 @@ class AblatedPolicy(Policy):
 
     def _ablated(self, c: PolicyContext) -> PolicyContext:
         if self.ablate == "frames":
-            return dataclasses.replace(c, memory=[_grey(r) for r in c.memory], recent=[_grey(r) for r in c.recent])
+            return dataclasses.replace(c, memory=[blank_frame(r) for r in c.memory], recent=[blank_frame(r) for r in c.recent])
         if self.ablate == "memory":
             return dataclasses.replace(c, memory=[], memory_token_mask=None)
         return dataclasses.replace(c, actions=())

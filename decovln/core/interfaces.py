@@ -254,7 +254,12 @@ class TrainablePolicy(Policy):
     """A policy that ``decovln.core.training`` can fine-tune on ``TrainingSample``s.
 
     ``model`` holds every trainable parameter; batches are dicts of tensors (Lightning moves them).
+    ``trains_on``: ``"chunks"`` (one sample per decision, ``decovln.core.demos.ChunkSamples``) or
+    ``"episodes"`` (one sample per demo episode with a target per step, ``EpisodeSamples``, for
+    recurrent policies; they need ``frame_features``).
     """
+
+    trains_on: ClassVar[str] = "chunks"
 
     @property
     @abstractmethod
@@ -272,10 +277,11 @@ class TrainablePolicy(Policy):
     def parameter_groups(self, lr_lm: float, lr_vision: float | None) -> list[dict[str, Any]]:
         """AdamW groups; ``lr_vision=None`` freezes the vision tower (no grads, no group)."""
 
-    def frame_features(self, frames: np.ndarray) -> np.ndarray | None:
-        """What a frozen vision tower makes of uint8 ``[N, H, W, 3]`` frames, computed once per demo
-        frame before training and given back in ``TrainingSample.*_features`` (so a training step
-        skips the tower); ``None``: this policy does not cache (the default)."""
+    def frame_features(self, records: Sequence[FrameRecord]) -> np.ndarray | None:
+        """What the policy's frozen frame encoder makes of each frame (a vision tower's output of
+        ``rgb``, or features of the loop's ``embedding`` and ``depth``), ``[N, ...]``, computed once
+        per demo frame before training and given back in ``TrainingSample.*_features`` (so a training
+        step skips the encoder); ``None``: this policy does not cache (the default)."""
         return None
 
     @abstractmethod

@@ -23,7 +23,8 @@ def episode(i: int) -> Episode:
 
 
 def context() -> PolicyContext:
-    frames = [FrameRecord(t, np.full((8, 8, 3), t, np.uint8)) for t in range(6)]
+    frames = [FrameRecord(t, np.full((8, 8, 3), t, np.uint8), depth=np.ones((8, 8, 1), np.float32),
+                          embedding=np.ones(4, np.float32)) for t in range(6)]
     return PolicyContext(episode(0), 5, AgentState(np.zeros(2), 0.0), frames[:2], frames[2:], actions=(1, 2, 1, 1, 3),
                          memory_token_mask=np.ones((2, 4), bool))
 
@@ -33,7 +34,7 @@ def test_one_input_is_removed_and_the_rest_kept(ablate):
     inner = Recorder()
     AblatedPolicy(inner, ablate).act([context()])
     seen, original = inner.seen[0], context()
-    frames_grey = all((r.rgb == 128).all() for r in (*seen.memory, *seen.recent))
+    frames_grey = all((r.rgb == 128).all() and r.depth is None and r.embedding is None for r in (*seen.memory, *seen.recent))
     assert frames_grey == (ablate == "frames")
     assert (len(seen.memory) == 0) == (ablate == "memory") and (seen.memory_token_mask is None) == (ablate == "memory")
     assert (seen.actions == ()) == (ablate == "history")

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from decovln.core.demos import ChunkSamples, EpisodeStore, inflection_weights
+from decovln.core.demos import ChunkSamples, EpisodeSamples, EpisodeStore, inflection_weights
 from decovln.core.interfaces import MEMORY
 from decovln.core.loggers import NoLogger
 from decovln.core.metrics import read_metrics
@@ -160,6 +160,21 @@ def test_perturbed_demos_record_labels_and_train_only_on_expert_steps(runs):
         sample = samples[i]
         assert list(sample.target) == [int(a) for a in e.actions[window]]
         assert sample.history == tuple(int(a) for a in e.actions[: item.t])  # perturbations stay in the history
+
+
+def test_episode_samples_label_every_expert_step(runs):
+    cfg, ctx = setup(runs, "memory=uniform", "collect.noise=0.3", "collect.noise_length=2")
+    store = EpisodeStore(demos_artifact(cfg, ctx))
+    features = [np.arange(len(store.load(e).rgb), dtype=np.float32)[:, None] for e in range(len(store))]
+    samples = EpisodeSamples(store, features.__getitem__)
+    assert len(samples) == len(store)
+    for i in range(len(samples)):
+        e, sample = store.load(samples.index[i].episode), samples[i]
+        asked = np.asarray(e.labels) >= 0
+        assert len(sample.target) == len(e.actions) == len(sample.history) and len(sample.recent_features) == len(e.rgb)
+        assert sample.target_weights.tolist() == asked.astype(float).tolist()
+        assert [int(a) for a in np.asarray(sample.target)[asked]] == [int(a) for a in np.asarray(e.labels)[asked]]
+        assert samples.decisions(i) == [(a,) for a in samples.target(i)] and len(samples.decisions(i)) == asked.sum()
 
 
 def test_step_limit_ends_episodes_and_says_so(runs):

@@ -8,12 +8,14 @@ from torch.utils.data import Subset
 
 from decovln.core.components import rollout_parts
 from decovln.core.config import plain
-from decovln.core.correction import CorrectionHook, CorrectionSamples, collect_corrections
+from decovln.core.correction import CorrectionEpisodes, CorrectionHook, CorrectionSamples, collect_corrections
 from decovln.core.ecf import mixture, probe_loss
 from decovln.core.interfaces import CORRECTIONS, SIMULATORS
 from decovln.core.parallel import RolloutJob
 from decovln.core.training import fit
 from decovln.core.vlqa import QASamples, write_qa_set
+from decovln.core.demos import cached_frame_features
+from decovln.plugins.policies.seq2seq import Seq2SeqPolicy
 from decovln.plugins.policies.vlm import VLMPolicy
 from tests.correction.test_correction import FORWARD, setup  # noqa: F401  (module fixture)
 
@@ -61,3 +63,32 @@ def test_ecf_mixture_fine_tuning_lowers_the_loss(setup, tmp_path):
         {"lr_lm": 3e-3, "lr_vision": 1e-3}, {"batch_size": 4, "augment": True, "seed": 0}, ckpt_dir=tmp_path / "ckpt")
     after = probe_loss(policy, probe)
     assert after < 0.8 * before
+
+
+def test_correction_episodes_label_the_pairs_steps_for_a_recurrent_policy(setup, tmp_path):
+    cfg, _, episodes = setup
+    sim = plain(cfg.simulator)
+    strategy = CORRECTIONS.build({"name": "trust_region", "tau": 3.0})
+    root = tmp_path / "correction"
+    hook = CorrectionHook(strategy, 1, root, plain(cfg.expert), sim["forward_step"], sim["turn_angle"])
+    job = RolloutJob(rollout_parts, dict(simulator=sim, memory=plain(cfg.memory), policy=FORWARD, num_envs=2,
+                                         expert=plain(cfg.expert), hooks=[hook], per_step=True,
+                                         encoder_loader=None))
+    collect_corrections(job, root, episodes, 12, num_workers=1, round_episodes=2)
+    policy = Seq2SeqPolicy(corpus=[e.instruction.instruction_text for e in episodes], frame_dim=8, depth_grid=2,
+                           hidden=16, word_dim=8, text_hidden=8, tokenizer_vocab_size=300, device="cpu")
+    data = CorrectionEpisodes([root], lambda store: cached_frame_features(policy, store))
+    pairs = CorrectionSamples([root])
+    assert 1 <= len(data) <= len(pairs) == 12
+    labelled = 0
+    for i in range(len(data)):
+        sample, (s, e, stored) = data[i], data.index[i]
+        steps = {p.t: int(p.expert_action) for p in stored}
+        assert len(sample.target) == max(steps) + 1 == len(sample.recent_features) - 1
+        assert {t for t, w in enumerate(sample.target_weights) if w} == set(steps)
+        assert all(int(sample.target[t]) == a for t, a in steps.items())
+        labelled += len(steps)
+    assert labelled == 12
+    with torch.no_grad():
+        loss, _ = policy.loss(policy.collate([data[i] for i in range(len(data))]))
+    assert torch.isfinite(loss)

@@ -161,8 +161,8 @@ def test_cached_frame_features_give_the_same_loss_as_frames(policy):
     memory, recent = np.stack([f.rgb for f in history[:3]]), np.stack([f.rgb for f in history[3:]])
     base = TrainingSample(INSTRUCTIONS[2], memory, recent, [Action.MOVE_FORWARD, Action.STOP])
     empty = np.zeros((0, *recent.shape[1:]), np.uint8)
-    cached = dataclasses.replace(base, memory_rgb=empty, recent_rgb=empty, memory_features=policy.frame_features(memory),
-                                 recent_features=policy.frame_features(recent))
+    cached = dataclasses.replace(base, memory_rgb=empty, recent_rgb=empty, memory_features=policy.frame_features(history[:3]),
+                                 recent_features=policy.frame_features(history[3:]))
     with torch.no_grad():
         from_frames = float(policy.loss(policy.collate([base]))[0])
         assert float(policy.loss(policy.collate([cached]))[0]) == pytest.approx(from_frames, rel=1e-2)  # float16 cache

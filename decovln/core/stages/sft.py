@@ -23,7 +23,7 @@ from decovln.core.artifacts import atomic_write_json, building, config_hash, is_
 from decovln.core.components import memory_factory
 from decovln.core.config import plain
 from decovln.core.actions import Action
-from decovln.core.demos import ChunkSamples, EpisodeStore, FrameFeatures
+from decovln.core.demos import ChunkSamples, EpisodeSamples, EpisodeStore, cached_frame_features
 from decovln.core.interfaces import POLICIES, TrainablePolicy
 from decovln.core.pipeline import demos_artifact, encoder_loader, episodes_for, sft_artifact, sft_key, sft_path
 from decovln.core.progress import print_table, track
@@ -34,11 +34,18 @@ from decovln.core.training.ablation import input_ablation
 ABLATION_FILE = "input_ablation.json"
 
 
-def chunk_samples(cfg: DictConfig, ctx: RunContext, demos: Path, policy: TrainablePolicy | None = None) -> ChunkSamples:
-    """The SFT samples of ``demos``; with ``sft.optim.freeze_vision`` and a policy that caches frame
-    features, every frame goes through its vision tower once, here, instead of at every step."""
-    encoder = encoder_loader(cfg, ctx)()
+def chunk_samples(cfg: DictConfig, ctx: RunContext, demos: Path, policy: TrainablePolicy | None = None) -> ChunkSamples | EpisodeSamples:
+    """The SFT samples of ``demos``: chunk decisions, or whole episodes for a policy that
+    ``trains_on`` them. With ``sft.optim.freeze_vision`` (always, for episodes) and a policy that
+    caches frame features, every frame goes through its frame encoder once, here, instead of at
+    every step."""
     store = EpisodeStore(demos)
+    if policy is not None and policy.trains_on == "episodes":
+        features = cached_frame_features(policy, store)
+        if features is None:
+            raise ValueError(f"policy {type(policy).__name__} trains on episodes but gives no frame_features")
+        return EpisodeSamples(store, features)
+    encoder = encoder_loader(cfg, ctx)()
     features = None
     if policy is not None and bool(cfg.sft.optim.freeze_vision):
         features = cached_frame_features(policy, store)
@@ -49,15 +56,7 @@ def chunk_samples(cfg: DictConfig, ctx: RunContext, demos: Path, policy: Trainab
     )
 
 
-def cached_frame_features(policy: TrainablePolicy, store: EpisodeStore) -> FrameFeatures | None:
-    """Every stored frame's ``policy.frame_features``, held in memory (``None``: the policy does not cache)."""
-    if policy.frame_features(np.asarray(store.load(0).rgb[:1])) is None:
-        return None
-    arrays = [policy.frame_features(np.asarray(store.load(e).rgb)) for e in track(range(len(store)), "frame features", unit="episode")]
-    return arrays.__getitem__
-
-
-def split_by_scene(samples: ChunkSamples, val_fraction: float) -> tuple[Subset, Subset]:
+def split_by_scene(samples: ChunkSamples | EpisodeSamples, val_fraction: float) -> tuple[Subset, Subset]:
     """Hold out whole houses: ``val_fraction`` of the demos' scenes (at least one when there are
     two or more), spread evenly over the sorted scene ids, so validation is on unseen houses."""
     scenes = sorted(set(samples.scenes))
@@ -68,13 +67,14 @@ def split_by_scene(samples: ChunkSamples, val_fraction: float) -> tuple[Subset, 
     return Subset(samples, train), Subset(samples, val)
 
 
-def majority_baseline(samples: ChunkSamples, train: Subset, val: Subset) -> dict[str, float]:
-    """Chunk and per-action accuracy on ``val`` of always answering the most common train chunk."""
-    targets = [samples.target(i) for i in train.indices]
+def majority_baseline(samples: ChunkSamples | EpisodeSamples, train: Subset, val: Subset) -> dict[str, float]:
+    """Chunk and per-action accuracy on ``val`` of always answering the most common train decision
+    (a chunk; one action for a policy that decides every step)."""
+    targets = [d for i in train.indices for d in samples.decisions(i)]
     if not targets or not len(val):
         return {"chunk_accuracy": 0.0, "action_accuracy": 0.0}
     majority = Counter(targets).most_common(1)[0][0]
-    held = [samples.target(i) for i in val.indices]
+    held = [d for i in val.indices for d in samples.decisions(i)]
     chunk = sum(t == majority for t in held) / len(held)
     action = sum(sum(a == b for a, b in zip(t, majority)) for t in held) / max(1, sum(len(t) for t in held))
     return {"chunk_accuracy": chunk, "action_accuracy": action}
@@ -101,9 +101,10 @@ def train_sft(cfg: DictConfig, ctx: RunContext, path: Path) -> None:
         raise ValueError(f"policy {cfg.policy.name!r} is not trainable; task=sft needs e.g. policy=vlm")
     samples = chunk_samples(cfg, ctx, demos_artifact(cfg, ctx), policy)
     train, val = split_by_scene(samples, float(cfg.sft.val_fraction))
-    stops = sum(Action.STOP in samples.target(i) for i in train.indices) / max(1, len(train))
+    decisions = [d for i in train.indices for d in samples.decisions(i)]
+    stops = sum(Action.STOP in d for d in decisions) / max(1, len(decisions))
     print(f"sft: {len(train)} train / {len(val)} val samples (val: unseen houses), memory={cfg.memory.name}, "
-          f"{stops:.1%} of train targets end with STOP")
+          f"{stops:.1%} of train decisions end with STOP")
     ckpt_dir = ctx.cache_dir / "sft-checkpoints" / config_hash(sft_key(cfg))
     data = {**plain(cfg.sft.data), "seed": int(cfg.seed)}
     common = dict(logger=ctx.logger, ckpt_dir=ckpt_dir, resume=bool(cfg.sft.resume))

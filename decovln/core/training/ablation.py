@@ -13,20 +13,22 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from torch.utils.data import Dataset
 
+from decovln.core.input_ablation import blank_frame
 from decovln.core.interfaces import TrainablePolicy
 from decovln.core.training.fit import score_samples
-from decovln.core.types import TrainingSample
+from decovln.core.types import FrameRecord, TrainingSample
 
 VARIANTS = ("as recorded", "frames blanked", "instructions swapped", "history emptied")
 
 
 def _blank(policy: TrainablePolicy, sample: TrainingSample) -> TrainingSample:
-    """Every frame mid-grey (cached features: the policy's features of a grey frame)."""
+    """Every frame mid-grey (cached features: the policy's features of a blank frame, as the
+    closed-loop ``eval.ablate=frames`` shows it)."""
     grey = lambda x: np.full_like(x, 128)
     if sample.recent_features is None:
         return dataclasses.replace(sample, memory_rgb=grey(sample.memory_rgb), recent_rgb=grey(sample.recent_rgb))
-    blank = policy.frame_features(np.full((1, *sample.recent_rgb.shape[1:]), 128, np.uint8))[0]
-    fill = lambda x: np.broadcast_to(blank, x.shape).copy()
+    blank = policy.frame_features([blank_frame(FrameRecord(0, np.zeros(sample.recent_rgb.shape[1:], np.uint8)))])[0]
+    fill = lambda x: None if x is None else np.broadcast_to(blank, x.shape).copy()
     return dataclasses.replace(sample, memory_features=fill(sample.memory_features),
                                recent_features=fill(sample.recent_features))
 

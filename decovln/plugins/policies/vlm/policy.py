@@ -31,7 +31,7 @@ import torch.nn.functional as F
 from decovln.core.actions import ActionChunk, parse_actions
 from decovln.core.artifacts import atomic_write_json
 from decovln.core.interfaces import POLICIES, PolicyContext, TrainablePolicy
-from decovln.core.types import TrainingSample
+from decovln.core.types import FrameRecord, TrainingSample
 from decovln.plugins.policies.vlm.prompt import (
     SPECIAL_TOKENS,
     AnswerTrie,
@@ -166,10 +166,11 @@ class VLMPolicy(TrainablePolicy):
         return self._model.model.multi_modal_projector(self._vision(frames))
 
     @torch.no_grad()
-    def frame_features(self, frames: np.ndarray) -> np.ndarray:
-        """The vision tower's features of ``frames`` (before the projector, which keeps training),
-        float16 ``[N, grid**2, hidden]``, in batches."""
+    def frame_features(self, records: Sequence[FrameRecord]) -> np.ndarray:
+        """The vision tower's features of the records' ``rgb`` (before the projector, which keeps
+        training), float16 ``[N, grid**2, hidden]``, in batches."""
         self._model.eval()
+        frames = np.stack([r.rgb for r in records]) if len(records) else np.zeros((0, self.image_size, self.image_size, 3), np.uint8)
         out = [self._vision(torch.from_numpy(np.array(frames[i: i + 256]))).float().cpu().numpy()
                for i in range(0, len(frames), 256)]
         return np.concatenate(out).astype(np.float16) if out else np.zeros((0, self.frame_tokens, 0), np.float16)
