@@ -19,9 +19,10 @@ the ``CorrectionStrategy`` for a ``StepLabel``:
 (counted as ``capped``, not as an abort). Without a cap a policy stalled inside the region (say
 against a wall) stores the same state and label at every step until the budget is full.
 
-``expert_acts`` (DAgger's β) makes the expert's action the one executed: it goes to the head of the
-slot's pending actions and the rest of the policy's chunk is dropped, so the policy decides again
-from the state actually reached.
+``expert_acts`` (DAgger's β) makes the expert's action the one executed (``SlotState.override``):
+the rest of the policy's chunk is dropped, so the policy decides again from the state actually
+reached (a policy that ``sees_every_frame`` is asked at the expert's step too, and its action
+discarded).
 
 Storage of one collection (``CorrectionStore``)::
 
@@ -134,8 +135,7 @@ class CorrectionHook(RolloutHook):
                 target=chunk, token_mask=None if selection is None else selection.token_mask,
             ))
         if expert_acts:
-            state.pending.clear()
-            state.pending.append(chunk[0])
+            state.override = chunk[0]
         return True
 
     def on_end(self, slot: int, state: SlotState, result: EpisodeResult, sim: Simulator) -> None:

@@ -38,7 +38,7 @@ class AblatedPolicy(Policy):
         if check_ablation(ablate) in (None, "instruction"):
             raise ValueError(f"AblatedPolicy ablates frames, memory or history, not {ablate!r}")
         self.policy, self.ablate = policy, ablate
-        self.needs_expert = policy.needs_expert
+        self.needs_expert, self.sees_every_frame = policy.needs_expert, policy.sees_every_frame
 
     def reset(self, batch_size: int) -> None:
         self.policy.reset(batch_size)

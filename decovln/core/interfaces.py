@@ -236,9 +236,12 @@ class Policy(ABC):
     """Maps a batch of contexts to one action chunk each.
 
     ``needs_expert``: the loop fills ``PolicyContext.expert_action`` (reference policies).
+    ``sees_every_frame``: the loop asks the policy at every step at which it would decide, also when a
+    hook overrides the action there (DAgger's expert steps), so a recurrent policy reads every frame.
     """
 
     needs_expert: ClassVar[bool] = False
+    sees_every_frame: ClassVar[bool] = False
 
     def reset(self, batch_size: int) -> None:
         """Called before a batch of episodes starts."""

@@ -236,6 +236,29 @@ def aggregate(
     return out
 
 
+def paired_difference(
+    baseline: Iterable[Mapping[str, Any]],
+    other: Iterable[Mapping[str, Any]],
+    key: str,
+    n_boot: int = 1000,
+    seed: int = 0,
+    confidence: float = 0.95,
+) -> dict[str, float]:
+    """``other - baseline`` of metric ``key`` over the same episodes, paired by ``episode_id``:
+    ``{"mean", "ci_low", "ci_high", "n"}`` with a percentile bootstrap CI of the mean difference."""
+    base = {r["episode_id"]: float(r[key]) for r in baseline}
+    pairs = {r["episode_id"]: float(r[key]) for r in other}
+    if set(base) != set(pairs):
+        missing, extra = sorted(set(base) - set(pairs)), sorted(set(pairs) - set(base))
+        raise ValueError(f"paired_difference({key!r}): the runs cover different episodes "
+                         f"(missing {missing[:3]}, extra {extra[:3]}); evaluate both on the same split")
+    if not base:
+        raise ValueError("paired_difference needs at least one episode")
+    diffs = [pairs[e] - base[e] for e in sorted(base)]
+    low, high = bootstrap_ci(diffs, n_boot, seed, confidence)
+    return {"mean": float(np.mean(diffs)), "ci_low": low, "ci_high": high, "n": float(len(diffs))}
+
+
 def mean_ci_over_seeds(seed_means: Sequence[float], confidence: float = 0.95) -> tuple[float, float]:
     """Mean and half-width of the Student-t interval over per-seed means (half-width 0 for 1 seed)."""
     x = np.asarray(seed_means, dtype=np.float64)

@@ -62,6 +62,7 @@ class SlotState:
     labels: list[int] = field(default_factory=list)  # the expert's action at each step, -1 where not asked
     pending: deque[Action] = field(default_factory=deque)
     label: int = -1  # the expert's action for the next step, when the last decision asked it
+    override: Action | None = None  # set by a hook: executed next instead of the policy's action (DAgger's beta)
     info: dict[str, Any] = field(default_factory=dict)
     decisions: int = 0
     parse_failures: int = 0
@@ -76,7 +77,9 @@ class SlotState:
 
 
 class RolloutHook:
-    """Watches episodes; ``on_step`` returning ``False`` aborts the episode (e.g. trust region)."""
+    """Watches episodes; ``on_decision`` returning ``False`` aborts the episode (e.g. trust region),
+    and setting ``state.override`` makes the agent execute that action next instead of the policy's
+    (the rest of the policy's chunk is dropped)."""
 
     def on_start(self, slot: int, state: SlotState, sim: Simulator) -> None:
         """After reset, with the first frame observed."""
@@ -150,9 +153,15 @@ def rollout(
             state = slots[i]
             if (per_step or not state.pending) and not all(h.on_decision(i, state, sims[i]) for h in hooks):
                 state.aborted = state.done = True
-        deciding = [i for i in active if not slots[i].done and not slots[i].pending]
+        deciding = [i for i in active if not slots[i].done and _asks_policy(slots[i], policy)]
         if deciding:
             _decide([slots[i] for i in deciding], [sims[i] for i in deciding], policy, expert)
+        for i in active:
+            state = slots[i]
+            if state.override is not None:
+                state.pending.clear()
+                state.pending.append(state.override)
+                state.override = None
         stepping = [i for i in active if not slots[i].done]
         observations = []
         for i in stepping:
@@ -173,6 +182,14 @@ def rollout(
             if slots[i].done:
                 finish(i)
     return results
+
+
+def _asks_policy(state: SlotState, policy: Policy) -> bool:
+    """The policy decides when its chunk is used up and no hook overrides the next action; a policy
+    that ``sees_every_frame`` decides at an overridden step too (its action is then discarded)."""
+    if state.override is not None:
+        return policy.sees_every_frame
+    return not state.pending
 
 
 def _encode_text(encoder: Encoder | None, text: str) -> torch.Tensor | None:

@@ -86,3 +86,15 @@ def test_ablation_tau_sweeps_the_trust_region():
     cfg = OmegaConf.load(CONF_DIR / "experiment" / "ablation_tau.yaml")
     assert cfg.hydra.sweeper.params["correction.tau"] == "1.0,3.0,6.0"
     assert "override /correction: trust_region" in (CONF_DIR / "experiment" / "ablation_tau.yaml").read_text()
+
+
+TABLES = [n for n in EXPERIMENTS if "rows" in OmegaConf.load(CONF_DIR / "experiment" / f"{n}.yaml").get("task", {})]
+
+
+@pytest.mark.parametrize("name", ["pipeline", *TABLES])
+def test_every_row_of_a_table_composes_and_the_baseline_is_a_row(name, tmp_path):
+    cfg = compose_config(["+experiment=" + name] if name != "pipeline" else [], runs_dir=tmp_path)
+    rows = cfg.task.rows
+    assert cfg.task.baseline is None or cfg.task.baseline in rows
+    for label, overrides in rows.items():
+        compose_config([*(["+experiment=" + name] if name != "pipeline" else []), *overrides], runs_dir=tmp_path)

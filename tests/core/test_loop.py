@@ -201,3 +201,37 @@ def test_eval_step_limit_follows_the_longest_expert_path(runs):
     assert summary["ended_by_limit"]["mean"] + summary["ended_by_stop"]["mean"] == pytest.approx(1.0)
     off, _ = setup(runs, "eval.step_limit_factor=null")
     assert step_limit(off, episodes) is None
+
+
+class Override(RolloutHook):
+    """Makes the agent turn left at every even step."""
+
+    def on_decision(self, slot, state, sim):
+        if state.t % 2 == 0:
+            state.override = 2
+        return True
+
+
+@pytest.mark.parametrize("every_frame", [False, True])
+def test_an_overridden_step_asks_the_policy_only_if_it_sees_every_frame(runs, every_frame):
+    from decovln.core.actions import ActionChunk
+    from decovln.core.interfaces import Policy
+    from decovln.core.rollout import rollout
+
+    class Forward(Policy):
+        sees_every_frame = every_frame
+
+        def __init__(self):
+            self.asked = []
+
+        def act(self, contexts):
+            self.asked.extend(c.t for c in contexts)
+            return [ActionChunk((1, 1, 1, 1)) for _ in contexts]
+
+    cfg, ctx = setup(runs, "policy=forward", "memory=recent")
+    parts = evaluation_job(cfg, ctx).build()
+    policy = Forward()
+    (result,) = rollout(parts.sims[:1], episodes_for(cfg, ctx, "val_unseen")[:1], policy, parts.make_memory,
+                        hooks=[Override()], per_step=True, step_limit=12)
+    assert result.actions == [2, 1] * 6  # each override drops the rest of the policy's chunk
+    assert policy.asked == (list(range(12)) if every_frame else list(range(1, 12, 2)))

@@ -26,9 +26,9 @@ def test_pipeline_runs_end_to_end_then_skips_every_cached_stage(tmp_path):
     tables = list(tmp_path.glob("pipeline/*/*/results.md"))
     assert len(tables) == 1
     text = tables[0].read_text()
-    for row in ("random", "forward-until-collision", "vlm + uniform", "vlm + AMR", "AMR + CF", "expert (upper bound)"):
+    for row in ("random", "forward-until-collision", "seq2seq (RGB-D)", "vlm + uniform", "vlm + AMR", "AMR + CF", "expert (upper bound)"):
         assert f"| {row} |" in text
-    assert "inputs ablated" in log and len(list(tmp_path.glob("cache/sft/*/input_ablation.json"))) == 2
+    assert "inputs ablated" in log and len(list(tmp_path.glob("cache/sft/*/input_ablation.json"))) == 3
 
     second = run_pipeline(tmp_path)
     assert second.returncode == 0, second.stderr[-3000:]
@@ -36,3 +36,23 @@ def test_pipeline_runs_end_to_end_then_skips_every_cached_stage(tmp_path):
     assert not [w for w in STAGE_WORK if w in log], "a cached stage ran again"
     again = sorted(tmp_path.glob("pipeline/*/*/results.md"))
     assert len(again) == 2 and again[0].read_text().split("\n", 1)[1] == again[1].read_text().split("\n", 1)[1]
+
+
+def summary(sr: list[float]) -> dict:
+    from decovln.core.metrics import aggregate
+
+    records = [{"episode_id": f"e{i}", "ne": 1.0, "os": v, "sr": v, "spl": v, "ndtw": v, "sdtw": v} for i, v in enumerate(sr)]
+    return {**aggregate(records, ("ne", "os", "sr", "spl", "ndtw", "sdtw")), "ended_by_stop": {"mean": 1.0},
+            "records": records}
+
+
+def test_the_table_compares_every_row_with_the_baseline_by_episode():
+    from decovln.core.stages.pipeline import header, table_rows
+
+    rows = [("base", summary([0, 1, 0, 1])), ("better", summary([1, 1, 1, 1]))]
+    assert header("base")[-2:] == ["ΔSR vs base", "ΔSPL vs base"]
+    body = table_rows(rows, "base")
+    assert body[0][-2:] == ["—", "—"] and body[1][-2].startswith("+50.0 [")
+    assert len(table_rows(rows, None)[0]) == len(header(None))
+    with pytest.raises(ValueError, match="task.baseline='nope' is not a row; valid: base, better"):
+        table_rows(rows, "nope")

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from decovln.core.metrics import (
+    paired_difference,
     MetricsWriter,
     aggregate,
     bootstrap_ci,
@@ -158,3 +159,14 @@ def test_mean_ci_over_seeds_t_interval():
     assert half == pytest.approx(4.302653 * 0.02 / math.sqrt(3), rel=1e-5)
     assert mean_ci_over_seeds([0.4]) == (0.4, 0.0)
     assert format_mean_ci(mean, half, scale=100) == "52.0 ± 5.0"
+
+
+def test_paired_difference_pairs_by_episode():
+    base = [{"episode_id": f"e{i}", "sr": float(i % 2)} for i in range(50)]
+    better = [{"episode_id": f"e{i}", "sr": 1.0 if i < 40 else float(i % 2)} for i in reversed(range(50))]
+    d = paired_difference(base, better, "sr", seed=0)
+    assert d["mean"] == pytest.approx(0.4) and d["n"] == 50 and 0.0 < d["ci_low"] < 0.4 < d["ci_high"]
+    same = paired_difference(base, base, "sr")
+    assert same["mean"] == same["ci_low"] == same["ci_high"] == 0.0  # pairing removes the episodes' spread
+    with pytest.raises(ValueError, match="different episodes"):
+        paired_difference(base, better[:-1], "sr")

@@ -18,6 +18,8 @@ import numpy as np
 from omegaconf import DictConfig
 
 from decovln.core.artifacts import atomic_write_json, config_hash
+from decovln.core.config import plain
+from decovln.core.episodes import episodes_key
 from decovln.core.geometry import position_to_xy
 from decovln.core.input_ablation import check_ablation, swap_instructions
 from decovln.core.metrics import METRIC_KEYS, MetricsWriter, aggregate, read_metrics
@@ -74,6 +76,16 @@ def step_limit(cfg: DictConfig, episodes: list) -> int | None:
     return int(math.ceil(float(factor) * max(lengths)))
 
 
+def eval_key(cfg: DictConfig, ctx: RunContext, episode_ids: list[str], limit: int | None, ablate: str | None) -> dict[str, Any]:
+    """Everything the numbers of an evaluation depend on, every node resolved (``${seed}`` enters
+    as its value): the policy (its trained artifact's key), memory, simulator, expert, the episodes'
+    own key (dataset and simulator that generated them), the split and its episode ids, the step
+    limit, the ablation and the seed."""
+    return {"policy": policy_key(cfg, ctx), "memory": plain(cfg.memory), "simulator": plain(cfg.simulator),
+            "expert": plain(cfg.expert), "episodes": episodes_key(cfg), "split": cfg.eval.split,
+            "episode_ids": episode_ids, "step_limit": limit, "ablate": ablate, "seed": int(cfg.seed)}
+
+
 def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict[str, Any]:
     """Evaluate the configured policy and memory on ``cfg.eval.split``; returns the summary."""
     index, count = parse_shard(cfg.eval.shard)
@@ -85,9 +97,7 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
         all_episodes = swap_instructions(all_episodes)
     episodes = all_episodes[index::count]
     limit = step_limit(cfg, all_episodes)
-    key = {"policy": policy_key(cfg, ctx), "memory": cfg.memory, "simulator": cfg.simulator,
-           "split": cfg.eval.split, "episodes": [e.episode_id for e in all_episodes], "step_limit": limit,
-           "ablate": ablate}
+    key = eval_key(cfg, ctx, [e.episode_id for e in all_episodes], limit, ablate)
     folder = ctx.cache_dir / "eval" / config_hash(key)
     shard_path = folder / f"shard-{index}-of-{count}.jsonl"
     partial = shard_path.with_suffix(".jsonl.partial")
@@ -116,7 +126,7 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
     print_table(title, ["metric", "mean [95 % CI]"], metrics_rows(summary)
                 + [(f"ended by {e}", f"{summary[f'ended_by_{e}']['mean']:.1%}") for e in ENDINGS])
     ctx.logger.log_metrics({f"eval/{cfg.eval.split}/{k}": v["mean"] for k, v in summary.items()})
-    return summary
+    return {**summary, "records": records}
 
 
 def _pictures(cfg: DictConfig, ctx: RunContext, results: list[EpisodeResult], episodes) -> None:

@@ -3,7 +3,10 @@
 Each row of ``task.rows`` is a label and a list of overrides (``policy=vlm``, ``memory=uniform``)
 composed on top of the job's own overrides; every row is evaluated on ``eval.split`` and the
 results table (mean and 95 % bootstrap CI per metric) is printed and written as Markdown and CSV.
-Cached stages are skipped, so a second run only prints the table again.
+With ``task.baseline`` (a row label), every row also gets its SR and SPL difference from that row,
+paired by episode, with a bootstrap CI. ``task=table`` is the same task without the main job's
+rows, for experiments that list their own. Cached stages are skipped, so a second run only prints
+the table again.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from decovln.core.artifacts import atomic_write_text
+from decovln.core.metrics import paired_difference
 from decovln.core.pipeline import demos_artifact, encoder_loader, episodes_for, is_trainable, sft_artifact
 from decovln.core.progress import print_table
 from decovln.core.stages.eval import evaluate
@@ -43,23 +47,44 @@ def cell(summary: dict[str, Any], key: str) -> str:
     return f"{s['mean'] * scale:.1f} [{s['ci_low'] * scale:.1f}, {s['ci_high'] * scale:.1f}]"
 
 
-def row_cells(summary: dict[str, Any]) -> list[str]:
-    """The metric cells of one row, then the share of episodes the policy ended by STOP."""
-    return [*[cell(summary, k) for k in COLUMNS], f"{100 * summary['ended_by_stop']['mean']:.0f}"]
+PAIRED = ("sr", "spl")
 
 
-HEADER = ["method", *[k.upper() for k in COLUMNS], "ended by STOP"]
+def row_cells(summary: dict[str, Any], baseline: dict[str, Any] | None = None) -> list[str]:
+    """The metric cells of one row, the share of episodes the policy ended by STOP, and with a
+    ``baseline`` summary the paired differences from it."""
+    cells = [*[cell(summary, k) for k in COLUMNS], f"{100 * summary['ended_by_stop']['mean']:.0f}"]
+    if baseline is not None:
+        for key in PAIRED:
+            if summary is baseline:
+                cells.append("—")
+                continue
+            d = paired_difference(baseline["records"], summary["records"], key, seed=0)
+            cells.append(f"{100 * d['mean']:+.1f} [{100 * d['ci_low']:+.1f}, {100 * d['ci_high']:+.1f}]")
+    return cells
 
 
-def table_text(rows: list[tuple[str, dict[str, Any]]], markdown: bool) -> str:
-    header = HEADER
-    body = [[label, *row_cells(s)] for label, s in rows]
+def header(baseline: str | None) -> list[str]:
+    paired = [f"Δ{k.upper()} vs {baseline}" for k in PAIRED] if baseline is not None else []
+    return ["method", *[k.upper() for k in COLUMNS], "ended by STOP", *paired]
+
+
+def table_rows(rows: list[tuple[str, dict[str, Any]]], baseline: str | None) -> list[list[str]]:
+    if baseline is not None and baseline not in dict(rows):
+        raise ValueError(f"task.baseline={baseline!r} is not a row; valid: {', '.join(label for label, _ in rows)}")
+    reference = dict(rows)[baseline] if baseline is not None else None
+    return [[label, *row_cells(s, reference)] for label, s in rows]
+
+
+def table_text(rows: list[tuple[str, dict[str, Any]]], markdown: bool, baseline: str | None = None) -> str:
+    head = header(baseline)
+    body = table_rows(rows, baseline)
     if markdown:
-        lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         lines += ["| " + " | ".join(r) + " |" for r in body]
         return "\n".join(lines) + "\n"
     out = io.StringIO()
-    csv.writer(out).writerows([header, *body])
+    csv.writer(out).writerows([head, *body])
     return out.getvalue()
 
 
@@ -77,10 +102,11 @@ def pipeline(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
             sft_artifact(row_cfg, ctx)
         results.append((label, evaluate(row_cfg, ctx, label=label)))
     minutes = (time.perf_counter() - start) / 60
+    baseline = cfg.task.get("baseline")
     title = f"{cfg.eval.split}: NE (m), OS/SR/SPL/nDTW (%), mean [95 % bootstrap CI] — {minutes:.1f} min"
-    print_table(title, HEADER, [[label, *row_cells(s)] for label, s in results])
-    atomic_write_text(ctx.run_dir / "results.md", f"# {title}\n\n" + table_text(results, markdown=True))
-    atomic_write_text(ctx.run_dir / "results.csv", table_text(results, markdown=False))
+    print_table(title, header(baseline), table_rows(results, baseline))
+    atomic_write_text(ctx.run_dir / "results.md", f"# {title}\n\n" + table_text(results, True, baseline))
+    atomic_write_text(ctx.run_dir / "results.csv", table_text(results, False, baseline))
     ctx.logger.log_table("results", ["method", *COLUMNS], [[label, *[s[k]["mean"] for k in COLUMNS]] for label, s in results])
     print(f"results table: {ctx.run_dir / 'results.md'}")
-    return {"rows": dict(results), "minutes": minutes}
+    return {"rows": {label: {k: v for k, v in s.items() if k != "records"} for label, s in results}, "minutes": minutes}

@@ -91,6 +91,7 @@ class Seq2SeqPolicy(TrainablePolicy):
     ``dropout``, ``max_instruction_tokens``, ``tokenizer_vocab_size``, ``seed``, ``device``."""
 
     trains_on: ClassVar[str] = "episodes"
+    sees_every_frame: ClassVar[bool] = True
 
     def __init__(
         self,

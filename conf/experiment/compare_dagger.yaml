@@ -1,0 +1,40 @@
+# @package _global_
+# The paper's comparison of correction strategies (table compare_dagger, 180K against 240K pairs),
+# scaled down: SFT, then trust region and DAgger at the same budget B, DAgger at 4/3 B, and a
+# control with B pairs from the expert's own states (DAgger with beta = 1: more demos, no policy
+# states). Every row fine-tunes the one SFT checkpoint on its pairs plus replayed demos; the table
+# gives each row's SR and SPL difference from SFT, paired by episode.
+# The policy is the seq2seq reference, the small-scale policy that navigates (it trains on whole
+# correction episodes, the pairs' steps labelled, and answers no VL questions).
+#   python -m decovln +experiment=compare_dagger
+defaults:
+  - override /policy: seq2seq
+  - override /memory: recent
+  - override /task: table
+
+experiment_name: compare_dagger
+
+trainer:
+  max_epochs: 20            # SFT of the reference (as its main-table row)
+ecf:
+  budget: 5000              # B: correction pairs per method
+  max_pairs_per_episode: 20
+  mix:
+    replay: 2.0             # two replayed demo episodes per correction episode
+    vlqa: 0.0
+  trainer:
+    max_epochs: 3
+
+task:
+  baseline: SFT
+  rows:
+    SFT: []
+    trust region (tau = 3 m) at B: [correction=trust_region]
+    DAgger (p = 0.75, 3 rounds) at B: [correction=dagger]
+    DAgger (p = 0.75, 3 rounds) at 4/3 B: [correction=dagger, ecf.budget=6667]
+    expert states at B (beta = 1): [correction=dagger, correction.p=1.0, correction.iterations=1]
+
+hydra:
+  sweeper:
+    params:
+      seed: 0,1,2             # -m: the table once per seed
