@@ -3,7 +3,10 @@
 ``run_rollouts(job, episodes, num_workers)`` splits the episodes into small batches; a worker
 (``spawn``ed, one torch thread) takes batches from a shared queue and returns ``EpisodeResult``s,
 which the main process gathers under a progress bar. With ``num_workers <= 1`` everything runs
-in-process. Parts are described by a picklable ``RolloutJob`` whose ``build`` makes them.
+in-process. Parts are described by a picklable ``RolloutJob`` whose ``build`` makes them. A worker
+builds them inside its first task, not in the pool's initializer, so a part that fails to build
+(a bad option, a corrupt checkpoint) raises its own error in the main process instead of the pool
+respawning the worker forever.
 """
 
 from __future__ import annotations
@@ -44,17 +47,21 @@ class RolloutJob:
         return self.builder(**self.kwargs)
 
 
+_JOB: RolloutJob | None = None
 _WORKER: tuple[RolloutJob, RolloutParts] | None = None
 
 
 def _init_worker(job: RolloutJob) -> None:
-    global _WORKER
+    global _JOB
     torch.set_num_threads(1)
-    _WORKER = (job, job.build())
+    _JOB = job
 
 
 def _run_batch(batch: list[tuple[int, Episode]]) -> list[EpisodeResult]:
-    assert _WORKER is not None
+    global _WORKER
+    if _WORKER is None:
+        assert _JOB is not None
+        _WORKER = (_JOB, _JOB.build())
     job, parts = _WORKER
     keep = {e.episode_id for i, e in batch if i < job.keep_frames}
     return rollout(
