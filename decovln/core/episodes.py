@@ -208,6 +208,35 @@ def split_statistics(episodes: Sequence[Episode]) -> dict[str, float]:
     }
 
 
+def validate_split(simulator: Simulator, split: str, episodes: Sequence[Episode], source: str) -> None:
+    """Raise ``EpisodeError`` naming the split, episode and field of the first episode that cannot
+    be scored: an empty split or instruction, a start off the navigable area, a goal outside the
+    scene's map or unreachable from the start."""
+    if not episodes:
+        raise EpisodeError(f"{source}: split {split} has no episodes (check its count in dataset.num_episodes)")
+    for e in sorted(episodes, key=lambda e: e.scene_id):
+        def fail(field: str, why: str) -> EpisodeError:
+            return EpisodeError(f"{source}: split {split}: episode {e.episode_id}: field '{field}' {why}")
+
+        if not e.instruction.instruction_text.strip():
+            raise fail("instruction.instruction_text", "is empty")
+        try:
+            simulator.load_scene(e.scene_id)
+        except (KeyError, ValueError) as exc:
+            raise fail("scene_id", f"{e.scene_id!r} is not a scene of the simulator ({exc})") from None
+        start, goal = position_to_xy(e.start_position), position_to_xy(e.goal_position)
+        if not simulator.is_navigable(start):
+            raise fail("start_position", f"{list(e.start_position)} is not on the navigable area of {e.scene_id}")
+        extent = simulator.navigation_map()
+        if extent is not None:
+            x0, y0, x1, y1 = extent[1]
+            if not (x0 <= goal[0] <= x1 and y0 <= goal[1] <= y1):
+                raise fail("goals[0].position", f"{list(e.goal_position)} lies outside scene {e.scene_id} "
+                                                f"(x in [{x0:.1f}, {x1:.1f}], z in [{-y1:.1f}, {-y0:.1f}])")
+        if not np.isfinite(simulator.geodesic_distance(start, goal)):
+            raise fail("goals[0].position", f"{list(e.goal_position)} cannot be reached from the start")
+
+
 def generate_episode_cache(cfg: DictConfig, cache_dir: str | os.PathLike, ground_truth: bool = True) -> Path:
     """Generate every split of the configured dataset into the cache (skipped when complete)."""
     target = episodes_dir(cfg, cache_dir, ground_truth)
@@ -221,6 +250,7 @@ def generate_episode_cache(cfg: DictConfig, cache_dir: str | os.PathLike, ground
         expert = EXPERTS.build(cfg.expert) if ground_truth else None
         with building(target, episodes_key(cfg, ground_truth)) as tmp:
             for split, eps in splits.items():
+                validate_split(simulator, split, eps, f"dataset {cfg.dataset.name}")
                 tokenize_episodes(eps, vocab)
                 gt = None
                 if expert is not None:
