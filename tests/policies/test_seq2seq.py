@@ -128,3 +128,10 @@ def test_it_learns_to_follow_the_instruction(tmp_path):
         {"lr_lm": 3e-3, "warmup_ratio": 0.0}, {"batch_size": 4, "augment": False}, ckpt_dir=tmp_path)
     for i, (text, plan) in enumerate(plans.items()):
         assert run(policy, f"e{i}", text, frames)[0] == plan
+
+
+def test_long_instructions_are_cut_with_a_warning():
+    short = Seq2SeqPolicy(corpus=INSTRUCTIONS, **{**SMALL, "max_instruction_tokens": 6})
+    with pytest.warns(UserWarning, match=r"cut to its first 6 \(policy.max_instruction_tokens\)"):
+        ids, mask = short._tokens([" ".join(INSTRUCTIONS * 10)])
+    assert ids.shape[1] == 6 and mask.all()

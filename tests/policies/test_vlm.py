@@ -306,3 +306,14 @@ def test_instruction_loss_trains_on_the_instruction_and_scores_only_answers():
     assert eval_loss == pytest.approx(answers_only, rel=1e-6) and train_loss != pytest.approx(eval_loss, rel=1e-4)
     with pytest.raises(ValueError, match="instruction_loss"):
         VLMPolicy(corpus=INSTRUCTIONS, instruction_loss=-1, **TINY)
+
+
+def test_long_instructions_are_cut_with_a_warning():
+    sym = VLMPolicy(corpus=INSTRUCTIONS, max_instruction_tokens=5, **TINY)
+    long = " ".join(INSTRUCTIONS * 20)
+    with pytest.warns(UserWarning, match=r"cut to its first 5 \(policy.max_instruction_tokens\)"):
+        ids = sym.prompt.prompt(long, [], [16])
+    start, end = sym.prompt.instruction_span(INSTRUCTIONS[0])
+    assert end - start == 5 and len(ids) < len(sym.prompt._ids(long))
+    with pytest.raises(ValueError, match="max_instruction_tokens=0"):
+        VLMPolicy(corpus=INSTRUCTIONS, max_instruction_tokens=0, **TINY)

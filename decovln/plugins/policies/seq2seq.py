@@ -12,6 +12,7 @@ state per running episode, advanced over every frame it has not read yet.
 from __future__ import annotations
 
 import json
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -178,7 +179,12 @@ class Seq2SeqPolicy(TrainablePolicy):
 
     def _tokens(self, instructions: Sequence[str]) -> tuple[torch.Tensor, torch.Tensor]:
         limit = self.options["max_instruction_tokens"]
-        rows = [self.tokenizer(text, add_special_tokens=False)["input_ids"][:limit] or [0] for text in instructions]
+        rows = [self.tokenizer(text, add_special_tokens=False)["input_ids"] for text in instructions]
+        for r in rows:
+            if len(r) > limit:
+                warnings.warn(f"policy 'seq2seq': an instruction of {len(r)} tokens was cut to its first {limit} "
+                              f"(policy.max_instruction_tokens); {len(r) - limit} cut", stacklevel=2)
+        rows = [r[:limit] or [0] for r in rows]
         width = max(len(r) for r in rows)
         ids = torch.tensor([r + [0] * (width - len(r)) for r in rows], dtype=torch.long)
         mask = torch.tensor([[True] * len(r) + [False] * (width - len(r)) for r in rows])

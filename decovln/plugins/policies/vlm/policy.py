@@ -65,6 +65,7 @@ class VLMPolicy(TrainablePolicy):
         vocabulary: str = "words",
         pool: int = 1,
         history: int = 0,
+        max_instruction_tokens: int = 512,
         instruction_loss: float = 0.0,
         vision_init: str | None = None,
         image_size: int = 64,
@@ -110,7 +111,7 @@ class VLMPolicy(TrainablePolicy):
             model = _build_model(tokenizer, vision, text_hidden, text_layers, text_heads, text_kv_heads, seed)
             model.to(DTYPES[dtype])
         self.tokenizer = tokenizer
-        self.prompt = NavigationPrompt(tokenizer, vocabulary, history)
+        self.prompt = NavigationPrompt(tokenizer, vocabulary, history, max_instruction_tokens)
         self.trie = AnswerTrie(self.prompt)
         self.pad_id = tokenizer.pad_token_id if tokenizer.pad_token_id is not None else self.prompt.end_id
         _freeze_unused_vision(model)
@@ -123,7 +124,7 @@ class VLMPolicy(TrainablePolicy):
         self.prefix = 1 if keeps_cls else 0  # global tokens before each frame's patch grid
         self.frame_tokens = self.prefix + self.grid**2
         self.options: dict[str, Any] = {
-            "vocabulary": vocabulary, "pool": pool, "history": history,
+            "vocabulary": vocabulary, "pool": pool, "history": history, "max_instruction_tokens": max_instruction_tokens,
             "instruction_loss": float(instruction_loss), "image_mean": list(image_mean),
             "image_std": list(image_std), "dtype": dtype,
         }

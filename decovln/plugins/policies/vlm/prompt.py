@@ -26,6 +26,7 @@ the same in the answer and in the history.
 from __future__ import annotations
 
 import itertools
+import warnings
 from collections.abc import Sequence
 
 from decovln.core.actions import CHUNK_SIZE, SEPARATORS, VOCABULARIES, Action
@@ -84,11 +85,16 @@ class NavigationPrompt:
     """Builds prompt and answer token ids with a tokenizer that knows ``SPECIAL_TOKENS``.
 
     ``history``: how many of the last executed actions the prompt shows (0: no history line).
+    ``max_instruction_tokens``: longer instructions are cut to their first that many tokens, with a
+    warning that says how many were cut.
     """
 
-    def __init__(self, tokenizer, vocabulary: str, history: int = 0) -> None:
+    def __init__(self, tokenizer, vocabulary: str, history: int = 0, max_instruction_tokens: int = 512) -> None:
         if history < 0:
             raise ValueError(f"policy 'vlm': history={history} must be >= 0")
+        if max_instruction_tokens < 1:
+            raise ValueError(f"policy 'vlm': max_instruction_tokens={max_instruction_tokens} must be >= 1")
+        self.max_instruction_tokens = int(max_instruction_tokens)
         missing = [t for t in SPECIAL_TOKENS if tokenizer.convert_tokens_to_ids(t) in (None, tokenizer.unk_token_id)]
         if missing:
             raise ValueError(f"policy 'vlm': the tokenizer lacks the special token(s) {', '.join(missing)}")
@@ -100,12 +106,21 @@ class NavigationPrompt:
     def _ids(self, text: str) -> list[int]:
         return self.tokenizer(text, add_special_tokens=False)["input_ids"]
 
+    def _instruction(self, text: str) -> list[int]:
+        ids = self._ids(text.strip())
+        if len(ids) > self.max_instruction_tokens:
+            warnings.warn(f"policy 'vlm': an instruction of {len(ids)} tokens was cut to its first "
+                          f"{self.max_instruction_tokens} (policy.max_instruction_tokens); {len(ids) - self.max_instruction_tokens} cut",
+                          stacklevel=2)
+            ids = ids[: self.max_instruction_tokens]
+        return ids
+
     def prompt(self, instruction: str, memory_tokens: Sequence[int], recent_tokens: Sequence[int],
                history: Sequence[int] = ()) -> list[int]:
         """Prompt ids with ``n`` image placeholders per frame (memory frames, then recent frames);
         ``history``: the actions executed so far (the last ``self.history`` are shown)."""
         p = self._pieces
-        ids = p["head"] + self._ids(instruction.strip()) + p["task"]
+        ids = p["head"] + self._instruction(instruction) + p["task"]
         if self.history:
             shown = list(history)[-self.history:]
             ids += p["history"] + (self._ids(answer_text(shown, self.vocabulary)) if shown else []) + p["newline"]
@@ -120,7 +135,7 @@ class NavigationPrompt:
     def instruction_span(self, instruction: str) -> tuple[int, int]:
         """Where the instruction's tokens sit in ``prompt(instruction, ...)``: ``[start, end)``."""
         start = len(self._pieces["head"])
-        return start, start + len(self._ids(instruction.strip()))
+        return start, start + len(self._instruction(instruction))
 
     def answer(self, actions: Sequence[Action]) -> list[int]:
         return self._ids(answer_text(actions, self.vocabulary)) + [self.end_id]
