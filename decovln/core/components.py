@@ -6,7 +6,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from decovln.core.input_ablation import ablated_policy
-from decovln.core.interfaces import EXPERTS, MEMORY, POLICIES, MemoryStrategy, Simulator, SIMULATORS
+from decovln.core.interfaces import EXPERTS, MEMORY, POLICIES, RECENT_FRAMES, MemoryStrategy, Simulator, SIMULATORS
 from decovln.core.parallel import RolloutParts
 from decovln.core.rollout import RolloutHook
 
@@ -16,8 +16,15 @@ def build_simulators(sim_cfg: Mapping[str, Any], count: int, **overrides: Any) -
 
 
 def memory_factory(memory_cfg: Mapping[str, Any]) -> Callable[[], MemoryStrategy]:
+    """Builds the configured memory strategy once now (a bad option fails here, in the main
+    process, as does a ``recent_window`` other than the loop's ``RECENT_FRAMES``), then per episode."""
     memory_cfg = dict(memory_cfg)
-    MEMORY.build(memory_cfg)  # fail early, in the main process, on a bad option
+    memory = MEMORY.build(memory_cfg)
+    if memory.recent_window != RECENT_FRAMES:
+        raise ValueError(
+            f"memory.recent_window={memory.recent_window}: the loop gives the policy the last {RECENT_FRAMES} frames "
+            f"apart from the memory (decovln.core.interfaces.RECENT_FRAMES); set memory.recent_window={RECENT_FRAMES}"
+        )
     return lambda: MEMORY.build(memory_cfg)
 
 

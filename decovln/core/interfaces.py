@@ -192,15 +192,22 @@ class TrainableEncoder(Encoder):
 
 
 # --------------------------------------------------------------------------- memory
+RECENT_FRAMES = 4
+"""The newest frames (the current one included) the loop gives the policy apart from the memory."""
+
+
 class MemoryStrategy(ABC):
     """Chooses the historical memory frames of one episode.
 
     The loop calls ``reset`` at the start of an episode, ``observe`` on every frame (in time order,
     ``record.t`` = index in the episode's history) and ``select`` at every chunk boundary. The
-    4 most recent frames are not part of the memory; they go to the policy separately.
+    ``RECENT_FRAMES`` most recent frames are not part of the memory; they go to the policy
+    separately. ``recent_window`` is how many newest frames the strategy leaves out; the loop
+    refuses a strategy whose window differs from ``RECENT_FRAMES`` (frames would be lost or shown twice).
     """
 
     requires_depth: ClassVar[bool] = False
+    recent_window: int = RECENT_FRAMES
     k: int
 
     @abstractmethod

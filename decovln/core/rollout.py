@@ -20,11 +20,11 @@ import torch
 
 from decovln.core.actions import Action, ActionChunk
 from decovln.core.geometry import position_to_xy
-from decovln.core.interfaces import Encoder, Expert, MemoryStrategy, Policy, PolicyContext, Simulator
+from decovln.core.interfaces import RECENT_FRAMES, Encoder, Expert, MemoryStrategy, Policy, PolicyContext, Simulator
 from decovln.core.metrics import episode_metrics
 from decovln.core.types import Episode, FrameRecord, MemorySelection
 
-RECENT_FRAMES = 4
+__all__ = ["RECENT_FRAMES", "EpisodeResult", "RolloutHook", "SlotState", "rollout"]
 
 
 @dataclass

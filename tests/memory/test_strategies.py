@@ -195,3 +195,14 @@ def test_backprojection_convention() -> None:
     assert np.allclose(centre, [1.0, 5.0, 1.25], atol=0.05)
     assert points[4, 7, 0] > 1.0 + 2.0 and points[4, 0, 0] < 1.0 - 2.0  # hfov 90: edge at ±depth
     assert points[0, 4, 2] > 1.25 + 2.0  # top row is up
+
+
+def test_a_recent_window_other_than_the_loops_is_refused_by_name() -> None:
+    from decovln.core.components import memory_factory
+    from decovln.core.interfaces import RECENT_FRAMES
+
+    for name in ("uniform", "recent", "amr", "amr_streaming", "voxel"):
+        assert MEMORY.build({"name": name}).recent_window == RECENT_FRAMES
+        memory_factory({"name": name})
+        with pytest.raises(ValueError, match=f"memory.recent_window=6: .* set memory.recent_window={RECENT_FRAMES}"):
+            memory_factory({"name": name, "recent_window": 6})

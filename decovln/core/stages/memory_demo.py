@@ -37,7 +37,7 @@ def memory_demo(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     ctx.run_dir.mkdir(parents=True, exist_ok=True)
     grid = int(cfg.memory.get("patch_grid", 8))
     strip_figure(path, episode.instruction.instruction_text, frames, relevance, selections, patch_grid=grid)
-    eligible = max(0, len(frames) - int(cfg.memory.get("recent_window", 4)))
+    eligible = max(0, len(frames) - strategies[cfg.memory.name].recent_window)
     rows = [[name, *selection_stats(sel, embeddings, relevance, eligible)] for name, sel in selections.items()]
     columns = ["strategy", "mean relevance", "largest gap (frames)", "mean pairwise cos"]
     print_table(f"memory at t={len(frames) - 1}, episode {episode.episode_id} ({len(frames)} frames)", columns, rows)

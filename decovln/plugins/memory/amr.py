@@ -80,6 +80,7 @@ class AMRMemory(MemoryStrategy):
         self.k, self.lambda_r, self.w_v, self.eps = check_amr_options("amr", k, lambda_r, w_v, eps)
         self.pool_size = None if pool_size is None else check_positive_int("amr", "pool_size", pool_size)
         self.clock = FrameClock("amr", recent_window)
+        self.recent_window = self.clock.recent_window
         keep = None if self.pool_size is None else self.pool_size + self.clock.recent_window
         self.bank = EmbeddingBank("amr", keep_last=keep)
 

@@ -58,6 +58,7 @@ class StreamingAMRMemory(MemoryStrategy):
         self.k, self.lambda_r, self.w_v, self.eps = check_amr_options("amr_streaming", k, lambda_r, w_v, eps)
         self.w_t = 1.0 - self.w_v
         self.clock = FrameClock("amr_streaming", recent_window)
+        self.recent_window = self.clock.recent_window
         self.reset(None)
 
     def reset(self, instruction_embedding: torch.Tensor | None) -> None:

@@ -16,6 +16,7 @@ class RecentMemory(MemoryStrategy):
     def __init__(self, k: int = 8, recent_window: int = 4) -> None:
         self.k = check_positive_int("recent", "k", k)
         self.clock = FrameClock("recent", recent_window)
+        self.recent_window = self.clock.recent_window
 
     def reset(self, instruction_embedding: torch.Tensor | None) -> None:
         self.clock.reset()

@@ -26,6 +26,7 @@ class UniformMemory(MemoryStrategy):
     def __init__(self, k: int = 8, recent_window: int = 4) -> None:
         self.k = check_positive_int("uniform", "k", k)
         self.clock = FrameClock("uniform", recent_window)
+        self.recent_window = self.clock.recent_window
 
     def reset(self, instruction_embedding: torch.Tensor | None) -> None:
         self.clock.reset()

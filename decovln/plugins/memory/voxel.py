@@ -79,6 +79,7 @@ class VoxelMemory(MemoryStrategy):
         self.voxel_size, self.hfov, self.max_depth = float(voxel_size), float(hfov), float(max_depth)
         self.camera_height = float(camera_height)
         self.clock = FrameClock("voxel", recent_window)
+        self.recent_window = self.clock.recent_window
         self.reset(None)
 
     def reset(self, instruction_embedding: torch.Tensor | None) -> None:
