@@ -37,4 +37,4 @@ task:
 hydra:
   sweeper:
     params:
-      seed: 0,1,2             # -m: the table once per seed
+      seed: 0,1,2             # -m: the table once per seed (a seed also regenerates episodes, encoder and demos)
