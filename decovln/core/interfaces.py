@@ -275,6 +275,11 @@ class TrainablePolicy(Policy):
     @abstractmethod
     def model(self) -> torch.nn.Module: ...
 
+    @property
+    def device(self) -> torch.device:
+        """Where the model's parameters live (batches are moved there)."""
+        return next(self.model.parameters()).device
+
     @abstractmethod
     def collate(self, samples: Sequence[TrainingSample]) -> dict[str, torch.Tensor]:
         """Batch (already augmented) samples into CPU tensors."""

@@ -56,8 +56,18 @@ def test_acting_step_by_step_equals_the_teacher_forced_pass(policy):
     _, stepwise = run(policy, "a", INSTRUCTIONS[0], frames, executed)
     batch = policy.collate([episode_sample(INSTRUCTIONS[0], frames, executed, policy)])
     with torch.no_grad():
-        logits, _ = policy.model(batch["frames"], batch["prev"], policy.model.encode_text(batch["text"]), batch["text_mask"])
+        logits, _ = policy.model(batch["frames"], batch["prev"], policy.model.encode_text(batch["text"], batch["text_mask"]), batch["text_mask"])
     assert torch.allclose(logits[0], stepwise, atol=1e-5)
+
+
+def test_an_instructions_encoding_does_not_depend_on_padding(policy):
+    ids, mask = policy._tokens([INSTRUCTIONS[0], INSTRUCTIONS[1] + " " + INSTRUCTIONS[2]])
+    alone_ids, alone_mask = policy._tokens([INSTRUCTIONS[0]])
+    assert ids.shape[1] > alone_ids.shape[1]
+    with torch.no_grad():
+        padded = policy.model.encode_text(ids, mask)[0, : alone_ids.shape[1]]
+        alone = policy.model.encode_text(alone_ids, alone_mask)[0]
+    assert torch.allclose(padded, alone, atol=1e-6)
 
 
 def test_state_is_per_episode_and_batching_does_not_change_actions(policy):

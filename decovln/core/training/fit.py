@@ -69,7 +69,7 @@ def score_samples(policy: TrainablePolicy, samples: Dataset | Sequence, batch_si
     """Sample-weighted mean ``loss`` and ``chunk_accuracy`` of ``policy`` on ``samples`` (no
     augmentation), in eval mode, batches moved to the model's device."""
     policy.model.eval()
-    device = next(policy.model.parameters()).device
+    device = policy.device
     loss = accuracy = 0.0
     for start in range(0, len(samples), batch_size):
         batch = [samples[i] for i in range(start, min(len(samples), start + batch_size))]

@@ -56,8 +56,12 @@ class Seq2SeqNet(nn.Module):
         self.drop = nn.Dropout(dropout)
         self.head = nn.Linear(hidden, NUM_ACTIONS)
 
-    def encode_text(self, tokens: torch.Tensor) -> torch.Tensor:
-        return self.text(self.words(tokens))[0]
+    def encode_text(self, tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """``[B, L, 2 * text_hidden]``; each instruction is read over its own tokens only (packed),
+        so padding never enters its encoding (zeros at the padded places)."""
+        packed = nn.utils.rnn.pack_padded_sequence(self.words(tokens), mask.sum(1).cpu(), batch_first=True,
+                                                   enforce_sorted=False)
+        return nn.utils.rnn.pad_packed_sequence(self.text(packed)[0], batch_first=True, total_length=tokens.shape[1])[0]
 
     def forward(self, frames: torch.Tensor, prev: torch.Tensor, text: torch.Tensor, text_mask: torch.Tensor,
                 hidden: tuple[torch.Tensor, torch.Tensor] | None = None
@@ -135,10 +139,6 @@ class Seq2SeqPolicy(TrainablePolicy):
     def model(self) -> nn.Module:
         return self._model
 
-    @property
-    def device(self) -> torch.device:
-        return next(self._model.parameters()).device
-
     def save(self, directory: str | Path) -> None:
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
@@ -203,7 +203,7 @@ class Seq2SeqPolicy(TrainablePolicy):
         if not fresh:
             return
         ids, mask = self._tokens([c.episode.instruction.instruction_text for c in fresh])
-        text = self._model.encode_text(ids.to(self.device))
+        text = self._model.encode_text(ids.to(self.device), mask.to(self.device))
         for i, c in enumerate(fresh):
             self._running[c.episode.episode_id] = _Running(text[i: i + 1], mask[i: i + 1].to(self.device), None)
 
@@ -265,7 +265,7 @@ class Seq2SeqPolicy(TrainablePolicy):
 
     def loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """Weighted cross-entropy over the labelled steps and the share of them predicted exactly."""
-        text = self._model.encode_text(batch["text"])
+        text = self._model.encode_text(batch["text"], batch["text_mask"])
         logits, _ = self._model(batch["frames"], batch["prev"], text, batch["text_mask"])
         weight = batch["weight"]
         loss = F.cross_entropy(logits.flatten(0, 1), batch["target"].flatten(), reduction="none")

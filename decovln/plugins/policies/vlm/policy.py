@@ -138,10 +138,6 @@ class VLMPolicy(TrainablePolicy):
     def model(self) -> torch.nn.Module:
         return self._model
 
-    @property
-    def device(self) -> torch.device:
-        return next(self._model.parameters()).device
-
     def save(self, directory: str | Path) -> None:
         directory = Path(directory)
         self._model.save_pretrained(directory)
