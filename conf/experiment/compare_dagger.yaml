@@ -18,7 +18,7 @@ trainer:
   max_epochs: 20            # SFT of the reference (as its main-table row)
 ecf:
   budget: 5000              # B: correction pairs per method
-  max_pairs_per_episode: 20
+  max_pairs_per_episode: 20  # DAgger labels every step, so with the cap it sees only each episode's first 20
   mix:
     replay: 2.0             # two replayed demo episodes per correction episode
     vlqa: 0.0
@@ -33,6 +33,8 @@ task:
     DAgger (p = 0.75, 3 rounds) at B: [correction=dagger]
     DAgger (p = 0.75, 3 rounds) at 4/3 B: [correction=dagger, ecf.budget=6667]
     expert states at B (beta = 1): [correction=dagger, correction.p=1.0, correction.iterations=1]
+    trust region at B, no cap per episode: [correction=trust_region, ecf.max_pairs_per_episode=null]
+    DAgger at B, no cap per episode: [correction=dagger, ecf.max_pairs_per_episode=null]
 
 hydra:
   sweeper:

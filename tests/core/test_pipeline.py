@@ -56,3 +56,17 @@ def test_the_table_compares_every_row_with_the_baseline_by_episode():
     assert len(table_rows(rows, None)[0]) == len(header(None))
     with pytest.raises(ValueError, match="task.baseline='nope' is not a row; valid: base, better"):
         table_rows(rows, "nope")
+
+
+def test_a_table_without_rows_is_refused_before_any_work(tmp_path):
+    from pathlib import Path
+
+    from decovln.core.loggers import NoLogger
+    from decovln.core.stages.pipeline import pipeline
+    from decovln.core.tasks import RunContext
+    from tests.conftest import compose_config
+
+    cfg = compose_config(["task=table", "scale=smoke", "logger=none"], runs_dir=tmp_path)
+    with pytest.raises(ValueError, match="task.rows is empty"):
+        pipeline(cfg, RunContext(tmp_path / "run", Path(cfg.paths.cache), NoLogger()))
+    assert not (tmp_path / "cache").exists()

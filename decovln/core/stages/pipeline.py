@@ -91,6 +91,9 @@ def table_text(rows: list[tuple[str, dict[str, Any]]], markdown: bool, baseline:
 @TASKS.register("pipeline")
 def pipeline(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     start = time.perf_counter()
+    if not cfg.task.rows:
+        raise ValueError("task.rows is empty: list the rows to evaluate as `label: [overrides]` "
+                         "(e.g. conf/experiment/compare_dagger.yaml), or run task=pipeline for the main job's rows")
     for split in ("train", "val_seen", cfg.eval.split):
         episodes_for(cfg, ctx, split)
     encoder_loader(cfg, ctx)
