@@ -50,11 +50,11 @@ from torch.utils.data import Dataset
 from decovln.core import geometry
 from decovln.core.actions import CHUNK_SIZE, Action
 from decovln.core.artifacts import atomic_write_json
-from decovln.core.demos import EpisodeStore, FrameFeatures, episode_folder_name, write_episode
-from decovln.core.interfaces import EXPERTS, CorrectionStrategy, Expert, Simulator, StepLabel
+from decovln.core.demos import EpisodeStore, FrameFeatures, episode_folder_name, episode_sample, write_episode
+from decovln.core.interfaces import EXPERTS, RECENT_FRAMES, CorrectionStrategy, Expert, Simulator, StepLabel
 from decovln.core.parallel import RolloutJob, run_rollouts
 from decovln.core.progress import print_table
-from decovln.core.rollout import RECENT_FRAMES, EpisodeResult, RolloutHook, SlotState
+from decovln.core.rollout import EpisodeResult, RolloutHook, SlotState
 from decovln.core.types import AgentState, Episode, StateActionPair, TrainingSample
 
 DEFAULT_DM_BINS = (0.0, 0.1, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0)
@@ -235,16 +235,10 @@ class CorrectionEpisodes(Dataset):
         s, e, pairs = self.index[i]
         episode = self.stores[s].load(e)
         steps = max(p.t for p in pairs) + 1
-        actions = np.asarray(episode.actions[:steps], dtype=np.int64)
-        target, weights = actions.copy(), np.zeros(steps, np.float32)
+        target, weights = np.asarray(episode.actions[:steps], dtype=np.int64).copy(), np.zeros(steps, np.float32)
         for p in pairs:
             target[p.t], weights[p.t] = int(p.expert_action), 1.0
-        empty = np.zeros((0, *episode.rgb.shape[1:]), np.uint8)
-        return TrainingSample(
-            instruction=episode.instruction, memory_rgb=empty, recent_rgb=empty,
-            target=[Action(int(a)) for a in target], episode_id=episode.episode_id, target_weights=weights,
-            history=tuple(int(a) for a in actions), recent_features=self.features[s](e)[: steps + 1],
-        )
+        return episode_sample(episode, target, weights, self.features[s](e))
 
 
 def count_pairs(root: str | Path) -> int:

@@ -34,9 +34,9 @@ import torch
 from torch.utils.data import Dataset
 
 from decovln.core.actions import CHUNK_SIZE, Action
-from decovln.core.interfaces import MemoryStrategy, TrainablePolicy
+from decovln.core.interfaces import RECENT_FRAMES, MemoryStrategy, TrainablePolicy
 from decovln.core.progress import track
-from decovln.core.rollout import RECENT_FRAMES, EpisodeResult, RolloutHook, SlotState
+from decovln.core.rollout import EpisodeResult, RolloutHook, SlotState
 from decovln.core.types import FrameRecord, TrainingSample
 
 
@@ -330,15 +330,22 @@ class EpisodeSamples(Dataset):
     def __getitem__(self, i: int) -> TrainingSample:
         e = self.index[i].episode
         episode = self.store.load(e)
-        labels, weights = self._labels(episode)
-        empty = np.zeros((0, *episode.rgb.shape[1:]), np.uint8)
-        return TrainingSample(
-            instruction=episode.instruction,
-            memory_rgb=empty,
-            recent_rgb=empty,
-            target=[Action(int(a)) for a in labels],
-            episode_id=episode.episode_id,
-            target_weights=weights,
-            history=tuple(int(a) for a in episode.actions),
-            recent_features=self.features(e),
-        )
+        return episode_sample(episode, *self._labels(episode), self.features(e))
+
+
+def episode_sample(episode: RecordedEpisode, target: np.ndarray, weights: np.ndarray,
+                   features: np.ndarray) -> TrainingSample:
+    """A whole-episode sample of the first ``len(target)`` steps of ``episode``: one target and
+    weight per step, the executed actions as history, the features of frames ``0..len(target)``."""
+    steps = len(target)
+    empty = np.zeros((0, *episode.rgb.shape[1:]), np.uint8)
+    return TrainingSample(
+        instruction=episode.instruction,
+        memory_rgb=empty,
+        recent_rgb=empty,
+        target=[Action(int(a)) for a in target],
+        episode_id=episode.episode_id,
+        target_weights=weights,
+        history=tuple(int(a) for a in episode.actions[:steps]),
+        recent_features=features[: steps + 1],
+    )

@@ -20,6 +20,7 @@ split, generating the whole cache first if it is missing.
 from __future__ import annotations
 
 import gzip
+import itertools
 import json
 import os
 from collections.abc import Iterable, Sequence
@@ -214,27 +215,32 @@ def validate_split(simulator: Simulator, split: str, episodes: Sequence[Episode]
     scene's map or unreachable from the start."""
     if not episodes:
         raise EpisodeError(f"{source}: split {split} has no episodes (check its count in dataset.num_episodes)")
-    for e in sorted(episodes, key=lambda e: e.scene_id):
-        def fail(field: str, why: str) -> EpisodeError:
-            return EpisodeError(f"{source}: split {split}: episode {e.episode_id}: field '{field}' {why}")
 
-        if not e.instruction.instruction_text.strip():
-            raise fail("instruction.instruction_text", "is empty")
+    def fail(e: Episode, field: str, why: str) -> EpisodeError:
+        return EpisodeError(f"{source}: split {split}: episode {e.episode_id}: field '{field}' {why}")
+
+    by_scene = itertools.groupby(sorted(episodes, key=lambda e: e.scene_id), key=lambda e: e.scene_id)
+    for scene_id, scene_episodes in by_scene:
+        scene_episodes = list(scene_episodes)
+        for e in scene_episodes:
+            if not e.instruction.instruction_text.strip():
+                raise fail(e, "instruction.instruction_text", "is empty")
         try:
-            simulator.load_scene(e.scene_id)
+            simulator.load_scene(scene_id)
         except (KeyError, ValueError) as exc:
-            raise fail("scene_id", f"{e.scene_id!r} is not a scene of the simulator ({exc})") from None
-        start, goal = position_to_xy(e.start_position), position_to_xy(e.goal_position)
-        if not simulator.is_navigable(start):
-            raise fail("start_position", f"{list(e.start_position)} is not on the navigable area of {e.scene_id}")
-        extent = simulator.navigation_map()
-        if extent is not None:
-            x0, y0, x1, y1 = extent[1]
-            if not (x0 <= goal[0] <= x1 and y0 <= goal[1] <= y1):
-                raise fail("goals[0].position", f"{list(e.goal_position)} lies outside scene {e.scene_id} "
-                                                f"(x in [{x0:.1f}, {x1:.1f}], z in [{-y1:.1f}, {-y0:.1f}])")
-        if not np.isfinite(simulator.geodesic_distance(start, goal)):
-            raise fail("goals[0].position", f"{list(e.goal_position)} cannot be reached from the start")
+            raise fail(scene_episodes[0], "scene_id", f"{scene_id!r} is not a scene of the simulator ({exc})") from None
+        extent = simulator.navigation_map()  # once per scene: the map's bounds
+        for e in scene_episodes:
+            start, goal = position_to_xy(e.start_position), position_to_xy(e.goal_position)
+            if not simulator.is_navigable(start):
+                raise fail(e, "start_position", f"{list(e.start_position)} is not on the navigable area of {scene_id}")
+            if extent is not None:
+                x0, y0, x1, y1 = extent[1]
+                if not (x0 <= goal[0] <= x1 and y0 <= goal[1] <= y1):
+                    raise fail(e, "goals[0].position", f"{list(e.goal_position)} lies outside scene {scene_id} "
+                                                       f"(x in [{x0:.1f}, {x1:.1f}], z in [{-y1:.1f}, {-y0:.1f}])")
+            if not np.isfinite(simulator.geodesic_distance(start, goal)):
+                raise fail(e, "goals[0].position", f"{list(e.goal_position)} cannot be reached from the start")
 
 
 def generate_episode_cache(cfg: DictConfig, cache_dir: str | os.PathLike, ground_truth: bool = True) -> Path:

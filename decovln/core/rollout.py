@@ -24,8 +24,6 @@ from decovln.core.interfaces import RECENT_FRAMES, Encoder, Expert, MemoryStrate
 from decovln.core.metrics import episode_metrics
 from decovln.core.types import Episode, FrameRecord, MemorySelection
 
-__all__ = ["RECENT_FRAMES", "EpisodeResult", "RolloutHook", "SlotState", "rollout"]
-
 
 @dataclass
 class EpisodeResult:

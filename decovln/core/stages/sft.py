@@ -26,7 +26,7 @@ from decovln.core.actions import Action
 from decovln.core.demos import ChunkSamples, EpisodeSamples, EpisodeStore, cached_frame_features
 from decovln.core.interfaces import POLICIES, TrainablePolicy
 from decovln.core.pipeline import demos_artifact, encoder_loader, episodes_for, sft_artifact, sft_key, sft_path
-from decovln.core.progress import print_table, track
+from decovln.core.progress import print_table
 from decovln.core.tasks import TASKS, RunContext
 from decovln.core.training import fit
 from decovln.core.training.ablation import input_ablation
