@@ -6,6 +6,7 @@ them without loading the set) plus ``meta.json``:
 * ``rgb`` uint8 ``[T+1, H, W, 3]``, ``depth`` float16 ``[T+1, H, W, 1]``, ``poses`` float32
   ``[T+1, 3]`` (x, y, heading): frame ``t`` is what the agent saw before action ``t``;
 * ``actions`` int8 ``[T]``; ``embeddings`` float16 ``[T+1, d]`` (encoder output, once per frame);
+  ``depth_estimates`` float16 ``[T+1, g, g]`` (the encoder's depth from RGB, where it estimates one);
 * ``labels`` int8 ``[T]`` (when the policy was the expert): the expert's action at each state, -1
   where it was not asked (inside a perturbation, see the ``expert`` policy's ``noise``).
 
@@ -51,11 +52,14 @@ class RecordedEpisode:
     embeddings: np.ndarray | None
     meta: dict[str, Any]
     labels: np.ndarray | None = None
+    depth_estimates: np.ndarray | None = None
 
     def frame(self, t: int) -> FrameRecord:
-        emb = None if self.embeddings is None else np.asarray(self.embeddings[t], dtype=np.float32)
-        depth = None if self.depth is None else np.asarray(self.depth[t], dtype=np.float32)
-        return FrameRecord(t=t, rgb=self.rgb[t], depth=depth, pose=tuple(map(float, self.poses[t])), embedding=emb)
+        def at(array: np.ndarray | None) -> np.ndarray | None:
+            return None if array is None else np.asarray(array[t], dtype=np.float32)
+
+        return FrameRecord(t=t, rgb=self.rgb[t], depth=at(self.depth), pose=tuple(map(float, self.poses[t])),
+                           embedding=at(self.embeddings), depth_estimate=at(self.depth_estimates))
 
     def frames(self) -> list[FrameRecord]:
         """Every stored frame as the loop saw it (``T+1`` records)."""
@@ -82,6 +86,8 @@ def write_episode(root: str | os.PathLike, state: SlotState, result: EpisodeResu
         np.save(tmp / "labels.npy", np.array(state.labels, dtype=np.int8))
     if history[0].embedding is not None:
         np.save(tmp / "embeddings.npy", np.stack([np.asarray(r.embedding) for r in history]).astype(np.float16))
+    if history[0].depth_estimate is not None:
+        np.save(tmp / "depth_estimates.npy", np.stack([r.depth_estimate for r in history]).astype(np.float16))
     meta = {
         "episode_id": state.episode.episode_id,
         "scene_id": state.episode.scene_id,
@@ -138,6 +144,7 @@ class EpisodeStore:
             embeddings=array("embeddings"),
             meta=meta,
             labels=array("labels"),
+            depth_estimates=array("depth_estimates"),
         )
 
 

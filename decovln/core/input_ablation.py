@@ -27,8 +27,8 @@ def check_ablation(name: str | None) -> str | None:
 
 
 def blank_frame(record: FrameRecord) -> FrameRecord:
-    """The record with nothing to see: mid-grey RGB, no depth, no encoder embedding."""
-    return dataclasses.replace(record, rgb=np.full_like(record.rgb, 128), depth=None, embedding=None)
+    """The record with nothing to see: mid-grey RGB, no depth, no encoder embedding or depth estimate."""
+    return dataclasses.replace(record, rgb=np.full_like(record.rgb, 128), depth=None, embedding=None, depth_estimate=None)
 
 
 class AblatedPolicy(Policy):

@@ -154,6 +154,11 @@ class Encoder(ABC):
     @abstractmethod
     def encode_texts(self, texts: Sequence[str]) -> torch.Tensor: ...
 
+    def encode_frames(self, images: np.ndarray) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """What the loop records of each frame: the embedding ``[N, dim]`` and the depth this encoder
+        estimates from the RGB alone, metres ``[N, g, g]`` (cell means), or ``None`` if it estimates none."""
+        return self.encode_images(images), None
+
     def vision_checkpoint(self) -> str | None:
         """A transformers checkpoint (folder or hub name) holding this encoder's image tower, from
         which a policy with ``vision_init: encoder`` starts its vision tower; ``None``: there is none."""

@@ -43,8 +43,12 @@ def encoder_loader(cfg: DictConfig, ctx: RunContext) -> functools.partial:
 
 
 # --------------------------------------------------------------------------- demos
+DEMOS_FORMAT = 2  # 2: demos also store the encoder's depth estimates
+
+
 def demos_key(cfg: DictConfig) -> dict[str, Any]:
     return {
+        "format": DEMOS_FORMAT,
         "episodes": episodes_key(cfg),
         "encoder": encoder_key(cfg),
         "expert": plain(cfg.expert),

@@ -198,13 +198,15 @@ def _observe(states: list[SlotState], observations: list[dict[str, Any]], encode
     """Append each new frame to its slot's history (encoded once, in one batch) and observe it."""
     if not states:
         return
-    embeddings = (
-        encoder.encode_images(np.stack([o["rgb"] for o in observations])).cpu().numpy()
-        if encoder is not None else [None] * len(states)
-    )
-    for state, obs, emb in zip(states, observations, embeddings):
+    embeddings, estimates = [None] * len(states), [None] * len(states)
+    if encoder is not None:
+        emb, est = encoder.encode_frames(np.stack([o["rgb"] for o in observations]))
+        embeddings = emb.cpu().numpy()
+        estimates = estimates if est is None else est.cpu().numpy()
+    for state, obs, emb, est in zip(states, observations, embeddings, estimates):
         pose = tuple(float(v) for v in obs["pose"])
-        record = FrameRecord(t=len(state.history), rgb=obs["rgb"], depth=obs.get("depth"), pose=pose, embedding=emb)
+        record = FrameRecord(t=len(state.history), rgb=obs["rgb"], depth=obs.get("depth"), pose=pose, embedding=emb,
+                             depth_estimate=est)
         state.history.append(record)
         if state.memory is not None:
             state.memory.observe(record)

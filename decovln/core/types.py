@@ -118,7 +118,9 @@ class AgentState:
 class FrameRecord:
     """One observed frame as the memory bank holds it.
 
-    ``pose`` is ``(x, y, heading)``; ``embedding`` is the encoder's unit-norm vector, computed once.
+    ``pose`` is ``(x, y, heading)``; ``embedding`` is the encoder's unit-norm vector, computed once;
+    ``depth_estimate`` the encoder's depth from the RGB alone, metres ``[g, g]`` (see
+    ``Encoder.encode_frames``), where the encoder estimates depth.
     """
 
     t: int
@@ -126,6 +128,7 @@ class FrameRecord:
     depth: np.ndarray | None = None
     pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     embedding: np.ndarray | None = None
+    depth_estimate: np.ndarray | None = None
 
 
 @dataclass

@@ -167,3 +167,13 @@ def test_missing_depth_head_is_named(trained, tmp_path) -> None:
 def test_bad_depth_options_are_named(options, name) -> None:
     with pytest.raises(ValueError, match=name):
         small_encoder(**options)
+
+
+def test_encode_frames_gives_embedding_and_depth_estimate_in_one_pass(depth_trained, trained) -> None:
+    encoder = depth_trained[0]
+    images, _ = shape_frames(6, 5)
+    embedding, estimate = encoder.encode_frames(images)
+    assert torch.allclose(embedding, encoder.encode_images(images), atol=1e-5)
+    assert torch.allclose(estimate, encoder.predict_depth(images), atol=1e-5)
+    embedding, estimate = trained[0].encode_frames(images)
+    assert estimate is None and torch.allclose(embedding, trained[0].encode_images(images), atol=1e-6)

@@ -145,3 +145,21 @@ def test_long_instructions_are_cut_with_a_warning():
     with pytest.warns(UserWarning, match=r"cut to its first 6 \(policy.max_instruction_tokens\)"):
         ids, mask = short._tokens([" ".join(INSTRUCTIONS * 10)])
     assert ids.shape[1] == 6 and mask.all()
+
+
+def test_estimated_depth_replaces_the_sensor(tmp_path):
+    """``depth_source=estimate`` reads the encoder's depth estimate, never the depth camera."""
+    policy = Seq2SeqPolicy(corpus=INSTRUCTIONS, depth_source="estimate", **SMALL)
+    frames = [dataclasses.replace(r, depth_estimate=np.full((4, 4), 1.0 + r.t, np.float32)) for r in records(5, 3)]
+    moved = [dataclasses.replace(r, depth=r.depth * 3) for r in frames]
+    feats = policy.frame_features(frames)
+    assert np.array_equal(feats, policy.frame_features(moved))
+    assert np.allclose(feats[:, 8:], np.log1p(1.0 + np.arange(3))[:, None])
+    assert not np.array_equal(feats, Seq2SeqPolicy(corpus=INSTRUCTIONS, **SMALL).frame_features(frames))
+    assert not policy.frame_features([blank_frame(frames[0])]).any()
+    policy.save(tmp_path)
+    assert Seq2SeqPolicy.load(tmp_path, device="cpu").options["depth_source"] == "estimate"
+    with pytest.raises(ValueError, match="depth_source=estimate.*no depth estimate"):
+        policy.frame_features(records(6, 1))
+    with pytest.raises(ValueError, match="depth_source='lidar'; valid: sensor, estimate"):
+        Seq2SeqPolicy(corpus=INSTRUCTIONS, depth_source="lidar", **SMALL)

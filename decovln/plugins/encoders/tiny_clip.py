@@ -216,13 +216,31 @@ class TinyClipEncoder(TrainableEncoder):
         what a policy's vision tower started from this encoder reads."""
         return self._over_images(images, self._patch_tokens, (self.grid**2, self.hidden_size))
 
+    def _metres(self, patches: torch.Tensor) -> torch.Tensor:
+        """The depth head over patch tokens -> metres ``[N, grid*depth_cells, grid*depth_cells]``."""
+        g, c = self.grid, self.depth_cells
+        return torch.expm1(self.depth_head(patches)).reshape(-1, g, g, c, c).permute(0, 1, 3, 2, 4).reshape(-1, g * c, g * c)
+
     def predict_depth(self, images: np.ndarray) -> torch.Tensor:
         """The depth head's estimate, metres ``[N, grid*depth_cells, grid*depth_cells]`` (mean per cell)."""
         if self.depth_head is None:
             raise RuntimeError("encoder 'tiny_clip' has no depth head: set depth_weight > 0 and pretrain it")
-        g, c = self.grid, self.depth_cells
-        log_depth = self._over_images(images, lambda px: self.depth_head(self._patch_tokens(px)), (g * g, c * c))
-        return torch.expm1(log_depth).reshape(-1, g, g, c, c).permute(0, 1, 3, 2, 4).reshape(-1, g * c, g * c)
+        side = self.grid * self.depth_cells
+        return self._over_images(images, lambda px: self._metres(self._patch_tokens(px)), (side, side))
+
+    def _frame_features(self, pixels: torch.Tensor) -> torch.Tensor:
+        """One pass of the tower: the unit-norm embedding and the flattened depth estimate, side by side."""
+        vision = self._ready().get_image_features(pixel_values=pixels)
+        depth = self._metres(vision.last_hidden_state[:, 1:])
+        return torch.cat([F.normalize(vision.pooler_output, dim=-1), depth.flatten(1)], dim=1)
+
+    def encode_frames(self, images: np.ndarray) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The embedding and, with a depth head, its depth estimate (``predict_depth``) in one pass."""
+        if self.depth_head is None:
+            return self.encode_images(images), None
+        side = self.grid * self.depth_cells
+        both = self._over_images(images, self._frame_features, (self.dim + side * side,))
+        return both[:, : self.dim], both[:, self.dim:].reshape(-1, side, side)
 
     def encode_texts(self, texts: Sequence[str]) -> torch.Tensor:
         model = self._ready()

@@ -31,6 +31,7 @@ from decovln.core.interfaces import POLICIES, PolicyContext, TrainablePolicy
 from decovln.core.types import FrameRecord, TrainingSample
 
 OPTIONS_FILE = "decovln_policy.json"
+DEPTH_SOURCES = ("sensor", "estimate")  # the depth camera, or the encoder's estimate from RGB (RGB-only)
 WEIGHTS_FILE = "model.safetensors"
 NUM_ACTIONS = len(Action)
 START = NUM_ACTIONS  # the "previous action" of an episode's first step
@@ -78,6 +79,15 @@ class Seq2SeqNet(nn.Module):
         return self.head(self.drop(out)), (h_state, h_decide)
 
 
+def _estimate(record: FrameRecord) -> np.ndarray | None:
+    """The encoder's depth estimate of a frame; a frame with an embedding but no estimate is an error
+    (a blanked frame has neither)."""
+    if record.depth_estimate is None and record.embedding is not None:
+        raise ValueError("policy 'seq2seq': depth_source=estimate, but the frames carry no depth estimate: the "
+                         "encoder estimates none (tiny_clip does with depth_weight > 0); use depth_source=sensor")
+    return record.depth_estimate
+
+
 @dataclass
 class _Running:
     """What acting keeps per episode: the encoded instruction, the GRU states, the next frame to read."""
@@ -91,7 +101,9 @@ class _Running:
 
 @POLICIES.register("seq2seq")
 class Seq2SeqPolicy(TrainablePolicy):
-    """Options: ``depth_grid`` (a ``g x g`` grid of log mean depth per frame; 0 = RGB only),
+    """Options: ``depth_grid`` (a ``g x g`` grid of log mean depth per frame; 0 = none),
+    ``depth_source`` (``sensor``: the depth camera; ``estimate``: the encoder's estimate from RGB, so
+    the policy is RGB-only),
     ``frame_dim`` (the encoder's embedding size), ``hidden``, ``word_dim``, ``text_hidden``,
     ``dropout``, ``max_instruction_tokens``, ``tokenizer_vocab_size``, ``seed``, ``device``."""
 
@@ -103,6 +115,7 @@ class Seq2SeqPolicy(TrainablePolicy):
         corpus: Sequence[str] | None = None,
         frame_dim: int = 128,
         depth_grid: int = 4,
+        depth_source: str = "sensor",
         hidden: int = 256,
         word_dim: int = 64,
         text_hidden: int = 128,
@@ -115,6 +128,8 @@ class Seq2SeqPolicy(TrainablePolicy):
     ) -> None:
         if depth_grid < 0:
             raise ValueError(f"policy 'seq2seq': depth_grid={depth_grid} must be >= 0 (0: RGB only)")
+        if depth_source not in DEPTH_SOURCES:
+            raise ValueError(f"policy 'seq2seq': depth_source={depth_source!r}; valid: {', '.join(DEPTH_SOURCES)}")
         if tokenizer is None:
             if corpus is None:
                 raise ValueError("policy 'seq2seq': give `corpus` (instruction texts to train the tokenizer on) "
@@ -124,7 +139,7 @@ class Seq2SeqPolicy(TrainablePolicy):
             tokenizer = train_tokenizer(corpus, tokenizer_vocab_size, lowercase=True)
         self.tokenizer = tokenizer
         self.options: dict[str, Any] = {
-            "frame_dim": frame_dim, "depth_grid": depth_grid, "hidden": hidden, "word_dim": word_dim,
+            "frame_dim": frame_dim, "depth_grid": depth_grid, "depth_source": depth_source, "hidden": hidden, "word_dim": word_dim,
             "text_hidden": text_hidden, "dropout": dropout, "max_instruction_tokens": max_instruction_tokens,
         }
         torch.manual_seed(seed)
@@ -161,8 +176,10 @@ class Seq2SeqPolicy(TrainablePolicy):
     # ------------------------------------------------------------------ inputs
     def frame_features(self, records: Sequence[FrameRecord]) -> np.ndarray:
         """float32 ``[N, frame_dim + depth_grid**2]``: each frame's encoder embedding (zeros where a
-        record has none, as for a blanked frame) and its grid of log1p mean depth (zeros without depth)."""
+        record has none, as for a blanked frame) and its grid of log1p mean depth (zeros without depth),
+        from the depth sensor or from the encoder's estimate (``depth_source``)."""
         dim, grid = self.options["frame_dim"], self.options["depth_grid"]
+        estimated = self.options.get("depth_source", "sensor") == "estimate"
         out = np.zeros((len(records), dim + grid * grid), np.float32)
         for i, r in enumerate(records):
             if r.embedding is not None:
@@ -171,9 +188,12 @@ class Seq2SeqPolicy(TrainablePolicy):
                     raise ValueError(f"policy 'seq2seq': frame_dim={dim} but the encoder's embeddings have {len(emb)} "
                                      "values; set policy.frame_dim to the encoder's embedding size")
                 out[i, :dim] = emb
-        with_depth = [i for i, r in enumerate(records) if r.depth is not None]
-        if grid and with_depth:
-            depth = np.stack([np.asarray(records[i].depth, np.float32) for i in with_depth])
+        if not grid:
+            return out
+        depths = [_estimate(r) if estimated else r.depth for r in records]
+        with_depth = [i for i, d in enumerate(depths) if d is not None]
+        if with_depth:
+            depth = np.stack([np.asarray(depths[i], np.float32).reshape(*np.shape(depths[i])[:2], 1) for i in with_depth])
             out[with_depth, dim:] = cell_log_depth(depth, 1, grid).reshape(len(with_depth), -1).numpy()
         return out
 
