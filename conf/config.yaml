@@ -17,6 +17,8 @@ defaults:
   - sft: default
   - eval: default
   - ecf: default
+  - serve: default
+  - robot: default
   - scale: small
   - _self_
 

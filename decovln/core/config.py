@@ -43,6 +43,8 @@ class DecoVLNConfig:
     sft: Any = MISSING
     eval: Any = MISSING
     ecf: Any = MISSING
+    serve: Any = MISSING
+    robot: Any = MISSING
 
 
 def register_configs() -> None:

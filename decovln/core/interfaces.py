@@ -128,6 +128,18 @@ class Simulator(gym.Env, ABC):
     def render_frame(self, state: AgentState) -> dict[str, np.ndarray]:
         """Render ``rgb``, ``depth`` and ``segmentation`` at an arbitrary pose of the current scene."""
 
+    def move_continuous(self, forward: float, turn: float, lateral: float = 0.0,
+                        observe: bool = False) -> tuple[dict[str, Any] | None, dict[str, Any]]:
+        """Move the agent by a small displacement in its own frame (``forward`` and ``lateral``
+        metres, left positive; ``turn`` radians, CCW positive), as a continuous-control robot base does
+        over one control tick, with the simulator's collision handling. Returns ``(observation, info)``:
+        the observation (as ``step``'s) only when ``observe``, else ``None``; ``info`` as ``step``'s
+        (``collided``, ``distance_to_goal``, ...). Does not count as an action step."""
+        raise NotImplementedError(
+            f"simulator {type(self).__name__} has no continuous motion (Simulator.move_continuous); "
+            "the robot client needs it (robot.execution=pose or actions)"
+        )
+
     def navigation_map(self) -> tuple[np.ndarray, tuple[float, float, float, float]] | None:
         """``(blocked, (xmin, ymin, xmax, ymax))`` of the current scene for pictures, if it has one."""
         return None

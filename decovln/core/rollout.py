@@ -6,10 +6,17 @@ asked for its selection and the policy, batched over all slots waiting for a dec
 action chunk per slot, whose actions are then stepped one by one. Evaluation, demonstration
 collection, correction-data collection and deployment all run through this function; what differs
 is the policy and the ``RolloutHook``s that watch (or abort) episodes.
+
+The loop's pieces that do not depend on who moves the body are public, so the policy server
+(``decovln.serve``) runs the very same steps on frames streamed by a robot: ``begin`` (a fresh
+episode state, its memory reset with the instruction), ``observe`` (encode each new frame once and
+hand it to the memory), ``decide`` (memory selection, the policy's context, one chunk per state)
+and ``score_episode`` (the VLN-CE metrics of a trajectory).
 """
 
 from __future__ import annotations
 
+import time
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -22,7 +29,7 @@ from decovln.core.actions import Action, ActionChunk
 from decovln.core.geometry import position_to_xy
 from decovln.core.interfaces import RECENT_FRAMES, Encoder, Expert, MemoryStrategy, Policy, PolicyContext, Simulator
 from decovln.core.metrics import episode_metrics
-from decovln.core.types import Episode, FrameRecord, MemorySelection
+from decovln.core.types import AgentState, Episode, FrameRecord, MemorySelection
 
 
 @dataclass
@@ -121,12 +128,9 @@ def rollout(
             return
         episode = queue.popleft()
         obs, info = sims[i].reset(options={"episode": episode})
-        memory = make_memory() if make_memory is not None else None
-        if memory is not None:
-            memory.reset(_encode_text(encoder, episode.instruction.instruction_text))
-        state = SlotState(episode=episode, memory=memory, info=info)
+        state = begin(episode, make_memory() if make_memory is not None else None, encoder, info)
         slots[i] = state
-        _observe([state], [obs], encoder)
+        observe([state], [obs], encoder)
         state.trajectory.append(np.asarray(sims[i].agent_state.position, dtype=np.float64).copy())
         for hook in hooks:
             hook.on_start(i, state, sims[i])
@@ -175,7 +179,7 @@ def rollout(
             limited = step_limit is not None and len(state.actions) >= step_limit
             state.done = bool(terminated or truncated or state.stopped or limited)
             observations.append(obs)
-        _observe([slots[i] for i in stepping], observations, encoder)
+        observe([slots[i] for i in stepping], observations, encoder)
         for i in active:
             if slots[i].done:
                 finish(i)
@@ -190,12 +194,19 @@ def _asks_policy(state: SlotState, policy: Policy) -> bool:
     return not state.pending
 
 
-def _encode_text(encoder: Encoder | None, text: str) -> torch.Tensor | None:
-    return None if encoder is None else encoder.encode_texts([text])[0]
+def begin(episode: Episode, memory: MemoryStrategy | None, encoder: Encoder | None,
+          info: dict[str, Any] | None = None) -> SlotState:
+    """A fresh episode state; ``memory`` (``None``: no historical memory) is reset with the
+    instruction's embedding (``None`` without an encoder)."""
+    if memory is not None:
+        text = episode.instruction.instruction_text
+        memory.reset(None if encoder is None else encoder.encode_texts([text])[0])
+    return SlotState(episode=episode, memory=memory, info=dict(info or {}))
 
 
-def _observe(states: list[SlotState], observations: list[dict[str, Any]], encoder: Encoder | None) -> None:
-    """Append each new frame to its slot's history (encoded once, in one batch) and observe it."""
+def observe(states: Sequence[SlotState], observations: Sequence[dict[str, Any]], encoder: Encoder | None) -> None:
+    """Append each new frame (``rgb``, ``pose``, optional ``depth``) to its state's history, encoded
+    once (in one batch), and hand it to the state's memory."""
     if not states:
         return
     embeddings = (
@@ -210,22 +221,24 @@ def _observe(states: list[SlotState], observations: list[dict[str, Any]], encode
             state.memory.observe(record)
 
 
-def _decide(states: list[SlotState], sims: list[Simulator], policy: Policy, expert: Expert | None) -> None:
+def decide(states: Sequence[SlotState], agent_states: Sequence[AgentState], policy: Policy,
+           expert_actions: Sequence[Action | None] | None = None,
+           timings: dict[str, float] | None = None) -> list[ActionChunk]:
+    """One decision per state: the memory's selection, the policy's context at ``agent_states``
+    (with the expert's action where given), one batched ``policy.act``. Counts decisions and parse
+    failures; ``timings`` (if given) receives ``select_s`` and ``generate_s``."""
+    start = time.perf_counter()
+    selections = [state.memory.select() if state.memory is not None else MemorySelection([]) for state in states]
+    selected = time.perf_counter()
     contexts = []
-    for state, sim in zip(states, sims):
-        selection = state.memory.select() if state.memory is not None else MemorySelection([])
+    for state, agent, selection, expert_action in zip(
+            states, agent_states, selections, expert_actions or [None] * len(states)):
         state.selection = selection
-        expert_action = None
-        if policy.needs_expert:
-            if expert is None:
-                raise ValueError(f"policy {type(policy).__name__} needs an expert; pass expert=")
-            expert_action = expert.next_action(sim, sim.agent_state, state.episode)
-            state.label = int(expert_action)
         contexts.append(
             PolicyContext(
                 episode=state.episode,
                 t=state.t,
-                state=sim.agent_state.copy(),
+                state=agent.copy(),
                 memory=[state.history[j] for j in selection.indices],
                 recent=state.history[-RECENT_FRAMES:],
                 actions=tuple(state.actions),
@@ -235,29 +248,51 @@ def _decide(states: list[SlotState], sims: list[Simulator], policy: Policy, expe
             )
         )
     chunks: list[ActionChunk] = policy.act(contexts)
+    if timings is not None:
+        timings["select_s"] = selected - start
+        timings["generate_s"] = time.perf_counter() - selected
     for state, chunk in zip(states, chunks):
         state.decisions += 1
         state.parse_failures += int(chunk.malformed)
+    return chunks
+
+
+def _decide(states: list[SlotState], sims: list[Simulator], policy: Policy, expert: Expert | None) -> None:
+    expert_actions: list[Action | None] = [None] * len(states)
+    if policy.needs_expert:
+        if expert is None:
+            raise ValueError(f"policy {type(policy).__name__} needs an expert; pass expert=")
+        for i, (state, sim) in enumerate(zip(states, sims)):
+            expert_actions[i] = expert.next_action(sim, sim.agent_state, state.episode)
+            state.label = int(expert_actions[i])
+    chunks = decide(states, [sim.agent_state for sim in sims], policy, expert_actions)
+    for state, chunk in zip(states, chunks):
         state.pending.extend(chunk.actions)
 
 
-def _result(state: SlotState, sim: Simulator, keep_frames: bool) -> EpisodeResult:
-    episode = state.episode
+def score_episode(episode: Episode, trajectory: np.ndarray, sim: Simulator, stopped: bool,
+                  steps: int) -> dict[str, float]:
+    """VLN-CE metrics of ``trajectory`` (``[T, 2]``) against the episode's dense expert locations
+    (``info["gt_locations"]``, else its reference path), geodesics from ``sim``."""
     reference = np.array([position_to_xy(p) for p in episode.info.get("gt_locations") or episode.reference_path])
     goal = position_to_xy(episode.goal_position)
-    metrics = episode_metrics(
-        np.stack(state.trajectory),
+    return episode_metrics(
+        np.asarray(trajectory, dtype=np.float64),
         reference,
         lambda xy: sim.geodesic_distance(xy, goal),
-        stopped=state.stopped,
+        stopped=stopped,
         success_distance=episode.goals[0].radius,
-        steps=len(state.actions),
+        steps=steps,
         goal=goal,
     )
+
+
+def _result(state: SlotState, sim: Simulator, keep_frames: bool) -> EpisodeResult:
+    trajectory = np.stack(state.trajectory)
     return EpisodeResult(
-        episode_id=episode.episode_id,
-        metrics=metrics,
-        trajectory=np.stack(state.trajectory),
+        episode_id=state.episode.episode_id,
+        metrics=score_episode(state.episode, trajectory, sim, state.stopped, len(state.actions)),
+        trajectory=trajectory,
         actions=state.actions,
         decisions=state.decisions,
         parse_failures=state.parse_failures,

@@ -43,7 +43,8 @@ class HousesEnv(Simulator):
     Actions: 0 STOP, 1 forward ``forward_step`` m, 2 / 3 turn left / right ``turn_angle`` degrees;
     a blocked move slides along the wall (its x or y component) and sets ``info["collided"]``.
     ``forward_noise`` (m) and ``turn_noise`` (deg) are standard deviations added to each move, drawn
-    from a generator seeded by (``seed``, episode id). ``trajectory`` holds the start and one position per step.
+    from a generator seeded by (``seed``, episode id). ``trajectory`` holds the start and one position per step
+    (and per ``move_continuous``).
     ``render_observations=False`` returns black frames without rendering, for rollouts that only
     need geometry (expert ground truth); ``render_frame`` still renders.
     """
@@ -295,12 +296,22 @@ class HousesEnv(Simulator):
         """Forward move with sliding; returns whether the full move was blocked."""
         step = self.forward_step + (self._noise.normal(0.0, self.forward_noise) if self.forward_noise else 0.0)
         h = self._state.heading
+        return self._translate(np.array([math.cos(h), math.sin(h)]) * step)
+
+    def _translate(self, delta: np.ndarray, corners: bool = False) -> bool:
+        """Move by ``delta`` (ground plane), else slide along its larger then its smaller axis
+        component (a wall); with ``corners``, then along ``delta`` turned 45 degrees either way, scaled
+        by cos 45 (a corner met head-on, which no axis slide gets past). Returns whether the full move
+        was blocked."""
         p = self._state.position
-        delta = np.array([math.cos(h), math.sin(h)]) * step
         g = self.grid
         candidates = [delta]
         axes = [np.array([delta[0], 0.0]), np.array([0.0, delta[1]])]
         candidates += sorted(axes, key=lambda v: -abs(v).sum())
+        if corners:
+            half = math.sqrt(0.5)
+            candidates += [half * np.array([half * delta[0] - sign * half * delta[1],
+                                            sign * half * delta[0] + half * delta[1]]) for sign in (1.0, -1.0)]
         for k, dv in enumerate(candidates):
             if np.abs(dv).sum() < 1e-9:
                 continue
@@ -309,7 +320,25 @@ class HousesEnv(Simulator):
                 self._path_length += float(np.linalg.norm(dv))
                 self._state.position = target
                 return k > 0
-        return True
+        return bool(np.abs(delta).sum() >= 1e-9)
+
+    def move_continuous(self, forward: float, turn: float, lateral: float = 0.0,
+                        observe: bool = False) -> tuple[dict[str, Any] | None, dict[str, Any]]:
+        """Midpoint-heading integration of one small motion; a blocked translation slides along the
+        wall as a forward step does, and around a corner it meets head-on. ``trajectory`` gains the
+        new position; ``steps`` is unchanged."""
+        if self._episode is None:
+            raise RuntimeError("call reset() before move_continuous()")
+        if not all(math.isfinite(v) for v in (forward, turn, lateral)):
+            raise ValueError(f"move_continuous: forward={forward}, turn={turn}, lateral={lateral} must be finite")
+        mid = self._state.heading + 0.5 * turn
+        c, s = math.cos(mid), math.sin(mid)
+        collided = self._translate(np.array([c * forward - s * lateral, s * forward + c * lateral]), corners=True)
+        self._state.heading = geometry.wrap_angle(self._state.heading + turn)
+        self._positions.append(self._state.position.copy())
+        d = self._goal_distance(self._state.position)
+        self._oracle = self._oracle or d < self.success_distance
+        return (self._observe() if observe else None), self._info(d, collided)
 
     def _episode_metrics(self) -> dict[str, float] | None:
         try:

@@ -1,0 +1,87 @@
+"""``task=robot``: the houses simulator as a robot streaming to a policy server (options: ``robot``).
+
+``robot.server=ws://HOST:PORT`` drives episodes of ``robot.split`` against a running ``task=serve``;
+``robot.server=inprocess`` starts the configured policy server in this process first (a one-command
+demo). Writes per-episode JSONL and a top-down map with the continuous trajectory of every episode
+under ``<run dir>/episodes/``, and prints the waiting ratio, latency split and SR / SPL.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig
+
+from decovln.core.geometry import position_to_xy
+from decovln.core.interfaces import SIMULATORS
+from decovln.core.metrics import MetricsWriter
+from decovln.core.pipeline import episodes_for
+from decovln.core.progress import print_table
+from decovln.core.tasks import TASKS, RunContext
+from decovln.core.visualize import plot_topdown
+from decovln.serve.assemble import build_engine
+from decovln.serve.client import LinkOptions
+from decovln.serve.report import LATENCY_COLUMNS, SUMMARY_COLUMNS, latency_row, summary_row
+from decovln.serve.robot import RobotEpisode, RobotOptions, run_robot
+from decovln.serve.server import ServerOptions, ServerThread
+
+
+@TASKS.register("robot")
+def robot_stage(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
+    opts = cfg.robot
+    episodes = episodes_for(cfg, ctx, opts.split)
+    first, count = int(opts.episode_index), int(opts.num_episodes)
+    if not 0 <= first < len(episodes) or count < 1:
+        raise ValueError(f"robot.episode_index={first}, robot.num_episodes={count}: split {opts.split} has "
+                         f"{len(episodes)} episodes")
+    episodes = episodes[first: first + count]
+    instruction = None
+    if opts.instruction_wav is not None:
+        from decovln.serve.voice import transcribe
+
+        instruction = transcribe(opts.instruction_wav)
+        print(f"instruction heard in {opts.instruction_wav}: {instruction!r}")
+    options = RobotOptions.from_config(opts)
+    sim = SIMULATORS.build(cfg.simulator)
+    out = ctx.run_dir / "episodes"
+    out.mkdir(parents=True, exist_ok=True)
+    with contextlib.ExitStack() as stack, MetricsWriter(ctx.run_dir / "robot.jsonl") as writer:
+        url = str(opts.server)
+        if url == "inprocess":
+            engine, metadata = build_engine(cfg, ctx)
+            url = stack.enter_context(ServerThread(engine, ServerOptions.from_config(cfg.serve, port=0), metadata)).url
+        link = LinkOptions(url, token=opts.token, max_outbox_frames=int(opts.max_outbox_frames),
+                           backoff_initial_s=float(opts.backoff_initial_s), backoff_max_s=float(opts.backoff_max_s))
+
+        def done(result: RobotEpisode) -> None:
+            writer.write(result.episode_id, result.record())
+            _map(sim, result, next(e for e in episodes if e.episode_id == result.episode_id), out)
+            print(f"episode {result.episode_id}: SR={result.metrics['sr']:.0f} NE={result.metrics['ne']:.2f} m, "
+                  f"waiting {result.waiting_ratio:.1%}, {len(result.decisions)} decisions", flush=True)
+
+        results = asyncio.run(run_robot(
+            sim, episodes, link, options, delay_s=float(opts.delay_ms) / 1e3, jitter_s=float(opts.jitter_ms) / 1e3,
+            hfov=float(cfg.simulator.hfov), forward_step=float(cfg.simulator.forward_step),
+            turn_angle=float(cfg.simulator.turn_angle), instruction=instruction, on_result=done))
+    sim.close()
+    label = f"{cfg.policy.name} + {cfg.memory.name}, {options.execution}, request_at={options.request_at}"
+    print_table(f"robot: {label}, {len(results)} episodes of {opts.split}", SUMMARY_COLUMNS, [summary_row(results)])
+    print_table("decision latency (ms)", LATENCY_COLUMNS, [["p50 / p95", *latency_row(results)]])
+    print(f"maps and robot.jsonl in {ctx.run_dir}")
+    ctx.logger.log_metrics({"robot/waiting_ratio": float(np.mean([r.waiting_ratio for r in results])),
+                            "robot/sr": float(np.mean([r.metrics["sr"] for r in results])),
+                            "robot/spl": float(np.mean([r.metrics["spl"] for r in results]))})
+    return {"results": results}
+
+
+def _map(sim, result: RobotEpisode, episode, out) -> None:
+    semantics = sim.load_scene(episode.scene_id)
+    reference = np.array([position_to_xy(p) for p in episode.reference_path])
+    path = out / f"{result.episode_id.replace('/', '_')}.png"
+    plot_topdown(semantics, path, reference_path=reference, trajectory=result.trajectory,
+                 occupancy=sim.navigation_map(),
+                 title=f"{result.episode_id}  SR={result.metrics['sr']:.0f} NE={result.metrics['ne']:.2f} m  "
+                       f"waiting {result.waiting_ratio:.0%}")

@@ -1,0 +1,36 @@
+"""``task=serve``: the policy server for robots (``decovln.serve``; options: the ``serve`` group).
+
+``python -m decovln task=serve policy=vlm memory=amr`` serves the configured policy and memory on
+``ws://serve.host:serve.port`` (``GET /health`` on the same port) until interrupted.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+from omegaconf import DictConfig
+
+from decovln.core.tasks import TASKS, RunContext
+from decovln.serve.assemble import build_engine
+from decovln.serve.server import PolicyServer, ServerOptions
+
+
+@TASKS.register("serve")
+def serve_stage(cfg: DictConfig, ctx: RunContext) -> None:
+    options = ServerOptions.from_config(cfg.serve)
+    engine, metadata = build_engine(cfg, ctx)
+    server = PolicyServer(engine, options, metadata)
+
+    async def run() -> None:
+        await server.start()
+        print(f"serving policy={metadata['policy']} memory={metadata['memory']} on {server.url} "
+              f"(health: http://{options.host}:{server.port}/health); Ctrl-C stops", flush=True)
+        try:
+            await asyncio.Future()
+        finally:
+            await server.stop()
+
+    try:
+        asyncio.run(run())
+    except KeyboardInterrupt:
+        print("server stopped")

@@ -1,0 +1,41 @@
+"""Building the server's engine from the composed config, the way evaluation builds its parts.
+
+The policy is the configured one (a trainable policy loads ``serve.checkpoint``, else the
+pipeline's cached SFT / ECF artifact, as ``task=eval`` does), the memory comes from the core's
+memory factory, frames are encoded by the pipeline's encoder, and a reference policy that needs the
+expert gets it with a geometry-only simulator for the episode's scene.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from omegaconf import DictConfig
+
+from decovln.core.components import build_policy, memory_factory
+from decovln.core.config import plain
+from decovln.core.interfaces import EXPERTS, MEMORY, SIMULATORS
+from decovln.core.pipeline import encoder_loader, policy_checkpoint
+from decovln.core.tasks import RunContext
+from decovln.serve.engine import PolicyEngine
+
+
+def build_engine(cfg: DictConfig, ctx: RunContext) -> tuple[PolicyEngine, dict[str, Any]]:
+    """The engine and the metadata the server announces in its welcome and health replies."""
+    memory_cfg = plain(cfg.memory)
+    if MEMORY.get(memory_cfg["name"]).requires_depth:
+        raise ValueError(f"memory={memory_cfg['name']} needs depth, and the robot streams RGB only; "
+                         "choose an RGB memory (amr, amr_streaming, uniform, recent)")
+    make_memory = memory_factory(memory_cfg)
+    checkpoint = cfg.serve.checkpoint if cfg.serve.checkpoint is not None else policy_checkpoint(cfg, ctx)
+    policy = build_policy(plain(cfg.policy), None if checkpoint is None else str(checkpoint))
+    encoder = encoder_loader(cfg, ctx)() if cfg.serve.encode_frames else None
+    expert, make_simulator = None, None
+    if policy.needs_expert:
+        expert = EXPERTS.build(plain(cfg.expert))
+        sim_cfg = {**plain(cfg.simulator), "render_observations": False}
+        make_simulator = lambda: SIMULATORS.build(sim_cfg)  # noqa: E731
+    engine = PolicyEngine(policy, make_memory, encoder, expert, make_simulator)
+    metadata = {"policy": cfg.policy.name, "memory": memory_cfg["name"], "encoder": cfg.encoder.name if encoder else None,
+                "forward_step": float(cfg.simulator.forward_step), "turn_angle": float(cfg.simulator.turn_angle)}
+    return engine, metadata

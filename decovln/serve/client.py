@@ -1,0 +1,212 @@
+"""The robot's connection to the policy server, built to outlive the server.
+
+``Link`` never blocks its caller (the robot's control loop): ``send_frame`` and ``request`` only
+queue (frames in a bounded outbox that drops its oldest frame), ``poll`` returns what arrived. A
+background task connects, says hello and keeps sending; when the server goes away it reconnects
+with exponential back-off (with jitter), resumes its session, or opens a new one when the server
+lost it (restarted, or the session expired), and tells the robot through ``poll`` so it can ask
+again. Errors during the handshake that retrying cannot fix (bad token, version mismatch, server
+full) end the link: ``poll`` raises ``LinkError`` with the server's message.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import random
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+from websockets.asyncio.client import ClientConnection, connect
+from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
+
+from decovln.serve import protocol
+from decovln.serve.server import TRANSPORT_LOG
+
+RETRYABLE_HANDSHAKE = ("unknown_session", "idle_timeout")
+
+
+class LinkError(ValueError):
+    """The server refused this robot for a reason reconnecting cannot fix (a token, a version, a
+    full server: configuration to correct)."""
+
+
+@dataclass(frozen=True)
+class LinkOptions:
+    url: str
+    token: str | None = None
+    max_outbox_frames: int = 8
+    backoff_initial_s: float = 0.2
+    backoff_max_s: float = 3.0
+    open_timeout_s: float = 5.0
+    max_message_bytes: int = 8 * 1024 * 1024
+
+    def __post_init__(self) -> None:
+        if not self.url.startswith(("ws://", "wss://")):
+            raise ValueError(f"robot.server={self.url!r}: expected ws://HOST:PORT (or wss://), or 'inprocess'")
+        if self.max_outbox_frames < 1:
+            raise ValueError(f"robot.max_outbox_frames={self.max_outbox_frames} must be >= 1")
+        if not 0 < self.backoff_initial_s <= self.backoff_max_s:
+            raise ValueError(f"robot.backoff_initial_s={self.backoff_initial_s} and backoff_max_s="
+                             f"{self.backoff_max_s}: need 0 < initial <= max")
+
+
+@dataclass
+class Event:
+    """What ``poll`` reports: ``chunk`` (a server reply, with ``rtt_s`` measured here), ``error`` (a
+    non-fatal server error), ``lost`` (the connection dropped; an unanswered act is gone) or
+    ``connected`` (``resumed``: the session survived; else the server starts the memory afresh)."""
+
+    kind: str
+    message: dict[str, Any] = field(default_factory=dict)
+    rtt_s: float = 0.0
+
+
+class Link:
+    def __init__(self, options: LinkOptions, hello: dict[str, Any]) -> None:
+        self.options, self._hello = options, hello
+        self.session: str | None = None
+        self.connected = False
+        self.welcome: dict[str, Any] = {}
+        self.connects = self.resumes = self.new_sessions = 0
+        self.frames_sent = self.frame_bytes = self.frames_dropped = self.frames_offline = 0
+        self._outbox: deque[tuple[str, bytes]] = deque()
+        self._queued_frames = 0
+        self._wake = asyncio.Event()
+        self._events: list[Event] = []
+        self._requested: dict[int, float] = {}
+        self._failure: LinkError | None = None
+        self._connection: ClientConnection | None = None
+        self._task: asyncio.Task | None = None
+        self._closing = False
+
+    # ------------------------------------------------------------------ robot side (never blocks)
+    def start(self) -> None:
+        self._task = asyncio.create_task(self._run())
+
+    def send_frame(self, message: dict[str, Any]) -> None:
+        if not self.connected:
+            self.frames_offline += 1
+            return
+        if self._queued_frames >= self.options.max_outbox_frames:
+            oldest = next(i for i, (kind, _) in enumerate(self._outbox) if kind == "frame")
+            del self._outbox[oldest]
+            self._queued_frames -= 1
+            self.frames_dropped += 1
+        self._outbox.append(("frame", protocol.pack(message)))
+        self._queued_frames += 1
+        self._wake.set()
+
+    def request(self, req: int) -> bool:
+        """Queue an ``act``; ``False`` while disconnected (ask again after ``connected``)."""
+        if not self.connected:
+            return False
+        self._requested[req] = time.perf_counter()
+        self._outbox.append(("act", protocol.pack({"type": "act", "req": int(req)})))
+        self._wake.set()
+        return True
+
+    def poll(self) -> list[Event]:
+        if self._failure is not None:
+            raise self._failure
+        events, self._events = self._events, []
+        return events
+
+    async def close(self) -> None:
+        """Say bye (frees the server's session at once) and stop."""
+        self._closing = True
+        if self._connection is not None and self.connected:
+            try:
+                await asyncio.wait_for(self._connection.send(protocol.pack({"type": "bye"})), 1.0)
+            except (ConnectionClosed, asyncio.TimeoutError, OSError):
+                pass
+        if self._task is not None:
+            self._task.cancel()
+            try:
+                await self._task
+            except (asyncio.CancelledError, LinkError):
+                pass
+        if self._connection is not None:
+            await self._connection.close()
+
+    # ------------------------------------------------------------------ background
+    async def _run(self) -> None:
+        delay = self.options.backoff_initial_s
+        while not self._closing:
+            try:
+                connection = await connect(self.options.url, proxy=None, compression=None,
+                                           open_timeout=self.options.open_timeout_s,
+                                           max_size=self.options.max_message_bytes, ping_interval=5.0,
+                                           ping_timeout=10.0, logger=TRANSPORT_LOG)
+            except InvalidURI as exc:
+                self._failure = LinkError(f"robot.server={self.options.url!r}: {exc}")
+                return
+            except (OSError, InvalidHandshake, asyncio.TimeoutError):
+                await asyncio.sleep(delay * random.uniform(0.8, 1.2))
+                delay = min(2 * delay, self.options.backoff_max_s)
+                continue
+            self._connection = connection
+            try:
+                await self._handshake(connection)
+                delay = self.options.backoff_initial_s
+                await asyncio.gather(self._send_loop(connection), self._receive_loop(connection))
+            except (ConnectionClosed, asyncio.TimeoutError):
+                pass
+            except (LinkError, protocol.ProtocolError) as exc:
+                self._failure = exc if isinstance(exc, LinkError) else LinkError(f"server sent a bad message: {exc}")
+                await connection.close()
+                return
+            finally:
+                if self.connected:
+                    self.connected = False
+                    self._drop_pending()
+                    self._events.append(Event("lost"))
+            await asyncio.sleep(delay * random.uniform(0.8, 1.2))
+
+    async def _handshake(self, connection: ClientConnection) -> None:
+        for resume in ([self.session, None] if self.session else [None]):
+            hello = {**self._hello, "resume": resume, "token": self.options.token}
+            await connection.send(protocol.pack(hello))
+            data = await asyncio.wait_for(connection.recv(), self.options.open_timeout_s)
+            reply = protocol.unpack(data, self.options.max_message_bytes)
+            if reply["type"] == "welcome":
+                self.session, self.welcome, self.connected = reply["session"], reply, True
+                self.connects += 1
+                self.resumes += int(bool(reply.get("resumed")))
+                self.new_sessions += int(not reply.get("resumed"))
+                self._events.append(Event("connected", reply))
+                return
+            if reply["type"] == "error" and reply.get("code") in RETRYABLE_HANDSHAKE and resume is not None:
+                continue  # the server lost the session: open a new one on this connection
+            raise LinkError(f"server {self.options.url} refused the robot: {reply.get('code')}: {reply.get('message')}")
+        raise LinkError(f"server {self.options.url}: no welcome after hello")
+
+    async def _send_loop(self, connection: ClientConnection) -> None:
+        while True:
+            while self._outbox:
+                kind, data = self._outbox.popleft()
+                if kind == "frame":
+                    self._queued_frames -= 1
+                await connection.send(data)
+                if kind == "frame":
+                    self.frames_sent += 1
+                    self.frame_bytes += len(data)
+            self._wake.clear()
+            await self._wake.wait()
+
+    async def _receive_loop(self, connection: ClientConnection) -> None:
+        async for data in connection:
+            message = protocol.unpack(data, self.options.max_message_bytes)
+            if message["type"] == "chunk":
+                sent = self._requested.pop(int(message["req"]), None)
+                rtt = time.perf_counter() - sent if sent is not None else 0.0
+                self._events.append(Event("chunk", message, rtt))
+            elif message["type"] == "error":
+                self._requested.pop(message.get("req", -1), None)
+                self._events.append(Event("error", message))
+
+    def _drop_pending(self) -> None:
+        self._outbox.clear()
+        self._queued_frames = 0
+        self._requested.clear()

@@ -1,0 +1,40 @@
+"""Tables of robot runs: waiting ratio, decision latency split, bandwidth, drops, SR / SPL."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from decovln.serve.robot import RobotEpisode
+
+LATENCY_PARTS = ("rtt_s", "network_s", "queue_s", "encode_s", "select_s", "generate_s")
+SUMMARY_COLUMNS = ["waiting ratio", "episode s (sim / wall)", "decisions", "bytes/frame", "frames dropped",
+                   "watchdog stops", "SR", "SPL"]
+LATENCY_COLUMNS = ["p50 / p95 ms"] + [p.removesuffix("_s") for p in LATENCY_PARTS]
+
+
+def summary_row(results: Sequence[RobotEpisode]) -> list[str]:
+    """One row of ``SUMMARY_COLUMNS`` over the episodes of one configuration."""
+    duration = sum(r.duration_s for r in results)
+    frames = sum(r.frames_sent for r in results)
+    return [
+        f"{sum(r.waiting_s for r in results) / max(duration, 1e-9):.1%}",
+        f"{np.mean([r.duration_s for r in results]):.1f} / {np.mean([r.wall_s for r in results]):.1f}",
+        str(sum(len(r.decisions) for r in results)),
+        f"{sum(r.frame_bytes for r in results) / max(1, frames):.0f}",
+        f"{sum(r.frames_dropped for r in results)} of {frames}",
+        str(sum(r.watchdog_stops for r in results)),
+        f"{np.mean([r.metrics['sr'] for r in results]):.2f}",
+        f"{np.mean([r.metrics['spl'] for r in results]):.2f}",
+    ]
+
+
+def latency_row(results: Sequence[RobotEpisode]) -> list[str]:
+    """Decision latency p50 / p95 in ms per part (``LATENCY_COLUMNS`` after the label)."""
+    decisions = [d for r in results for d in r.decisions]
+    cells = []
+    for part in LATENCY_PARTS:
+        values = np.array([d[part] for d in decisions]) * 1000 if decisions else np.array([np.nan])
+        cells.append(f"{np.percentile(values, 50):.1f} / {np.percentile(values, 95):.1f}")
+    return cells

@@ -1,0 +1,286 @@
+"""The robot: a simulator driven in continuous time, streaming its camera to the policy server.
+
+Simulated time advances by one control tick (``1 / control_hz`` s) per iteration, paced to the wall
+clock (``time_scale`` simulated seconds per wall second), so network and model latency act on the
+motion as on a real base. Each tick: replies are read (a chunk becomes the controller's target,
+composed on the pose of the newest frame the decision saw), the next chunk is asked for once the
+current one's remaining share drops to ``request_at`` (0: stop-and-go, ask only at rest), the
+watchdog brakes the base when no chunk came for ``watchdog_s``, the controller's command moves the
+base (``Simulator.move_continuous``) and, at ``camera_hz``, the frame taken there is queued for
+sending. Nothing in the loop waits for the network: it only queues and polls (``Link``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections import OrderedDict
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+from urllib.parse import urlsplit
+
+import numpy as np
+
+from decovln.core.actions import Action
+from decovln.core.interfaces import Simulator
+from decovln.core.rollout import score_episode
+from decovln.core.types import Episode
+from decovln.serve import protocol
+from decovln.serve.client import Link, LinkOptions
+from decovln.serve.controller import EXECUTIONS, Limits, Pose, UnicycleController, compose, moves_before_stop, plan
+from decovln.serve.netem import DelayProxy
+
+TIMING_KEYS = ("queue_s", "encode_s", "select_s", "generate_s")
+POSE_LOG = 512  # frames whose pose is remembered (a chunk is composed on the pose of the frame it saw)
+
+
+@dataclass(frozen=True)
+class RobotOptions:
+    """The robot side of ``conf/robot/default.yaml`` (episodes and transport are read by the stage)."""
+
+    camera_hz: float = 10.0
+    control_hz: float = 20.0
+    request_at: float = 0.5
+    execution: str = "pose"
+    watchdog_s: float = 1.0
+    max_time_s: float = 120.0
+    time_scale: float = 1.0
+    image_format: str = "jpeg"
+    jpeg_quality: int = 90
+    controller: Limits = field(default_factory=Limits)
+
+    def __post_init__(self) -> None:
+        if self.execution not in EXECUTIONS:
+            raise ValueError(f"robot.execution={self.execution!r}; valid: {', '.join(EXECUTIONS)}")
+        if not 0.0 <= self.request_at < 1.0:
+            raise ValueError(f"robot.request_at={self.request_at} must be in [0, 1) (0: stop-and-go)")
+        if self.image_format not in protocol.IMAGE_FORMATS:
+            raise ValueError(f"robot.image_format={self.image_format!r}; valid: {', '.join(protocol.IMAGE_FORMATS)}")
+        if not 1 <= self.jpeg_quality <= 95:
+            raise ValueError(f"robot.jpeg_quality={self.jpeg_quality} must be in 1..95")
+        for name in ("camera_hz", "control_hz", "watchdog_s", "max_time_s", "time_scale"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"robot.{name}={getattr(self, name)} must be > 0")
+        if self.camera_hz > self.control_hz:
+            raise ValueError(f"robot.camera_hz={self.camera_hz} must be <= robot.control_hz={self.control_hz}")
+
+    @classmethod
+    def from_config(cls, node: Mapping[str, Any], **overrides: Any) -> "RobotOptions":
+        values = {k: v for k, v in {**dict(node), **overrides}.items() if k in {f.name for f in fields(cls)}}
+        if "controller" in values and not isinstance(values["controller"], Limits):
+            values["controller"] = Limits(**dict(values["controller"]))
+        return cls(**values)
+
+
+@dataclass
+class RobotEpisode:
+    """One episode as the robot lived it (times in simulated seconds unless named ``wall``)."""
+
+    episode_id: str
+    metrics: dict[str, float]
+    trajectory: np.ndarray
+    stopped: bool
+    duration_s: float
+    wall_s: float
+    waiting_s: float
+    decisions: list[dict[str, float]]
+    frames_sent: int
+    frame_bytes: int
+    frames_dropped: int
+    watchdog_stops: int
+    reconnects: int
+    new_sessions: int
+    stalls: int
+    actions: int
+
+    @property
+    def waiting_ratio(self) -> float:
+        return self.waiting_s / max(self.duration_s, 1e-9)
+
+    def record(self) -> dict[str, Any]:
+        """The per-episode JSONL record (besides ``episode_id``)."""
+        return {**self.metrics, "stopped": self.stopped, "duration_s": self.duration_s, "wall_s": self.wall_s,
+                "waiting_ratio": self.waiting_ratio, "decisions": len(self.decisions),
+                "frames_sent": self.frames_sent, "bytes_per_frame": self.frame_bytes / max(1, self.frames_sent),
+                "frames_dropped": self.frames_dropped, "watchdog_stops": self.watchdog_stops,
+                "reconnects": self.reconnects, "new_sessions": self.new_sessions, "stalls": self.stalls}
+
+
+def camera_of(obs: dict[str, Any], hfov: float) -> protocol.Camera:
+    height, width = obs["rgb"].shape[:2]
+    return protocol.Camera(int(width), int(height), float(hfov))
+
+
+async def drive(sim: Simulator, episode: Episode, link_options: LinkOptions, options: RobotOptions,
+                hfov: float = 90.0, forward_step: float = 0.25, turn_angle: float = 15.0,
+                instruction: str | None = None) -> RobotEpisode:
+    """Run one episode against the server at ``link_options.url``; returns what happened."""
+    obs, _ = sim.reset(options={"episode": episode})
+    text = instruction if instruction is not None else episode.instruction.instruction_text
+    link = Link(link_options, protocol.hello(text, camera_of(obs, hfov), episode=episode.to_dict()))
+    link.start()
+    try:
+        return await _Episode(sim, episode, link, options, forward_step, turn_angle).run(obs)
+    finally:
+        await link.close()
+
+
+class _Episode:
+    def __init__(self, sim: Simulator, episode: Episode, link: Link, options: RobotOptions,
+                 forward_step: float, turn_angle: float) -> None:
+        self.sim, self.episode, self.link, self.options = sim, episode, link, options
+        self.forward_step, self.turn_angle = forward_step, turn_angle
+        self.controller = UnicycleController(options.controller)
+        self.targets: list[Pose] = []      # actions mode: the chunk's remaining per-action relative poses
+        self.ending = False                # the active chunk ends with STOP
+        self.outstanding: tuple[int, float] | None = None  # (req, simulated time asked)
+        self.waiting_since: float | None = 0.0
+        self.poses: OrderedDict[int, Pose] = OrderedDict()
+        self.decisions: list[dict[str, float]] = []
+        self.req = self.seq = self.watchdog_stops = self.actions = 0
+        self.halted = False
+        self.server_dropped = 0
+
+    def pose(self) -> Pose:
+        state = self.sim.agent_state
+        return float(state.position[0]), float(state.position[1]), float(state.heading)
+
+    async def run(self, obs: dict[str, Any]) -> RobotEpisode:
+        opts = self.options
+        dt = 1.0 / opts.control_hz
+        camera_every = max(1, round(opts.control_hz / opts.camera_hz))
+        loop = asyncio.get_running_loop()
+        wall_start, tick, t, waiting = loop.time(), 0, 0.0, 0.0
+        trajectory = [self.sim.agent_state.position.copy()]
+        collided = False
+        self._send_frame(obs, t, collided)
+        while True:
+            self._read_replies(t)
+            self._maybe_request(t)
+            self._watchdog(t)
+            if self.controller.target is None and self.targets and not self.controller.moving:
+                self.controller.set_target(compose(self.pose(), self.targets.pop(0)), self.pose())
+            v, w = self.controller.update(self.pose(), dt)
+            camera = (tick + 1) % camera_every == 0
+            obs, info = self.sim.move_continuous(v * dt, w * dt, observe=camera)
+            collided = collided or bool(info.get("collided"))
+            tick += 1
+            t = tick * dt
+            trajectory.append(self.sim.agent_state.position.copy())
+            idle = self.controller.target is None and not self.targets and not self.controller.moving
+            if idle and not self.ending:
+                waiting += dt
+            if camera:
+                self._send_frame(obs, t, collided)
+                collided = False
+            if (idle and self.ending) or t >= opts.max_time_s:
+                break
+            await asyncio.sleep(max(0.0, wall_start + tick * dt / opts.time_scale - loop.time()))
+        dense = np.array(trajectory)
+        metrics = score_episode(self.episode, resample(dense, self.forward_step), self.sim, self.ending, self.actions)
+        return RobotEpisode(
+            episode_id=self.episode.episode_id, metrics=metrics, trajectory=dense, stopped=self.ending,
+            duration_s=t, wall_s=loop.time() - wall_start, waiting_s=waiting, decisions=self.decisions,
+            frames_sent=self.link.frames_sent, frame_bytes=self.link.frame_bytes,
+            frames_dropped=self.link.frames_dropped + self.link.frames_offline + self.server_dropped,
+            watchdog_stops=self.watchdog_stops, reconnects=max(0, self.link.connects - 1),
+            new_sessions=max(0, self.link.new_sessions - 1), stalls=self.controller.stalled, actions=self.actions)
+
+    # ------------------------------------------------------------------ tick parts
+    def _send_frame(self, obs: dict[str, Any], t: float, collided: bool) -> None:
+        pose = self.pose()
+        self.poses[self.seq] = pose
+        if len(self.poses) > POSE_LOG:
+            self.poses.popitem(last=False)
+        image = protocol.encode_image(obs["rgb"], self.options.image_format, self.options.jpeg_quality)
+        self.link.send_frame(protocol.frame(self.seq, t, image, pose, collided))
+        self.seq += 1
+
+    def _read_replies(self, t: float) -> None:
+        for event in self.link.poll():
+            if event.kind == "chunk" and self.outstanding and event.message["req"] == self.outstanding[0]:
+                self._start_chunk(event.message, event.rtt_s, t)
+            elif event.kind == "lost" or (event.kind == "error" and self.outstanding
+                                          and event.message.get("req") == self.outstanding[0]):
+                self.outstanding = None  # unanswered: ask again
+                self.waiting_since = t if self.waiting_since is None else self.waiting_since
+
+    def _start_chunk(self, message: dict[str, Any], rtt: float, t: float) -> None:
+        self.outstanding, self.waiting_since, self.halted = None, None, False
+        timings = message["timings"]
+        server = float(timings["server_s"])
+        self.decisions.append({"rtt_s": rtt, "network_s": max(0.0, rtt - server), "server_s": server,
+                               **{k: float(timings.get(k, 0.0)) for k in TIMING_KEYS}})
+        self.server_dropped = int(message.get("frames_dropped", 0))
+        actions = [int(a) for a in message["actions"]]
+        moves = plan(actions, self.options.execution, self.forward_step, self.turn_angle)
+        self.actions += len(moves_before_stop(actions))
+        self.ending = Action.STOP in actions
+        base = self.poses.get(int(message["frame_seq"]), self.pose())
+        self.controller.clear()
+        if self.options.execution == "pose":
+            self.targets = []
+            if moves:
+                self.controller.set_target(compose(base, moves[0]), self.pose())
+        else:
+            self.targets = moves  # each from the pose the previous one reached
+
+    def _maybe_request(self, t: float) -> None:
+        if self.ending or self.outstanding is not None or not self.link.connected:
+            return
+        used_up = self.controller.target is None and not self.targets
+        early = (self.options.request_at > 0 and self.controller.target is not None and not self.targets
+                 and self.controller.remaining(self.pose()) <= self.options.request_at)
+        if (used_up and not self.controller.moving) or early:
+            self.req += 1
+            if self.link.request(self.req):
+                self.outstanding = (self.req, t)
+                self.waiting_since = t if self.waiting_since is None else self.waiting_since
+
+    def _watchdog(self, t: float) -> None:
+        """No chunk within ``watchdog_s`` of asking (or of losing the server): brake to rest."""
+        if self.waiting_since is None or self.halted or self.ending:
+            return
+        if t - self.waiting_since > self.options.watchdog_s:
+            self.halted = True
+            if self.controller.target is not None or self.targets or self.controller.moving:
+                self.watchdog_stops += 1
+            self.controller.clear()
+            self.targets = []
+
+
+def resample(trajectory: np.ndarray, spacing: float) -> np.ndarray:
+    """Points every ``spacing`` metres along a dense trajectory (and its end), so that metrics read a
+    continuous run as they read one position per discrete step."""
+    points = np.asarray(trajectory, dtype=np.float64)
+    keep = [points[0]]
+    for p in points[1:]:
+        if np.linalg.norm(p - keep[-1]) >= spacing:
+            keep.append(p)
+    if np.linalg.norm(points[-1] - keep[-1]) > 1e-9:
+        keep.append(points[-1])
+    return np.array(keep)
+
+
+async def run_robot(sim: Simulator, episodes: Sequence[Episode], link_options: LinkOptions, options: RobotOptions,
+                    delay_s: float = 0.0, jitter_s: float = 0.0, hfov: float = 90.0, forward_step: float = 0.25,
+                    turn_angle: float = 15.0, instruction: str | None = None,
+                    on_result: Callable[[RobotEpisode], None] | None = None) -> list[RobotEpisode]:
+    """Every episode in turn, through a ``DelayProxy`` when ``delay_s`` or ``jitter_s`` is set."""
+    proxy = None
+    if delay_s or jitter_s:
+        parsed = urlsplit(link_options.url)
+        proxy = DelayProxy(parsed.hostname, parsed.port, delay_s, jitter_s)
+        port = await proxy.start()
+        link_options = replace(link_options, url=f"ws://127.0.0.1:{port}{parsed.path}")
+    results = []
+    try:
+        for episode in episodes:
+            result = await drive(sim, episode, link_options, options, hfov, forward_step, turn_angle, instruction)
+            results.append(result)
+            if on_result is not None:
+                on_result(result)
+    finally:
+        if proxy is not None:
+            await proxy.stop()
+    return results

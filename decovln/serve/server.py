@@ -1,0 +1,410 @@
+"""The policy server: websockets + msgpack, one session per connected robot.
+
+A session holds that robot's episode state (memory strategy, frame history, cached frame tokens in
+the policy) through ``PolicyEngine``. Frames go into a bounded per-session queue (the oldest is
+dropped and counted when the server falls behind) and are observed as they arrive; an ``act`` is
+answered after the frames received before it are observed. All model work runs on one compute
+thread, so sessions share the policy in arrival order while the event loop keeps every connection
+served. ``GET /health`` on the same port answers in plain HTTP.
+
+Bounded everything: message size (an oversize message gets a ``too_large`` error, far larger ones
+are cut by the transport), sessions, the frame queue, the transport's receive queue; a session
+silent for ``idle_timeout_s`` is closed and its memory freed. A robot whose connection drops keeps
+its session until then and resumes it with ``hello(resume=<session>)``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hmac
+import ipaddress
+import json
+import logging
+import secrets
+import threading
+import time
+from collections import deque
+from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field, fields
+from http import HTTPStatus
+from typing import Any
+
+from websockets.asyncio.server import Server, ServerConnection, serve
+from websockets.exceptions import ConnectionClosed
+from websockets.http11 import Request, Response
+
+from decovln.core.actions import CHUNK_SIZE, Action
+from decovln.core.rollout import SlotState
+from decovln.core.types import EpisodeError
+from decovln.serve import protocol
+from decovln.serve.engine import PolicyEngine, StreamedFrame, session_episode
+from decovln.serve.protocol import Camera, ProtocolError
+
+log = logging.getLogger(__name__)
+TRANSPORT_LOG = logging.getLogger("decovln.serve.transport")  # websockets' per-connection chatter, warnings only
+TRANSPORT_LOG.setLevel(logging.WARNING)
+TRANSPORT_SLACK = 4  # the transport refuses messages over this many times max_message_bytes outright
+
+
+@dataclass(frozen=True)
+class ServerOptions:
+    """The ``serve`` config group (see ``conf/serve/default.yaml``)."""
+
+    host: str = "127.0.0.1"
+    port: int = 8765
+    token: str | None = None
+    max_sessions: int = 4
+    max_queue_frames: int = 64
+    max_message_bytes: int = 2 * 1024 * 1024
+    idle_timeout_s: float = 60.0
+    transport_queue: int = 32
+
+    def __post_init__(self) -> None:
+        for name in ("max_sessions", "max_queue_frames", "max_message_bytes", "transport_queue"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"serve.{name}={getattr(self, name)} must be >= 1")
+        if not self.idle_timeout_s > 0:
+            raise ValueError(f"serve.idle_timeout_s={self.idle_timeout_s} must be > 0")
+        if not 0 <= int(self.port) <= 65535:
+            raise ValueError(f"serve.port={self.port} must be in 0..65535 (0: any free port)")
+        if not is_loopback(self.host) and not self.token:
+            raise ValueError(f"serve.host={self.host} is not a loopback address: set serve.token (or the "
+                             "DECOVLN_SERVE_TOKEN environment variable) so that only robots holding it connect")
+
+    @classmethod
+    def from_config(cls, node: Mapping[str, Any], **overrides: Any) -> "ServerOptions":
+        """The server's options out of the ``serve`` node (which also holds what the stage reads)."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in {**dict(node), **overrides}.items() if k in names})
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+@dataclass
+class PendingAct:
+    req: int
+    arrived: float  # time.perf_counter()
+
+
+@dataclass
+class Session:
+    id: str
+    state: SlotState
+    camera: Camera
+    queue: deque[StreamedFrame]
+    connection: ServerConnection | None
+    last_seen: float
+    act: PendingAct | None = None
+    received: int = 0
+    dropped: int = 0
+    observed: int = 0
+    wake: asyncio.Event = field(default_factory=asyncio.Event)
+    worker: asyncio.Task | None = None
+
+    def push(self, frame: StreamedFrame) -> None:
+        """Queue a frame; a full queue drops (and counts) its oldest."""
+        if len(self.queue) == self.queue.maxlen:
+            self.queue.popleft()
+            self.dropped += 1
+        self.queue.append(frame)
+        self.received += 1
+        self.wake.set()
+
+
+class PolicyServer:
+    def __init__(self, engine: PolicyEngine, options: ServerOptions, metadata: Mapping[str, Any]) -> None:
+        self.engine, self.options = engine, options
+        self.metadata = {**metadata, "protocol": protocol.PROTOCOL_VERSION, "chunk_size": CHUNK_SIZE,
+                         "actions": [a.name for a in sorted(Action)],
+                         "limits": {"max_message_bytes": options.max_message_bytes,
+                                    "max_queue_frames": options.max_queue_frames,
+                                    "idle_timeout_s": options.idle_timeout_s, "max_sessions": options.max_sessions}}
+        self.sessions: dict[str, Session] = {}
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="decovln-policy")
+        self._server: Server | None = None
+        self._reaper: asyncio.Task | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+    async def start(self) -> None:
+        self._server = await serve(
+            self._handle, self.options.host, self.options.port, process_request=self._health,
+            max_size=TRANSPORT_SLACK * self.options.max_message_bytes, max_queue=self.options.transport_queue,
+            compression=None, ping_interval=5.0, ping_timeout=10.0, logger=TRANSPORT_LOG,
+        )
+        self._reaper = asyncio.create_task(self._reap())
+
+    @property
+    def port(self) -> int:
+        assert self._server is not None, "start() the server first"
+        return int(next(iter(self._server.sockets)).getsockname()[1])
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self.options.host}:{self.port}"
+
+    async def serve_forever(self) -> None:
+        await self.start()
+        try:
+            await self._server.serve_forever()
+        finally:
+            await self.stop()
+
+    async def stop(self) -> None:
+        if self._reaper is not None:
+            self._reaper.cancel()
+        for session in list(self.sessions.values()):
+            await self._close_session(session, None)
+        if self._server is not None:
+            self._server.close()
+            await self._server.wait_closed()
+        self._pool.shutdown(wait=True)
+        self.engine.shutdown()
+
+    def _health(self, connection: ServerConnection, request: Request) -> Response | None:
+        if request.path.split("?")[0] != "/health":
+            return None
+        body = {"status": "ok", "sessions": len(self.sessions), **self.metadata}
+        return connection.respond(HTTPStatus.OK, json.dumps(body) + "\n")
+
+    # ------------------------------------------------------------------ connections
+    async def _handle(self, connection: ServerConnection) -> None:
+        session: Session | None = None
+        try:
+            async for data in connection:
+                try:
+                    message = protocol.unpack(data, self.options.max_message_bytes)
+                    kind = message["type"]
+                    if kind == "hello":
+                        session = await self._hello(message, connection, session)
+                        continue
+                    if session is None or session.id not in self.sessions:
+                        raise ProtocolError("no_session", f"'{kind}' before 'hello' (or after the session closed): "
+                                                          "send hello first")
+                    session.last_seen = time.monotonic()
+                    if kind == "frame":
+                        session.push(self._frame(session, message))
+                    elif kind == "act":
+                        self._act(session, message)
+                    elif kind == "reset":
+                        await self._reset(session, message)
+                    elif kind == "bye":
+                        await self._close_session(session, None)
+                        await connection.send(protocol.pack({"type": "bye_ok"}))
+                        await connection.close()
+                        return
+                    else:
+                        raise ProtocolError("malformed", f"unknown message type {kind!r}; valid: "
+                                                         f"{', '.join(protocol.ROBOT_TYPES)}")
+                except ProtocolError as error:
+                    await connection.send(protocol.pack(error.reply()))
+                    if error.fatal:
+                        await connection.close(1008, error.code)
+                        return
+        except ConnectionClosed:
+            pass
+        finally:
+            if session is not None and session.connection is connection:
+                session.connection = None  # kept for a resume until idle_timeout_s
+
+    async def _hello(self, message: dict[str, Any], connection: ServerConnection, current: Session | None) -> Session:
+        version = message.get("v")
+        if version != protocol.PROTOCOL_VERSION:
+            raise ProtocolError("bad_version", f"protocol version {version!r}; this server speaks "
+                                               f"v={protocol.PROTOCOL_VERSION}", fatal=True)
+        if self.options.token is not None:
+            token = message.get("token")
+            if not isinstance(token, str) or not hmac.compare_digest(token.encode(), self.options.token.encode()):
+                raise ProtocolError("bad_token", "hello.token does not match the server's token (serve.token)",
+                                    fatal=True)
+        if current is not None and current.id in self.sessions:
+            raise ProtocolError("session_open", f"session {current.id} is already open on this connection; "
+                                                "send reset (new episode) or bye")
+        resume = protocol.field(message, "resume", str, required=False)
+        if resume is not None:
+            session = self.sessions.get(resume)
+            if session is None:
+                raise ProtocolError("unknown_session", f"session {resume!r} is unknown (expired after "
+                                                       f"{self.options.idle_timeout_s:g} s idle, or the server "
+                                                       "restarted); send hello without resume")
+            if session.connection is not None and session.connection is not connection:
+                await session.connection.close(1000, "resumed elsewhere")
+            session.connection, session.last_seen = connection, time.monotonic()
+            await connection.send(protocol.pack({"type": "welcome", "session": session.id, "resumed": True,
+                                                 "frames_received": session.received, **self.metadata}))
+            return session
+        if len(self.sessions) >= self.options.max_sessions:
+            raise ProtocolError("too_many_sessions", f"the server holds {len(self.sessions)} sessions, "
+                                                     f"serve.max_sessions={self.options.max_sessions}", fatal=True)
+        instruction = protocol.field(message, "instruction", str)
+        camera = Camera.parse(message.get("camera"))
+        episode = protocol.field(message, "episode", dict, required=False)
+        if episode is None and self.engine.needs_episode:
+            raise ProtocolError("needs_episode", f"policy {self.metadata.get('policy')!r} is a reference policy that "
+                                                 "reads the scene: send the VLN-CE episode in hello.episode", fatal=True)
+        session_id = secrets.token_hex(8)
+        try:
+            episode_node = session_episode(session_id, instruction, episode)
+        except EpisodeError as exc:
+            raise ProtocolError("malformed", str(exc)) from None
+        state = await self._compute(self.engine.open, episode_node)
+        session = Session(session_id, state, camera, deque(maxlen=self.options.max_queue_frames), connection,
+                          time.monotonic())
+        session.worker = asyncio.create_task(self._work(session))
+        self.sessions[session_id] = session
+        await connection.send(protocol.pack({"type": "welcome", "session": session_id, "resumed": False,
+                                             "frames_received": 0, **self.metadata}))
+        return session
+
+    def _frame(self, session: Session, message: dict[str, Any]) -> StreamedFrame:
+        seq = protocol.field(message, "seq", int)
+        ref = {"seq": seq}
+        try:
+            t = float(protocol.field(message, "t", (int, float)))
+            rgb = protocol.decode_image(message.get("image"))
+            odometry = protocol.parse_odometry(message)
+            collided = bool(protocol.field(message, "collided", bool, required=False, default=False))
+        except ProtocolError as error:
+            raise ProtocolError(error.code, str(error), ref=ref) from None
+        camera = session.camera
+        if rgb.shape[:2] != (camera.height, camera.width):
+            raise ProtocolError("bad_frame", f"frame {seq}: image is {rgb.shape[1]}x{rgb.shape[0]} px, the hello "
+                                             f"declared camera {camera.width}x{camera.height}", ref=ref)
+        return StreamedFrame(seq, t, rgb, odometry, collided)
+
+    def _act(self, session: Session, message: dict[str, Any]) -> None:
+        req = protocol.field(message, "req", int)
+        if session.act is not None:
+            raise ProtocolError("act_pending", f"act {req}: act {session.act.req} is still being answered; "
+                                               "one act at a time per session", ref={"req": req})
+        session.act = PendingAct(req, time.perf_counter())
+        session.wake.set()
+
+    async def _reset(self, session: Session, message: dict[str, Any]) -> None:
+        instruction = protocol.field(message, "instruction", str, required=False,
+                                     default=session.state.episode.instruction.instruction_text)
+        episode = protocol.field(message, "episode", dict, required=False)
+        try:
+            episode_node = session_episode(session.id, instruction, episode)
+        except EpisodeError as exc:
+            raise ProtocolError("malformed", str(exc)) from None
+        session.queue.clear()
+        await self._compute(self.engine.close, session.state)
+        session.state = await self._compute(self.engine.open, episode_node)
+        await session.connection.send(protocol.pack({"type": "reset_ok", "session": session.id}))
+
+    # ------------------------------------------------------------------ compute
+    async def _compute(self, fn, *args):
+        return await asyncio.get_running_loop().run_in_executor(self._pool, fn, *args)
+
+    async def _work(self, session: Session) -> None:
+        """Observe the session's frames as they arrive; answer its act once the frames before it are in."""
+        while True:
+            await session.wake.wait()
+            session.wake.clear()
+            while session.queue or session.act is not None:
+                frames = list(session.queue)
+                session.queue.clear()
+                act, session.act = session.act, None
+                try:
+                    reply = await self._compute(self._step, session, frames, act)
+                except LookupError as exc:
+                    reply = ProtocolError("not_ready", str(exc), ref={"req": act.req} if act else {}).reply()
+                except Exception as exc:  # the policy or memory failed: this session's error, not the server's
+                    log.exception("session %s: compute failed", session.id)
+                    ref = {"req": act.req} if act else {"seq": frames[-1].seq if frames else -1}
+                    reply = ProtocolError("internal", f"{type(exc).__name__}: {exc}", ref=ref).reply()
+                if reply is not None:
+                    await self._send(session, reply)
+
+    def _step(self, session: Session, frames: list[StreamedFrame], act: PendingAct | None) -> dict[str, Any] | None:
+        """(compute thread) Observe ``frames``; then answer ``act``, with the time each part took."""
+        start = time.perf_counter()
+        self.engine.observe(session.state, frames)
+        session.observed += len(frames)
+        if act is None:
+            return None
+        encoded = time.perf_counter()
+        decision = self.engine.decide(session.state)
+        chunk = decision.chunk
+        timings = {"queue_s": start - act.arrived, "encode_s": encoded - start, **decision.timings}
+        timings["server_s"] = time.perf_counter() - act.arrived
+        return {"type": "chunk", "req": act.req, "actions": [int(a) for a in chunk.actions],
+                "names": [a.name for a in chunk.actions], "pose": list(chunk.to_pose()), "malformed": chunk.malformed,
+                "frame_seq": decision.frame_seq, "timings": timings, "frames_received": session.received,
+                "frames_observed": session.observed, "frames_dropped": session.dropped}
+
+    async def _send(self, session: Session, message: dict[str, Any]) -> None:
+        connection = session.connection
+        if connection is None:
+            return  # detached: the robot asks again after it resumes
+        try:
+            await connection.send(protocol.pack(message))
+        except ConnectionClosed:
+            pass
+
+    # ------------------------------------------------------------------ session ends
+    async def _close_session(self, session: Session, reason: ProtocolError | None) -> None:
+        if self.sessions.pop(session.id, None) is None:
+            return
+        if session.worker is not None:
+            session.worker.cancel()
+        session.queue.clear()
+        await self._compute(self.engine.close, session.state)
+        connection, session.connection = session.connection, None
+        if reason is not None and connection is not None:
+            try:
+                await connection.send(protocol.pack(reason.reply()))
+                await connection.close(1000, reason.code)
+            except ConnectionClosed:
+                pass
+
+    async def _reap(self) -> None:
+        """Close sessions silent for ``idle_timeout_s`` (their memory is freed)."""
+        period = min(1.0, self.options.idle_timeout_s / 4)
+        while True:
+            await asyncio.sleep(period)
+            now = time.monotonic()
+            for session in [s for s in self.sessions.values() if now - s.last_seen > self.options.idle_timeout_s]:
+                log.info("session %s idle for %.0f s: closed", session.id, now - session.last_seen)
+                await self._close_session(session, ProtocolError(
+                    "idle_timeout", f"session {session.id} was idle over serve.idle_timeout_s="
+                                    f"{self.options.idle_timeout_s:g} s and is closed", fatal=True))
+
+
+class ServerThread:
+    """A ``PolicyServer`` on its own event loop in a background thread (in-process demos, tests,
+    benchmarks). ``with ServerThread(...) as server: server.url``."""
+
+    def __init__(self, engine: PolicyEngine, options: ServerOptions, metadata: Mapping[str, Any]) -> None:
+        self.server = PolicyServer(engine, options, metadata)
+        self._loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self._loop.run_forever, name="decovln-serve", daemon=True)
+
+    def __enter__(self) -> "ServerThread":
+        self._thread.start()
+        asyncio.run_coroutine_threadsafe(self.server.start(), self._loop).result(timeout=30)
+        return self
+
+    @property
+    def url(self) -> str:
+        return self.server.url
+
+    def call(self, fn, *args):
+        """Run ``fn(*args)`` on the server's loop (to read sessions safely)."""
+        async def run():
+            return fn(*args)
+        return asyncio.run_coroutine_threadsafe(run(), self._loop).result(timeout=30)
+
+    def __exit__(self, *exc: object) -> None:
+        asyncio.run_coroutine_threadsafe(self.server.stop(), self._loop).result(timeout=30)
+        self._loop.call_soon_threadsafe(self._loop.stop)
+        self._thread.join(timeout=10)
+        self._loop.close()
