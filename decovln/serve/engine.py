@@ -85,8 +85,10 @@ class PolicyEngine:
             start = time.perf_counter()
             simulator = self._scene(state.episode.scene_id)
             expert_action = self.expert.next_action(simulator, agent, state.episode)
-            timings["expert_s"] = time.perf_counter() - start
+            expert_s = time.perf_counter() - start
         chunk = decide([state], [agent], self.policy, [expert_action], timings)[0]
+        if self.policy.needs_expert:
+            timings["generate_s"] += expert_s  # the reference policy's answer is the expert's
         state.actions.extend(int(a) for a in chunk.actions)
         return Decision(chunk, int(state.info["frame_seq"]), timings)
 

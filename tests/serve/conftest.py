@@ -1,0 +1,61 @@
+"""A policy server on loopback with real parts and no trained artifacts: the ``forward`` policy and
+``recent`` memory (no encoder), plus raw protocol helpers."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+from websockets.sync.client import ClientConnection, connect
+
+from decovln.core.components import memory_factory
+from decovln.core.interfaces import POLICIES
+from decovln.serve import protocol
+from decovln.serve.engine import PolicyEngine
+from decovln.serve.server import ServerOptions, ServerThread
+
+CAMERA = protocol.Camera(32, 32, 90.0)
+METADATA = {"policy": "forward", "memory": "recent", "forward_step": 0.25, "turn_angle": 15.0}
+
+
+def forward_engine() -> PolicyEngine:
+    return PolicyEngine(POLICIES.build({"name": "forward"}), memory_factory({"name": "recent", "k": 8}))
+
+
+@contextlib.contextmanager
+def running_server(**options: Any) -> Iterator[ServerThread]:
+    with ServerThread(forward_engine(), ServerOptions(**{"port": 0, **options}), METADATA) as server:
+        yield server
+
+
+@pytest.fixture
+def make_server():
+    with contextlib.ExitStack() as stack:
+        yield lambda **options: stack.enter_context(running_server(**options))
+
+
+def send(ws: ClientConnection, message: dict[str, Any]) -> None:
+    ws.send(protocol.pack(message))
+
+
+def receive(ws: ClientConnection) -> dict[str, Any]:
+    return protocol.unpack(ws.recv(timeout=10), 1 << 24)
+
+
+def open_session(url: str, token: str | None = None, **hello: Any) -> tuple[ClientConnection, dict[str, Any]]:
+    ws = connect(url, proxy=None, compression=None, legacy=True)
+    send(ws, {**protocol.hello("walk to the kitchen", CAMERA, token=token), **hello})
+    return ws, receive(ws)
+
+
+def frame(seq: int, image_format: str = "jpeg", size: int = 32) -> dict[str, Any]:
+    rgb = np.random.default_rng(seq).integers(0, 256, (size, size, 3), dtype=np.uint8)
+    return protocol.frame(seq, 0.1 * seq, protocol.encode_image(rgb, image_format), (0.0, 0.0, 0.0))
+
+
+def act(ws: ClientConnection, req: int) -> dict[str, Any]:
+    send(ws, {"type": "act", "req": req})
+    return receive(ws)
