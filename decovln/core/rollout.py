@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import torch
 
 from decovln.core.actions import Action, ActionChunk
 from decovln.core.geometry import position_to_xy

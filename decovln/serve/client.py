@@ -22,7 +22,6 @@ from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
 
 from decovln.serve import protocol
-from decovln.serve.server import TRANSPORT_LOG
 
 RETRYABLE_HANDSHAKE = ("unknown_session", "idle_timeout")
 
@@ -138,7 +137,7 @@ class Link:
                 connection = await connect(self.options.url, proxy=None, compression=None,
                                            open_timeout=self.options.open_timeout_s,
                                            max_size=self.options.max_message_bytes, ping_interval=5.0,
-                                           ping_timeout=10.0, logger=TRANSPORT_LOG)
+                                           ping_timeout=10.0, logger=protocol.TRANSPORT_LOG)
             except InvalidURI as exc:
                 self._failure = LinkError(f"robot.server={self.options.url!r}: {exc}")
                 return

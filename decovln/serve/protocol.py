@@ -20,6 +20,7 @@ server → robot: ``welcome`` (``session``, ``resumed`` and the server's metadat
 from __future__ import annotations
 
 import io
+import logging
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,6 +32,8 @@ ROBOT_TYPES = ("hello", "frame", "act", "reset", "bye")
 ARRAY_DTYPES = ("uint8", "int16", "int32", "int64", "float32", "float64")
 IMAGE_FORMATS = ("jpeg", "raw")
 MAX_IMAGE_SIDE = 4096
+TRANSPORT_LOG = logging.getLogger("decovln.serve.transport")  # websockets' per-connection chatter: warnings only
+TRANSPORT_LOG.setLevel(logging.WARNING)
 
 
 class ProtocolError(ValueError):

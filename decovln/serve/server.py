@@ -42,8 +42,6 @@ from decovln.serve.engine import PolicyEngine, StreamedFrame, session_episode
 from decovln.serve.protocol import Camera, ProtocolError
 
 log = logging.getLogger(__name__)
-TRANSPORT_LOG = logging.getLogger("decovln.serve.transport")  # websockets' per-connection chatter, warnings only
-TRANSPORT_LOG.setLevel(logging.WARNING)
 TRANSPORT_SLACK = 4  # the transport refuses messages over this many times max_message_bytes outright
 
 
@@ -137,7 +135,7 @@ class PolicyServer:
         self._server = await serve(
             self._handle, self.options.host, self.options.port, process_request=self._health,
             max_size=TRANSPORT_SLACK * self.options.max_message_bytes, max_queue=self.options.transport_queue,
-            compression=None, ping_interval=5.0, ping_timeout=10.0, logger=TRANSPORT_LOG,
+            compression=None, ping_interval=5.0, ping_timeout=10.0, logger=protocol.TRANSPORT_LOG,
         )
         self._reaper = asyncio.create_task(self._reap())
 

@@ -10,17 +10,19 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from omegaconf import DictConfig
 
 from decovln.core.geometry import position_to_xy
-from decovln.core.interfaces import SIMULATORS
+from decovln.core.interfaces import SIMULATORS, Simulator
 from decovln.core.metrics import MetricsWriter
 from decovln.core.pipeline import episodes_for
 from decovln.core.progress import print_table
 from decovln.core.tasks import TASKS, RunContext
+from decovln.core.types import Episode
 from decovln.core.visualize import plot_topdown
 from decovln.serve.assemble import build_engine
 from decovln.serve.client import LinkOptions
@@ -77,7 +79,7 @@ def robot_stage(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     return {"results": results}
 
 
-def _map(sim, result: RobotEpisode, episode, out) -> None:
+def _map(sim: Simulator, result: RobotEpisode, episode: Episode, out: Path) -> None:
     semantics = sim.load_scene(episode.scene_id)
     reference = np.array([position_to_xy(p) for p in episode.reference_path])
     path = out / f"{result.episode_id.replace('/', '_')}.png"
