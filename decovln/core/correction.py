@@ -88,7 +88,10 @@ class CorrectionHook(RolloutHook):
     """Per-step labelling of one collection round; writes each finished episode under ``root``.
 
     Picklable into rollout workers: the expert is built there from ``expert_cfg`` on first use.
+    It records whole episodes (pairs index any of their frames), so the loop holds every frame.
     """
+
+    needs_all_frames = True
 
     def __init__(self, strategy: CorrectionStrategy, iteration: int, root: str | Path,
                  expert_cfg: Mapping[str, Any], forward_step: float, turn_angle: float,

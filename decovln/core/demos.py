@@ -72,7 +72,7 @@ def write_episode(root: str | os.PathLike, state: SlotState, result: EpisodeResu
     final = Path(root) / episode_folder_name(state.episode.episode_id)
     tmp = final.with_name(f".{final.name}.tmp-{os.getpid()}")
     tmp.mkdir(parents=True, exist_ok=True)
-    history = state.history
+    history = state.history.all()
     np.save(tmp / "rgb.npy", np.stack([r.rgb for r in history]))
     if history[0].depth is not None:
         np.save(tmp / "depth.npy", np.stack([r.depth for r in history]).astype(np.float16))
@@ -98,6 +98,8 @@ def write_episode(root: str | os.PathLike, state: SlotState, result: EpisodeResu
 
 class EpisodeWriter(RolloutHook):
     """Rollout hook that records every finished episode (optionally only successful ones)."""
+
+    needs_all_frames = True
 
     def __init__(self, root: str | os.PathLike, only_successful: bool = False) -> None:
         self.root = Path(root)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import enum
 import os
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -204,10 +204,16 @@ class MemoryStrategy(ABC):
     ``RECENT_FRAMES`` most recent frames are not part of the memory; they go to the policy
     separately. ``recent_window`` is how many newest frames the strategy leaves out; the loop
     refuses a strategy whose window differs from ``RECENT_FRAMES`` (frames would be lost or shown twice).
+
+    ``needs_all_frames``: a later ``select`` may return any frame seen so far (uniform sampling over
+    the whole history, full AMR), so the loop holds every frame of the episode. A bounded strategy
+    sets it ``False`` and implements ``live_frames``; the loop then drops every other frame outside
+    the recent window, and its memory stays flat in episode length.
     """
 
     requires_depth: ClassVar[bool] = False
     recent_window: int = RECENT_FRAMES
+    needs_all_frames: bool = True
     k: int
 
     @abstractmethod
@@ -218,6 +224,11 @@ class MemoryStrategy(ABC):
 
     @abstractmethod
     def select(self) -> MemorySelection: ...
+
+    def live_frames(self) -> Iterable[int]:
+        """The observed frames (``t``) that a later ``select`` may still return; asked after every
+        ``observe`` when ``needs_all_frames`` is ``False``."""
+        raise NotImplementedError(f"{type(self).__name__} sets needs_all_frames = False but has no live_frames()")
 
 
 # --------------------------------------------------------------------------- policies

@@ -6,6 +6,12 @@ asked for its selection and the policy, batched over all slots waiting for a dec
 action chunk per slot, whose actions are then stepped one by one. Evaluation, demonstration
 collection, correction-data collection and deployment all run through this function; what differs
 is the policy and the ``RolloutHook``s that watch (or abort) episodes.
+
+The loop holds only the frames someone can still ask for: the ``RECENT_FRAMES`` newest, and those a
+later ``select`` of the memory strategy may return (``MemoryStrategy.live_frames``). Every frame is
+kept when the strategy ``needs_all_frames``, a hook ``needs_all_frames`` (demo and correction
+recording), the episode's frames are kept for a video (``keep_frames``) or ``keep_all_frames`` is set;
+otherwise a bounded strategy's episode costs the same memory at step 50 and at step 5,000.
 """
 
 from __future__ import annotations
@@ -13,7 +19,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -48,13 +54,63 @@ class EpisodeResult:
         }
 
 
+class FrameHistory:
+    """The frames of one episode by time ``t``; ``len`` counts every frame observed, dropped or not."""
+
+    def __init__(self) -> None:
+        self._frames: dict[int, FrameRecord] = {}
+        self._count = 0
+
+    def __len__(self) -> int:
+        return self._count
+
+    @property
+    def retained(self) -> int:
+        """How many frames are held now."""
+        return len(self._frames)
+
+    def append(self, record: FrameRecord) -> None:
+        self._frames[self._count] = record
+        self._count += 1
+
+    def __getitem__(self, t: int) -> FrameRecord:
+        if t < 0:
+            t += self._count
+        try:
+            return self._frames[t]
+        except KeyError:
+            raise IndexError(
+                f"frame t={t} of {self._count} is not held by the loop: a memory strategy whose select() may "
+                "return it must list it in live_frames() or set needs_all_frames = True"
+            ) from None
+
+    def recent(self, n: int = RECENT_FRAMES) -> list[FrameRecord]:
+        """The ``n`` newest frames, oldest first."""
+        return [self._frames[t] for t in range(max(0, self._count - n), self._count)]
+
+    def all(self) -> list[FrameRecord]:
+        """Every frame of the episode (only while none was dropped)."""
+        if len(self._frames) != self._count:
+            raise RuntimeError(f"the loop dropped {self._count - len(self._frames)} frames of this episode; "
+                               "a hook that reads every frame must set needs_all_frames = True")
+        return [self._frames[t] for t in range(self._count)]
+
+    def keep_only(self, live: Iterable[int]) -> None:
+        """Drop every frame that is neither in ``live`` nor among the ``RECENT_FRAMES`` newest."""
+        keep = set(live)
+        keep.update(range(max(0, self._count - RECENT_FRAMES), self._count))
+        for t in [t for t in self._frames if t not in keep]:
+            del self._frames[t]
+
+
 @dataclass
 class SlotState:
     """One running episode."""
 
     episode: Episode
     memory: MemoryStrategy | None
-    history: list[FrameRecord] = field(default_factory=list)
+    history: FrameHistory = field(default_factory=FrameHistory)
+    keep_all_frames: bool = True  # False: frames no one can ask for again are dropped
     trajectory: list[np.ndarray] = field(default_factory=list)
     actions: list[int] = field(default_factory=list)
     labels: list[int] = field(default_factory=list)  # the expert's action at each step, -1 where not asked
@@ -77,7 +133,10 @@ class SlotState:
 class RolloutHook:
     """Watches episodes; ``on_decision`` returning ``False`` aborts the episode (e.g. trust region),
     and setting ``state.override`` makes the agent execute that action next instead of the policy's
-    (the rest of the policy's chunk is dropped)."""
+    (the rest of the policy's chunk is dropped). A hook that reads every frame of an episode
+    (``state.history.all()``, e.g. to record it) sets ``needs_all_frames``."""
+
+    needs_all_frames: ClassVar[bool] = False
 
     def on_start(self, slot: int, state: SlotState, sim: Simulator) -> None:
         """After reset, with the first frame observed."""
@@ -102,6 +161,7 @@ def rollout(
     on_result: Callable[[EpisodeResult], None] | None = None,
     per_step: bool = False,
     step_limit: int | None = None,
+    keep_all_frames: bool = False,
 ) -> list[EpisodeResult]:
     """Run every episode to its end and return the results in completion order.
 
@@ -109,7 +169,9 @@ def rollout(
     ``per_step``: hooks see every step (``on_decision`` before each action, as the trust-region
     algorithm needs), not only chunk boundaries; the policy still decides at chunk boundaries.
     ``step_limit``: an episode ends after this many actions (besides the simulator's own limit).
+    ``keep_all_frames``: hold every frame of every episode (for comparison; see the module docstring).
     """
+    hooks_need_frames = keep_all_frames or any(h.needs_all_frames for h in hooks)
     queue = deque(episodes)
     slots: list[SlotState | None] = [None] * len(sims)
     results: list[EpisodeResult] = []
@@ -124,7 +186,8 @@ def rollout(
         memory = make_memory() if make_memory is not None else None
         if memory is not None:
             memory.reset(_encode_text(encoder, episode.instruction.instruction_text))
-        state = SlotState(episode=episode, memory=memory, info=info)
+        keep_all = hooks_need_frames or keep_frames(episode) or (memory is not None and memory.needs_all_frames)
+        state = SlotState(episode=episode, memory=memory, info=info, keep_all_frames=keep_all)
         slots[i] = state
         _observe([state], [obs], encoder)
         state.trajectory.append(np.asarray(sims[i].agent_state.position, dtype=np.float64).copy())
@@ -208,6 +271,8 @@ def _observe(states: list[SlotState], observations: list[dict[str, Any]], encode
         state.history.append(record)
         if state.memory is not None:
             state.memory.observe(record)
+        if not state.keep_all_frames:
+            state.history.keep_only(state.memory.live_frames() if state.memory is not None else ())
 
 
 def _decide(states: list[SlotState], sims: list[Simulator], policy: Policy, expert: Expert | None) -> None:
@@ -227,7 +292,7 @@ def _decide(states: list[SlotState], sims: list[Simulator], policy: Policy, expe
                 t=state.t,
                 state=sim.agent_state.copy(),
                 memory=[state.history[j] for j in selection.indices],
-                recent=state.history[-RECENT_FRAMES:],
+                recent=state.history.recent(RECENT_FRAMES),
                 actions=tuple(state.actions),
                 memory_token_mask=selection.token_mask,
                 info=state.info,
@@ -262,6 +327,6 @@ def _result(state: SlotState, sim: Simulator, keep_frames: bool) -> EpisodeResul
         decisions=state.decisions,
         parse_failures=state.parse_failures,
         aborted=state.aborted,
-        frames=[r.rgb for r in state.history] if keep_frames else None,
+        frames=[r.rgb for r in state.history.all()] if keep_frames else None,
         ended_by="abort" if state.aborted else "stop" if state.stopped else "limit",
     )

@@ -83,6 +83,7 @@ class AMRMemory(MemoryStrategy):
         self.recent_window = self.clock.recent_window
         keep = None if self.pool_size is None else self.pool_size + self.clock.recent_window
         self.bank = EmbeddingBank("amr", keep_last=keep)
+        self.needs_all_frames = self.pool_size is None  # a pool bounds what select can return
 
     def reset(self, instruction_embedding: torch.Tensor | None) -> None:
         self.clock.reset()
@@ -111,6 +112,9 @@ class AMRMemory(MemoryStrategy):
         times = torch.arange(t_from, t_to, dtype=torch.float32)
         picks = greedy_amr(emb, rel, times, self.k, self.lambda_r, self.w_v, self.eps)
         return MemorySelection(sorted(t_from + int(p) for p in picks))
+
+    def live_frames(self) -> range:
+        return range(self.pool_range()[0], self.clock.count)
 
     @property
     def nbytes(self) -> int:

@@ -44,8 +44,11 @@ def _unit(value: np.ndarray | torch.Tensor, what: str) -> np.ndarray:
 class StreamingAMRMemory(MemoryStrategy):
     """Bounded AMR: K slots, each frame admitted or swapped in O(K) when it leaves the recent window.
 
-    Plain numpy on K-sized arrays: per-frame work is a few tiny vector operations.
+    Plain numpy on K-sized arrays: per-frame work is a few tiny vector operations. Only members and
+    frames still in the recent window can be selected, so the loop holds K + window frames.
     """
+
+    needs_all_frames = False
 
     def __init__(
         self,
@@ -141,6 +144,9 @@ class StreamingAMRMemory(MemoryStrategy):
 
     def select(self) -> MemorySelection:
         return MemorySelection(sorted(int(t) for t in self.times[: self.size]))
+
+    def live_frames(self) -> list[int]:
+        return [int(t) for t in self.times[: self.size]] + [t for t, _ in self.pending]
 
     @property
     def nbytes(self) -> int:

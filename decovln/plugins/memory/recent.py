@@ -11,7 +11,9 @@ from decovln.plugins.memory.history import FrameClock, check_positive_int
 
 @MEMORY.register("recent")
 class RecentMemory(MemoryStrategy):
-    """The last K eligible frames; holds only a frame count."""
+    """The last K eligible frames; holds only a frame count, and the loop only the last K + window frames."""
+
+    needs_all_frames = False
 
     def __init__(self, k: int = 8, recent_window: int = 4) -> None:
         self.k = check_positive_int("recent", "k", k)
@@ -27,6 +29,9 @@ class RecentMemory(MemoryStrategy):
     def select(self) -> MemorySelection:
         n = self.clock.eligible
         return MemorySelection(list(range(max(0, n - self.k), n)))
+
+    def live_frames(self) -> range:
+        return range(max(0, self.clock.eligible - self.k), self.clock.count)
 
     @property
     def nbytes(self) -> int:
