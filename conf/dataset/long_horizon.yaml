@@ -10,6 +10,9 @@ seed: ${seed}
 base:
   name: r2r_style
   seed: ${seed}
+# an episode that cannot be scored (goal outside the house or unreachable, start off the navigable
+# area, empty instruction): error (name it and stop) or skip (drop it, warn with the count)
+invalid: error
 num_episodes:
   train: 400
   val_seen: 50

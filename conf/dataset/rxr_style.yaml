@@ -6,6 +6,9 @@ defaults:
 
 name: rxr_style
 seed: ${seed}
+# an episode that cannot be scored (goal outside the house or unreachable, start off the navigable
+# area, empty instruction): error (name it and stop) or skip (drop it, warn with the count)
+invalid: error
 num_episodes:
   train: 400
   val_seen: 50

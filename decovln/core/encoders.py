@@ -31,7 +31,7 @@ from omegaconf import DictConfig
 
 from decovln.core.artifacts import COMPLETE_MARKER, artifact_path, atomic_write_json, building, is_complete
 from decovln.core.config import plain
-from decovln.core.episodes import load_episodes, simulator_key
+from decovln.core.episodes import dataset_key, load_episodes, simulator_key
 from decovln.core.interfaces import ENCODERS, Encoder, SceneSemantics, SIMULATORS, Simulator, TrainableEncoder
 from decovln.core.loggers import RunLogger
 from decovln.core.progress import console, make_progress, print_table
@@ -197,7 +197,7 @@ def encoder_key(cfg: DictConfig) -> dict[str, Any]:
     return {
         "encoder": plain(cfg.encoder),
         "simulator": simulator_key(cfg),
-        "dataset": plain(cfg.dataset),
+        "dataset": dataset_key(cfg),
         "seed": cfg.seed,
     }
 

@@ -22,8 +22,9 @@ from __future__ import annotations
 import gzip
 import itertools
 import json
+import logging
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +45,7 @@ STAGE = "episodes"
 NOISE_KEYS = ("forward_noise", "turn_noise")
 # Simulator options that change how a run steps, never the scenes it renders: left out of cache keys.
 RUNTIME_KEYS = (*NOISE_KEYS, "render_observations")
+log = logging.getLogger(__name__)
 WORD_SPLIT = str.maketrans({c: " " for c in ",.;:!?\"()"})
 
 
@@ -178,7 +180,7 @@ def simulator_key(cfg: DictConfig) -> dict[str, Any]:
 
 def episodes_key(cfg: DictConfig, ground_truth: bool = True) -> dict[str, Any]:
     """What determines the episodes: the simulator (noise aside), the dataset, and the expert for gt."""
-    key = {"simulator": simulator_key(cfg), "dataset": plain(cfg.dataset)}
+    key = {"simulator": simulator_key(cfg), "dataset": dataset_key(cfg)}
     if ground_truth:
         key["expert"] = plain(cfg.expert)
     return key
@@ -209,38 +211,85 @@ def split_statistics(episodes: Sequence[Episode]) -> dict[str, float]:
     }
 
 
-def validate_split(simulator: Simulator, split: str, episodes: Sequence[Episode], source: str) -> None:
-    """Raise ``EpisodeError`` naming the split, episode and field of the first episode that cannot
-    be scored: an empty split or instruction, a start off the navigable area, a goal outside the
-    scene's map or unreachable from the start."""
+INVALID_CHOICES = ("error", "skip")
+DATASET_CORE_KEYS = ("invalid",)  # options of the dataset node that core reads; the plugin never sees them
+
+
+def dataset_options(cfg: DictConfig) -> dict[str, Any]:
+    """The dataset node as its plugin is built from (core's own keys, ``DATASET_CORE_KEYS``, aside)."""
+    return {k: v for k, v in plain(cfg.dataset).items() if k not in DATASET_CORE_KEYS}
+
+
+def dataset_key(cfg: DictConfig) -> dict[str, Any]:
+    """What of the dataset node determines the episodes: the plugin's options, and ``invalid`` when it
+    is ``skip`` (with ``error`` the episodes are the same as without the option, so are the keys)."""
+    key = dataset_options(cfg)
+    if invalid_policy(cfg) != "error":
+        key["invalid"] = invalid_policy(cfg)
+    return key
+
+
+def invalid_policy(cfg: DictConfig) -> str:
+    """``dataset.invalid``: ``error`` (default) fails on the first invalid episode, ``skip`` drops it."""
+    value = cfg.dataset.get("invalid", "error")
+    if value not in INVALID_CHOICES:
+        raise ValueError(f"dataset.invalid={value!r}: valid values are {', '.join(INVALID_CHOICES)}")
+    return value
+
+
+def _scene_problems(simulator: Simulator, scene_id: str, episodes: Sequence[Episode]) -> Iterator[tuple[Episode, str, str]]:
+    """``(episode, field, why)`` for each episode of one scene that cannot be scored."""
+    try:
+        semantics = simulator.load_scene(scene_id)
+    except (KeyError, ValueError) as exc:
+        for e in episodes:
+            yield e, "scene_id", f"{scene_id!r} is not a scene of the simulator ({exc})"
+        return
+    extent = simulator.navigation_map()  # once per scene: the map's bounds
+    for e in episodes:
+        start, goal = position_to_xy(e.start_position), position_to_xy(e.goal_position)
+        if not e.instruction.instruction_text.strip():
+            yield e, "instruction.instruction_text", "is empty"
+        elif not simulator.is_navigable(start):
+            yield e, "start_position", f"{list(e.start_position)} is not on the navigable area of {scene_id}"
+        elif extent is not None and not _inside(extent[1], goal):
+            x0, y0, x1, y1 = extent[1]
+            yield e, "goals[0].position", (f"{list(e.goal_position)} lies outside scene {scene_id} "
+                                           f"(x in [{x0:.1f}, {x1:.1f}], z in [{-y1:.1f}, {-y0:.1f}])")
+        elif semantics.rooms and semantics.room_at(goal) is None:
+            yield e, "goals[0].position", f"{list(e.goal_position)} lies in no room of scene {scene_id} (outside the house)"
+        elif not np.isfinite(simulator.geodesic_distance(start, goal)):
+            yield e, "goals[0].position", f"{list(e.goal_position)} cannot be reached from the start"
+
+
+def _inside(bounds: Sequence[float], xy: Sequence[float]) -> bool:
+    x0, y0, x1, y1 = bounds
+    return x0 <= xy[0] <= x1 and y0 <= xy[1] <= y1
+
+
+def validate_split(simulator: Simulator, split: str, episodes: Sequence[Episode], source: str,
+                   invalid: str = "error") -> list[Episode]:
+    """The episodes that can be scored. An invalid one (empty instruction, a start off the navigable
+    area, a goal outside the scene's map, in no room of the house or unreachable from the start)
+    raises ``EpisodeError`` naming the split, episode and field with ``invalid="error"``; with
+    ``"skip"`` it is dropped and the count is warned about. An empty split always raises."""
     if not episodes:
         raise EpisodeError(f"{source}: split {split} has no episodes (check its count in dataset.num_episodes)")
-
-    def fail(e: Episode, field: str, why: str) -> EpisodeError:
-        return EpisodeError(f"{source}: split {split}: episode {e.episode_id}: field '{field}' {why}")
-
+    bad: dict[str, str] = {}
     by_scene = itertools.groupby(sorted(episodes, key=lambda e: e.scene_id), key=lambda e: e.scene_id)
     for scene_id, scene_episodes in by_scene:
-        scene_episodes = list(scene_episodes)
-        for e in scene_episodes:
-            if not e.instruction.instruction_text.strip():
-                raise fail(e, "instruction.instruction_text", "is empty")
-        try:
-            simulator.load_scene(scene_id)
-        except (KeyError, ValueError) as exc:
-            raise fail(scene_episodes[0], "scene_id", f"{scene_id!r} is not a scene of the simulator ({exc})") from None
-        extent = simulator.navigation_map()  # once per scene: the map's bounds
-        for e in scene_episodes:
-            start, goal = position_to_xy(e.start_position), position_to_xy(e.goal_position)
-            if not simulator.is_navigable(start):
-                raise fail(e, "start_position", f"{list(e.start_position)} is not on the navigable area of {scene_id}")
-            if extent is not None:
-                x0, y0, x1, y1 = extent[1]
-                if not (x0 <= goal[0] <= x1 and y0 <= goal[1] <= y1):
-                    raise fail(e, "goals[0].position", f"{list(e.goal_position)} lies outside scene {scene_id} "
-                                                       f"(x in [{x0:.1f}, {x1:.1f}], z in [{-y1:.1f}, {-y0:.1f}])")
-            if not np.isfinite(simulator.geodesic_distance(start, goal)):
-                raise fail(e, "goals[0].position", f"{list(e.goal_position)} cannot be reached from the start")
+        for e, field, why in _scene_problems(simulator, scene_id, list(scene_episodes)):
+            message = f"{source}: split {split}: episode {e.episode_id}: field '{field}' {why}"
+            if invalid != "skip":
+                raise EpisodeError(message + " (dataset.invalid=skip drops such episodes with a warning)")
+            bad[e.episode_id] = message
+    if bad:
+        log.warning("%s: split %s: skipped %d of %d invalid episodes (dataset.invalid=skip), first: %s",
+                    source, split, len(bad), len(episodes), next(iter(bad.values())))
+    kept = [e for e in episodes if e.episode_id not in bad]
+    if not kept:
+        raise EpisodeError(f"{source}: split {split}: every one of its {len(episodes)} episodes is invalid")
+    return kept
 
 
 def generate_episode_cache(cfg: DictConfig, cache_dir: str | os.PathLike, ground_truth: bool = True) -> Path:
@@ -250,13 +299,14 @@ def generate_episode_cache(cfg: DictConfig, cache_dir: str | os.PathLike, ground
         return target
     simulator = build_simulator(cfg)
     try:
-        dataset: EpisodeDataset = DATASETS.build(cfg.dataset)
-        splits = {split: dataset.episodes(split, simulator) for split in dataset_splits(cfg)}
+        invalid = invalid_policy(cfg)
+        dataset: EpisodeDataset = DATASETS.build(dataset_options(cfg))
+        splits = {split: validate_split(simulator, split, dataset.episodes(split, simulator), f"dataset {cfg.dataset.name}",
+                                        invalid) for split in dataset_splits(cfg)}
         vocab = build_vocab(e.instruction.instruction_text for eps in splits.values() for e in eps)
         expert = EXPERTS.build(cfg.expert) if ground_truth else None
         with building(target, episodes_key(cfg, ground_truth)) as tmp:
             for split, eps in splits.items():
-                validate_split(simulator, split, eps, f"dataset {cfg.dataset.name}")
                 tokenize_episodes(eps, vocab)
                 gt = None
                 if expert is not None:

@@ -130,3 +130,24 @@ def test_episodes_that_cannot_be_scored_are_rejected_by_name(sim):
             validate_split(sim, "train", [*good[1:], episode], "test")
     with pytest.raises(EpisodeError, match="split val_unseen has no episodes"):
         validate_split(sim, "val_unseen", [], "test")
+
+
+def test_a_goal_outside_the_house_is_rejected_or_skipped_with_a_count(sim, caplog):
+    """Inside the map's margin but in no room: it used to be snapped to the nearest navigable cell."""
+    import dataclasses
+
+    from decovln.core.episodes import validate_split
+    from decovln.core.types import EpisodeError, Goal
+
+    good = DATASETS.build({"name": "r2r_style", "seed": 3, "num_episodes": {"train": 3}}).episodes("train", sim)
+    sim.load_scene(good[0].scene_id)
+    x0, y0, _, _ = sim.navigation_map()[1]
+    height = good[0].goal_position[1]
+    outside = dataclasses.replace(good[0], goals=[Goal([x0 + 0.2, height, -(y0 + 0.2)])])
+    with pytest.raises(EpisodeError, match=rf"episode {good[0].episode_id}: field 'goals\[0\].position' .* no room"):
+        validate_split(sim, "train", [outside, *good[1:]], "test")
+    kept = validate_split(sim, "train", [outside, *good[1:]], "test", invalid="skip")
+    assert kept == good[1:]
+    assert "skipped 1 of 3 invalid episodes" in caplog.text and good[0].episode_id in caplog.text
+    with pytest.raises(EpisodeError, match="every one of its 1 episodes is invalid"):
+        validate_split(sim, "train", [outside], "test", invalid="skip")

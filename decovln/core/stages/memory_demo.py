@@ -8,6 +8,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from decovln.core.encoders import load_encoder
+from decovln.core.episodes import dataset_options
 from decovln.core.interfaces import DATASETS, MEMORY, SIMULATORS
 from decovln.core.memory_demo import expert_walk, run_strategy, selection_stats, strip_figure
 from decovln.core.progress import print_table
@@ -19,7 +20,7 @@ def memory_demo(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     opts = cfg.task
     encoder = load_encoder(cfg, ctx.cache_dir, ctx.logger)
     simulator = SIMULATORS.build(cfg.simulator)
-    episodes = DATASETS.build(cfg.dataset).episodes(opts.split, simulator)
+    episodes = DATASETS.build(dataset_options(cfg)).episodes(opts.split, simulator)
     if not 0 <= opts.episode_index < len(episodes):
         raise ValueError(f"task.episode_index={opts.episode_index}: split {opts.split} has {len(episodes)} episodes")
     # the longest of the first few episodes shows the memory best

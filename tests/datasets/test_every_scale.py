@@ -1,0 +1,35 @@
+"""Every generative dataset generates every split at smoke scale (issue 14 item 9: rxr_style did not),
+and every dataset composes at every scale."""
+
+from __future__ import annotations
+
+import pytest
+
+from decovln.core.config import SCALES
+from decovln.core.episodes import build_simulator, dataset_options, dataset_splits, validate_split
+from decovln.core.interfaces import DATASETS
+from tests.conftest import compose_config
+
+GENERATED = ("r2r_style", "rxr_style", "long_horizon")
+
+
+@pytest.mark.parametrize("dataset", ["rxr_style"])  # r2r_style: every other smoke test; long_horizon: test_generation
+def test_every_split_generates_at_smoke_scale(tmp_path, dataset):
+    cfg = compose_config(["scale=smoke", "logger=none", f"dataset={dataset}"], runs_dir=tmp_path)
+    simulator = build_simulator(cfg)
+    try:
+        plugin = DATASETS.build(dataset_options(cfg))
+        for split in dataset_splits(cfg):
+            episodes = validate_split(simulator, split, plugin.episodes(split, simulator), dataset)
+            assert len(episodes) == cfg.dataset.num_episodes[split]
+    finally:
+        simulator.close()
+
+
+@pytest.mark.parametrize("scale", SCALES)
+@pytest.mark.parametrize("dataset", GENERATED)
+def test_every_dataset_composes_at_every_scale_with_a_path_range(scale, dataset):
+    cfg = compose_config([f"scale={scale}", "logger=none", f"dataset={dataset}"])
+    assert dataset_splits(cfg) and DATASETS.get(cfg.dataset.name)
+    if "min_length" in cfg.dataset and "max_length" in cfg.dataset:
+        assert 0 < cfg.dataset.min_length < cfg.dataset.max_length
