@@ -127,8 +127,13 @@ def _tolerance(cfg: DictConfig) -> float:
     return float(cfg.correction.get("on_path_tolerance", cfg.ecf.stats_on_path_tolerance))
 
 
+def vlqa_key(cfg: DictConfig) -> dict[str, Any]:
+    """The visual-language QA set: frames rendered from the simulator's scenes."""
+    return {"simulator": plain(cfg.simulator), "frames_per_scene": int(cfg.ecf.vlqa_frames_per_scene), "seed": int(cfg.seed)}
+
+
 def vlqa_artifact(cfg: DictConfig, ctx: RunContext) -> Path:
-    key = {"simulator": plain(cfg.simulator), "frames_per_scene": int(cfg.ecf.vlqa_frames_per_scene), "seed": int(cfg.seed)}
+    key = vlqa_key(cfg)
     path = artifact_path(ctx.cache_dir, "vlqa", key)
     if not is_complete(path):
         with building(path, key) as tmp:

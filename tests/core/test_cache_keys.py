@@ -1,42 +1,127 @@
-"""Cache keys: every option that changes an evaluation's numbers changes its key, resolved."""
+"""Cache keys: every option that changes an artifact's content changes its key, resolved, for every
+cached artifact (the set is read from the code); options of how a run goes change none."""
 
 from __future__ import annotations
 
+import copy
+import re
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
+import yaml
+from omegaconf import DictConfig, OmegaConf
 
+import decovln
 from decovln.core.artifacts import config_hash
+from decovln.core.ecf import correction_key, ecf_key, vlqa_key
+from decovln.core.encoders import STAGE as ENCODER_STAGE, encoder_key
+from decovln.core.episodes import STAGE as EPISODES_STAGE, episodes_key
 from decovln.core.loggers import NoLogger
+from decovln.core.pipeline import demos_key, sft_key
 from decovln.core.stages.eval import eval_key
 from decovln.core.tasks import RunContext
 from tests.conftest import compose_config
 
-BASE = ["scale=smoke", "logger=none", "policy=forward", "memory=uniform"]
+# A trainable policy with a correction strategy, so every artifact of the graph has a key.
+BASE = ["scale=smoke", "logger=none", "policy=seq2seq", "memory=amr", "correction=trust_region"]
+KeyFn = Callable[[DictConfig, Path], Any]
+
+KEYS: dict[str, KeyFn] = {
+    EPISODES_STAGE: lambda cfg, tmp: episodes_key(cfg),
+    ENCODER_STAGE: lambda cfg, tmp: encoder_key(cfg),
+    "demos": lambda cfg, tmp: demos_key(cfg),
+    "sft": lambda cfg, tmp: sft_key(cfg),
+    "correction": lambda cfg, tmp: correction_key(cfg, 1),
+    "ecf": lambda cfg, tmp: ecf_key(cfg),
+    "vlqa": lambda cfg, tmp: vlqa_key(cfg),
+    "eval": lambda cfg, tmp: eval_key(cfg, RunContext(tmp / "run", Path(cfg.paths.cache), NoLogger()),
+                                      ["ep0", "ep1"], 100, None),
+}
+ALL = tuple(KEYS)
+TRAINED = ("sft", "correction", "ecf", "eval")
+FROM_EPISODES = ("episodes", "encoder", "demos", *TRAINED)
+
+# override -> the artifacts whose content it changes (and so whose key must change); every other
+# artifact's key must stay (a key covers what changes the content, and nothing else).
+CHANGES: dict[str, tuple[str, ...]] = {
+    "seed=1": ALL,                                   # the seed (and every ${seed} of the nodes)
+    "dataset.min_length=5.0": FROM_EPISODES,        # dataset options
+    "dataset=rxr_style": FROM_EPISODES,
+    "dataset.invalid=skip": FROM_EPISODES,
+    "simulator.num_train_scenes=4": ALL,             # simulator options that change the scenes
+    "simulator.forward_noise=0.1": ("eval", "vlqa"),  # step noise: only runs that step with it
+    "expert.goal_radius=0.4": ("episodes", "demos", *TRAINED),  # ground truth, demos, labels
+    "encoder.hidden_size=64": ("encoder", "demos", *TRAINED),
+    "collect.noise=0.1": ("demos", *TRAINED),
+    "memory.k=4": TRAINED,                           # memory options
+    "memory=uniform": TRAINED,
+    "policy.hidden=64": TRAINED,                     # policy options
+    "sft.inflection_weight=2.0": TRAINED,
+    "trainer.max_epochs=3": TRAINED,
+    "correction.tau=1.0": ("correction", "ecf", "eval"),
+    "ecf.budget=10": ("correction", "ecf", "eval"),
+    "ecf.mix.replay=0.1": ("ecf", "eval"),
+    "ecf.vlqa_frames_per_scene=5": ("vlqa", "ecf", "eval"),
+    "eval.split=val_seen": ("eval",),
+    # how a run goes, not what it computes
+    "eval.num_workers=1": (),
+    "collect.num_workers=1": (),
+    "ecf.num_workers=1": (),
+    "sft.resume=false": (),
+    "trainer.enable_progress_bar=false": (),
+}
 
 
-def key(tmp_path: Path, *overrides: str) -> str:
-    cfg = compose_config([*BASE, *overrides], runs_dir=tmp_path)
-    ctx = RunContext(tmp_path / "run", Path(cfg.paths.cache), NoLogger())
-    return config_hash(eval_key(cfg, ctx, ["ep0", "ep1"], 100, None))
+def cached_stages() -> set[str]:
+    """Every stage folder the code keys by a config hash: ``artifact_path(root, "<stage>" | STAGE, key)``
+    and ``<cache_dir> / "<stage>" / config_hash(key)`` (checkpoint folders of a build aside)."""
+    stages: set[str] = set()
+    for path in Path(decovln.__file__).parent.rglob("*.py"):
+        text = path.read_text()
+        module_stage = re.search(r'^STAGE = "([\w-]+)"', text, re.M)
+        for literal, constant in re.findall(r'artifact_path\([^,]+,\s*(?:"([\w-]+)"|(STAGE))', text):
+            if literal or module_stage:
+                stages.add(literal or module_stage.group(1))
+        stages.update(re.findall(r'cache_dir\s*/\s*"([\w-]+)"\s*/\s*config_hash', text))
+    return {s for s in stages if not s.endswith("-checkpoints")}
 
 
-@pytest.mark.parametrize("override", [
-    "seed=1",                           # the seed (the simulator's and dataset's ${seed} too)
-    "dataset.min_length=5.0",           # the episodes: dataset options
-    "dataset=rxr_style",
-    "simulator.forward_noise=0.1",      # simulator options
-    "memory=amr",                       # memory options
-    "memory.k=4",
-    "policy.turn=right",                # policy options
-    "expert.goal_radius=0.4",           # the expert (ground truth and reference rows)
-])
-def test_every_option_that_changes_the_numbers_changes_the_eval_key(tmp_path, override):
-    assert key(tmp_path, override) != key(tmp_path)
+def test_every_cached_artifact_has_a_key_test():
+    assert cached_stages() == set(KEYS)
 
 
-def test_the_eval_key_holds_no_interpolation_text(tmp_path):
-    cfg = compose_config(BASE, runs_dir=tmp_path)
-    text = str(eval_key(cfg, RunContext(tmp_path / "run", Path(cfg.paths.cache), NoLogger()), [], None, None))
-    assert "${" not in text
-    assert key(tmp_path, "eval.num_workers=1") == key(tmp_path)  # how it runs is not what it computes
+@pytest.fixture(scope="module")
+def base(tmp_path_factory) -> tuple[Path, DictConfig]:
+    tmp = tmp_path_factory.mktemp("keys")
+    return tmp, compose_config(BASE, runs_dir=tmp)
+
+
+def keys(cfg: DictConfig, tmp: Path) -> dict[str, str]:
+    return {name: config_hash(fn(cfg, tmp)) for name, fn in KEYS.items()}
+
+
+def with_override(cfg: DictConfig, tmp: Path, override: str) -> DictConfig:
+    """``key.path=value`` set on a copy (interpolations such as ``${seed}`` follow); a group choice
+    (``dataset=rxr_style``) is composed."""
+    name, value = override.split("=", 1)
+    if "." not in name and name != "seed":
+        return compose_config([*BASE, override], runs_dir=tmp)
+    out = copy.deepcopy(cfg)
+    OmegaConf.update(out, name, yaml.safe_load(value), merge=False)
+    return out
+
+
+@pytest.mark.parametrize("override", list(CHANGES))
+def test_an_option_changes_exactly_the_keys_of_the_artifacts_it_changes(base, override):
+    tmp, cfg = base
+    before, after = keys(cfg, tmp), keys(with_override(cfg, tmp, override), tmp)
+    changed = {name for name in KEYS if after[name] != before[name]}
+    assert changed == set(CHANGES[override])
+
+
+def test_keys_hold_no_interpolation_text(base):
+    tmp, cfg = base
+    for name, fn in KEYS.items():
+        assert "${" not in str(fn(cfg, tmp)), name
