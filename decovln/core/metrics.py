@@ -142,12 +142,15 @@ class MetricsWriter:
     """Appends one JSON line per episode to ``path``: ``{"episode_id": ..., <metric>: ...}``.
 
     Episode ids must be unique within the file; an existing file is resumed (its ids count), so an
-    interrupted evaluation continues where it stopped. Every line is flushed when written.
+    interrupted evaluation continues where it stopped. Every line is flushed when written; a last
+    line a kill cut short (no newline) is dropped on resume.
     """
 
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.path.exists():
+            _drop_unfinished_line(self.path)
         self.ids: set[str] = {r["episode_id"] for r in read_metrics(self.path)} if self.path.exists() else set()
         self._file = self.path.open("a", encoding="utf-8")
 
@@ -169,6 +172,13 @@ class MetricsWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _drop_unfinished_line(path: Path) -> None:
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        with path.open("r+b") as f:
+            f.truncate(data.rfind(b"\n") + 1)
 
 
 def read_metrics(path: str | os.PathLike) -> list[dict[str, Any]]:

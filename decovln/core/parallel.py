@@ -57,7 +57,8 @@ def _init_worker(job: RolloutJob) -> None:
     _JOB = job
 
 
-def _run_batch(batch: list[tuple[int, Episode]]) -> list[EpisodeResult]:
+def _run_batch(batch: list[tuple[int, Episode]],
+               on_result: Callable[[EpisodeResult], None] | None = None) -> list[EpisodeResult]:
     global _WORKER
     if _WORKER is None:
         assert _JOB is not None
@@ -73,6 +74,7 @@ def _run_batch(batch: list[tuple[int, Episode]]) -> list[EpisodeResult]:
         expert=parts.expert,
         hooks=parts.hooks,
         keep_frames=lambda e: e.episode_id in keep,
+        on_result=on_result,
         per_step=parts.per_step,
         step_limit=parts.step_limit,
     )
@@ -84,8 +86,11 @@ def run_rollouts(
     num_workers: int = 1,
     batch_episodes: int = 8,
     description: str = "rollouts",
+    on_result: Callable[[EpisodeResult], None] | None = None,
 ) -> list[EpisodeResult]:
-    """Run every episode once; results come back in the order of ``episodes``."""
+    """Run every episode once; results come back in the order of ``episodes``. ``on_result`` is
+    called in this process with each result as soon as it is here (in-process: as the episode ends;
+    with workers: as its batch ends), e.g. to append it to a file a killed run resumes from."""
     indexed = list(enumerate(episodes))
     batches = [indexed[i: i + batch_episodes] for i in range(0, len(indexed), batch_episodes)]
     results: list[EpisodeResult] = []
@@ -94,7 +99,7 @@ def run_rollouts(
         _WORKER = (job, job.build())
         try:
             for batch in track(batches, description, unit="batch"):
-                results.extend(_run_batch(batch))
+                results.extend(_run_batch(batch, on_result))
         finally:
             _WORKER = None
     else:
@@ -103,6 +108,8 @@ def run_rollouts(
         try:
             for batch_results in track(pool.imap_unordered(_run_batch, batches), description, len(batches), "batch"):
                 results.extend(batch_results)
+                for result in batch_results if on_result is not None else ():
+                    on_result(result)
             pool.close()
         except BaseException:
             pool.terminate()

@@ -6,14 +6,15 @@ import numpy as np
 import pytest
 
 from decovln.core.demos import ChunkSamples, EpisodeSamples, EpisodeStore, inflection_weights
-from decovln.core.interfaces import MEMORY
+from decovln.core.interfaces import MEMORY, POLICIES
 from decovln.core.loggers import NoLogger
-from decovln.core.metrics import read_metrics
+from decovln.core.metrics import MetricsWriter, read_metrics
 from decovln.core.parallel import run_rollouts
 from decovln.core.pipeline import demos_artifact, episodes_for, evaluation_job
 from decovln.core.rollout import RolloutHook
 from decovln.core.stages.eval import evaluate, merge_shards
 from decovln.core.tasks import RunContext
+from decovln.plugins.policies.forward import ForwardPolicy
 from tests.conftest import compose_config
 
 
@@ -125,7 +126,6 @@ def test_bad_shard_is_named(runs):
 
 def test_vlm_encodes_each_frame_once_across_desynchronised_slots(runs):
     """Episodes end at different times, so slots decide at different steps; no frame is re-encoded."""
-    from decovln.core.interfaces import POLICIES
     from decovln.core.rollout import rollout
 
     cfg, ctx = setup(runs, "policy=random", "memory=uniform", "simulator.max_steps=24")
@@ -235,3 +235,51 @@ def test_an_overridden_step_asks_the_policy_only_if_it_sees_every_frame(runs, ev
                         hooks=[Override()], per_step=True, step_limit=12)
     assert result.actions == [2, 1] * 6  # each override drops the rest of the policy's chunk
     assert policy.asked == (list(range(12)) if every_frame else list(range(1, 12, 2)))
+
+
+class Killed(Exception):
+    pass
+
+
+@POLICIES.register("forward_killed_once")
+class KilledOnce(ForwardPolicy):
+    """``forward``, but the first run dies when it reaches ``kill_at``; records the episodes it saw."""
+
+    kill_at: str | None = None
+    seen: list[str] = []
+
+    def act(self, contexts):
+        for c in contexts:
+            if c.episode.episode_id == KilledOnce.kill_at:
+                KilledOnce.kill_at = None
+                raise Killed(c.episode.episode_id)
+            if c.t == 0:
+                KilledOnce.seen.append(c.episode.episode_id)
+        return super().act(contexts)
+
+
+def test_a_killed_evaluation_resumes_from_the_episodes_it_finished(runs):
+    """Issue 14 item 8: records are appended as episodes finish, and a rerun runs only the rest."""
+    cfg, ctx = setup(runs, "policy=forward", "memory=recent", "eval.num_envs=1", "eval.maps=0", "policy.stop_after=8")
+    cfg.policy.name = "forward_killed_once"
+    ids = [e.episode_id for e in episodes_for(cfg, ctx, cfg.eval.split)]
+    KilledOnce.kill_at, KilledOnce.seen = ids[2], []
+    with pytest.raises(Killed):
+        evaluate(cfg, ctx)
+    [partial] = [p for p in (ctx.cache_dir / "eval").glob("*/shard-0-of-1.jsonl.partial") if p.stat().st_size]
+    assert [r["episode_id"] for r in read_metrics(partial)] == ids[:2]  # written as they finished
+    with partial.open("a") as f:
+        f.write('{"episode_id": "cut sh')  # the kill came mid-line
+    KilledOnce.seen = []
+    summary = evaluate(cfg, ctx)
+    assert KilledOnce.seen == ids[2:]  # only what was missing ran
+    assert [r["episode_id"] for r in summary["records"]] == ids
+
+
+def test_a_metrics_file_cut_mid_line_resumes_without_the_cut_line(tmp_path):
+    path = tmp_path / "m.jsonl"
+    path.write_text('{"episode_id": "a", "sr": 1}\n{"episode_id": "b", "s')
+    with MetricsWriter(path) as writer:
+        assert writer.ids == {"a"}
+        writer.write("b", {"sr": 0})
+    assert [r["episode_id"] for r in read_metrics(path)] == ["a", "b"]

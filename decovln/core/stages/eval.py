@@ -105,10 +105,11 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
         with MetricsWriter(partial) as writer:
             done = set(writer.ids)
             todo = [e for e in episodes if e.episode_id not in done]
+            if done:
+                print(f"eval: resuming {partial}: {len(done)} of {len(episodes)} episodes already recorded")
             job = evaluation_job(cfg, ctx, keep_frames=int(cfg.eval.maps), step_limit=limit)
-            results = run_rollouts(job, todo, int(cfg.eval.num_workers), description=f"eval {label or ''}".strip())
-            for r in results:
-                writer.write(r.episode_id, r.record())
+            results = run_rollouts(job, todo, int(cfg.eval.num_workers), description=f"eval {label or ''}".strip(),
+                                   on_result=lambda r: writer.write(r.episode_id, r.record()))
         os.replace(partial, shard_path)
         _pictures(cfg, ctx, results, all_episodes)
     if not all((folder / f"shard-{i}-of-{count}.jsonl").exists() for i in range(count)):
