@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import inspect
 import logging
+import types
+import typing
 from collections.abc import Callable, Mapping
 from importlib.metadata import entry_points
 from typing import Any, Generic, TypeVar
@@ -96,6 +98,16 @@ class Registry(Generic[T]):
 
     def build(self, cfg: Mapping[str, Any] | DictConfig, **extra: Any) -> T:
         """Build the plugin named by ``cfg.name`` with the node's other keys as keyword arguments."""
+        name, factory, options = self._resolve(cfg, extra)
+        return factory(**options)
+
+    def check(self, cfg: Mapping[str, Any] | DictConfig) -> None:
+        """What ``build`` would refuse without building: the name, the option names, and values whose
+        annotated type is a plain ``int`` / ``float`` / ``bool`` / ``str`` (or ``None`` where allowed)."""
+        name, factory, options = self._resolve(cfg, {})
+        _check_types(self.family, name, factory, options)
+
+    def _resolve(self, cfg: Mapping[str, Any] | DictConfig, extra: dict[str, Any]) -> tuple[str, Callable[..., T], dict[str, Any]]:
         options = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg)
         if "name" not in options:
             raise RegistryError(f"{self.family} config needs a 'name'; registered: {', '.join(self.names())}")
@@ -103,7 +115,7 @@ class Registry(Generic[T]):
         factory = self.get(name)
         options.update(extra)
         _check_options(self.family, name, factory, options)
-        return factory(**options)
+        return name, factory, options
 
     def __repr__(self) -> str:
         return f"Registry({self.family!r}, {sorted(self._entries)})"
@@ -126,3 +138,34 @@ def _check_options(family: str, name: str, factory: Callable[..., Any], options:
     ]
     if missing:
         raise RegistryError(f"{family} {name!r}: missing required option(s) {', '.join(missing)}")
+
+
+SIMPLE_TYPES = (bool, int, float, str)
+
+
+def _simple_types(hint: Any) -> tuple[type, ...] | None:
+    """The accepted types of an annotation made of ``int``/``float``/``bool``/``str``/``None`` only."""
+    args = typing.get_args(hint) if typing.get_origin(hint) in (typing.Union, types.UnionType) else (hint,)
+    if not all(a in SIMPLE_TYPES or a is type(None) for a in args):
+        return None
+    return tuple(args)
+
+
+def _accepts(value: Any, accepted: tuple[type, ...]) -> bool:
+    if value is None or isinstance(value, bool):
+        return type(value) in accepted
+    if isinstance(value, int) and float in accepted:
+        return True
+    return any(isinstance(value, t) and t is not bool for t in accepted)
+
+
+def _check_types(family: str, name: str, factory: Callable[..., Any], options: dict[str, Any]) -> None:
+    try:
+        hints = typing.get_type_hints(factory.__init__ if inspect.isclass(factory) else factory)
+    except Exception:  # an annotation that does not resolve here: nothing to check against
+        return
+    for option, value in options.items():
+        accepted = _simple_types(hints.get(option))
+        if accepted is not None and not _accepts(value, accepted):
+            valid = " or ".join("null" if t is type(None) else t.__name__ for t in accepted)
+            raise RegistryError(f"{family} {name!r}: option {option}={value!r} must be {valid}")

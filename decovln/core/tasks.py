@@ -37,11 +37,14 @@ def build_logger(cfg: DictConfig) -> RunLogger:
 
 
 def run_task(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any] | None:
-    """Build the logger, run the selected stage, and always finish the logger."""
+    """Check every option (``decovln.core.checks``), build the logger, run the selected stage, and
+    always finish the logger."""
+    from decovln.core.checks import check_config
     from decovln.core.stages import import_stages
 
     import_stages()
     stage = TASKS.get(cfg.task.name)
+    check_config(cfg)
     ctx = RunContext(Path(run_dir), Path(cfg.paths.cache), build_logger(cfg))
     try:
         return stage(cfg, ctx)

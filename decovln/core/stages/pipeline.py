@@ -22,9 +22,11 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from decovln.core.artifacts import atomic_write_text
+from decovln.core.checks import check_config
 from decovln.core.metrics import paired_difference
 from decovln.core.pipeline import demos_artifact, encoder_loader, episodes_for, is_trainable, sft_artifact
 from decovln.core.progress import print_table
+from decovln.core.registry import RegistryError
 from decovln.core.stages.eval import evaluate
 from decovln.core.tasks import TASKS, RunContext
 
@@ -94,13 +96,18 @@ def pipeline(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     if not cfg.task.rows:
         raise ValueError("task.rows is empty: list the rows to evaluate as `label: [overrides]` "
                          "(e.g. conf/experiment/compare_dagger.yaml), or run task=pipeline for the main job's rows")
+    variants = {label: compose_variant(cfg, list(overrides)) for label, overrides in cfg.task.rows.items()}
+    for label, row_cfg in variants.items():
+        try:
+            check_config(row_cfg)
+        except (RegistryError, ValueError) as exc:
+            raise ValueError(f"task.rows[{label!r}]: {exc}") from None
     for split in ("train", "val_seen", cfg.eval.split):
         episodes_for(cfg, ctx, split)
     encoder_loader(cfg, ctx)
     demos_artifact(cfg, ctx)
     results: list[tuple[str, dict[str, Any]]] = []
-    for label, overrides in cfg.task.rows.items():
-        row_cfg = compose_variant(cfg, list(overrides))
+    for label, row_cfg in variants.items():
         if is_trainable(row_cfg):
             sft_artifact(row_cfg, ctx)
         results.append((label, evaluate(row_cfg, ctx, label=label)))
