@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+from decovln.core.artifacts import load_error
 from decovln.core.input_ablation import ablated_policy
 from decovln.core.interfaces import EXPERTS, MEMORY, POLICIES, RECENT_FRAMES, MemoryStrategy, Simulator, SIMULATORS
 from decovln.core.parallel import RolloutParts
@@ -33,7 +34,11 @@ def build_policy(policy_cfg: Mapping[str, Any], checkpoint: str | None = None) -
     if checkpoint is None:
         return POLICIES.build(policy_cfg)
     cls = POLICIES.get(policy_cfg["name"])
-    return cls.load(checkpoint)
+    try:
+        return cls.load(checkpoint)
+    except (OSError, RuntimeError, ValueError, KeyError) as exc:  # safetensors' errors are among these
+        raise load_error(checkpoint, exc, f"it is not a {policy_cfg['name']} policy folder that save() wrote; "
+                                          "delete that cache entry to retrain, or fix eval.checkpoint") from None
 
 
 def rollout_parts(

@@ -34,6 +34,7 @@ import torch
 from torch.utils.data import Dataset
 
 from decovln.core.actions import CHUNK_SIZE, Action
+from decovln.core.artifacts import TMP_INFIX, load_error, owner_tag
 from decovln.core.interfaces import RECENT_FRAMES, MemoryStrategy, TrainablePolicy
 from decovln.core.progress import track
 from decovln.core.rollout import EpisodeResult, RolloutHook, SlotState
@@ -70,7 +71,7 @@ def episode_folder_name(episode_id: str) -> str:
 def write_episode(root: str | os.PathLike, state: SlotState, result: EpisodeResult) -> Path:
     """Write one finished episode atomically (temp folder, then rename)."""
     final = Path(root) / episode_folder_name(state.episode.episode_id)
-    tmp = final.with_name(f".{final.name}.tmp-{os.getpid()}")
+    tmp = final.with_name(f".{final.name}{TMP_INFIX}{owner_tag()}-episode")
     tmp.mkdir(parents=True, exist_ok=True)
     history = state.history.all()
     np.save(tmp / "rgb.npy", np.stack([r.rgb for r in history]))
@@ -128,7 +129,12 @@ class EpisodeStore:
 
         def array(name: str) -> np.ndarray | None:
             path = folder / f"{name}.npy"
-            return np.load(path, mmap_mode="r") if path.exists() else None
+            if not path.exists():
+                return None
+            try:
+                return np.load(path, mmap_mode="r")
+            except (OSError, ValueError) as exc:  # e.g. a truncated array: "mmap length is greater than file size"
+                raise load_error(path, exc, f"delete the cache entry {self.root} to record it again") from None
 
         return RecordedEpisode(
             episode_id=meta["episode_id"],

@@ -191,7 +191,7 @@ def train_ecf(cfg: DictConfig, ctx: RunContext, iteration: int, path: Path) -> N
     with building(path, key) as tmp:
         fit(policy, train, None, ecf_trainer(cfg), cfg.ecf.optim, {**plain(cfg.ecf.data), "seed": int(cfg.seed)},
             logger=ctx.logger, ckpt_dir=ctx.cache_dir / "ecf-checkpoints" / config_hash(key),
-            resume=bool(cfg.ecf.resume), save_dir=tmp)
+            resume=bool(cfg.ecf.resume), resume_option="ecf.resume", save_dir=tmp)
         after = probe_loss(policy, probe)
         report = {"round": iteration, "samples": counts, "probe_loss_before": before, "probe_loss_after": after}
         atomic_write_json(tmp / "ecf.json", report)

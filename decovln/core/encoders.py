@@ -29,7 +29,7 @@ import torch
 import torch.nn.functional as F
 from omegaconf import DictConfig
 
-from decovln.core.artifacts import COMPLETE_MARKER, artifact_path, atomic_write_json, building, is_complete
+from decovln.core.artifacts import COMPLETE_MARKER, artifact_path, atomic_write_json, building, is_complete, load_error
 from decovln.core.config import plain
 from decovln.core.episodes import dataset_key, load_episodes, simulator_key
 from decovln.core.interfaces import ENCODERS, Encoder, SceneSemantics, SIMULATORS, Simulator, TrainableEncoder
@@ -275,7 +275,10 @@ def load_encoder_from(path: str | Path) -> Encoder:
         )
     encoder = ENCODERS.build(json.loads((path / COMPLETE_MARKER).read_text())["key"]["encoder"])
     if isinstance(encoder, TrainableEncoder):
-        encoder.load(path)
+        try:
+            encoder.load(path)
+        except (OSError, RuntimeError, ValueError, KeyError) as exc:
+            raise load_error(path, exc, f"delete the cache entry {path} to pretrain it again") from None
     return encoder
 
 

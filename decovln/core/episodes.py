@@ -60,6 +60,9 @@ def _read_json_gz(path: str | os.PathLike) -> Any:
         raise EpisodeError(f"{path}: not a readable gzip file ({exc})") from None
     except json.JSONDecodeError as exc:
         raise EpisodeError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except UnicodeDecodeError as exc:
+        raise EpisodeError(f"{path}: not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset {exc.start} of the "
+                           "unzipped file); VLN-CE episode files are UTF-8 JSON, re-encode it") from None
 
 
 def _write_json_gz(path: Path, obj: Any) -> None:

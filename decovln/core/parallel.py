@@ -6,12 +6,16 @@ which the main process gathers under a progress bar. With ``num_workers <= 1`` e
 in-process. Parts are described by a picklable ``RolloutJob`` whose ``build`` makes them. A worker
 builds them inside its first task, not in the pool's initializer, so a part that fails to build
 (a bad option, a corrupt checkpoint) raises its own error in the main process instead of the pool
-respawning the worker forever.
+respawning the worker forever. A worker exits by itself within a second of its parent dying
+(``exit_with_parent``), so a killed run leaves no rollouts running.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import threading
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -51,8 +55,27 @@ _JOB: RolloutJob | None = None
 _WORKER: tuple[RolloutJob, RolloutParts] | None = None
 
 
+PARENT_POLL_S = 0.5
+
+
+def exit_with_parent(poll_s: float = PARENT_POLL_S) -> threading.Thread:
+    """Watch the parent from a daemon thread and end this process as soon as it is gone (a worker
+    orphaned by a killed run is re-parented, so its parent pid changes)."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll_s)
+        os._exit(1)
+
+    thread = threading.Thread(target=watch, name="exit-with-parent", daemon=True)
+    thread.start()
+    return thread
+
+
 def _init_worker(job: RolloutJob) -> None:
     global _JOB
+    exit_with_parent()
     torch.set_num_threads(1)
     _JOB = job
 

@@ -13,6 +13,7 @@ from typing import Any
 
 from omegaconf import DictConfig
 
+from decovln.core.artifacts import clean_cache
 from decovln.core.config import plain
 from decovln.core.loggers import LOGGERS, RunLogger
 from decovln.core.registry import Registry
@@ -37,14 +38,15 @@ def build_logger(cfg: DictConfig) -> RunLogger:
 
 
 def run_task(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any] | None:
-    """Check every option (``decovln.core.checks``), build the logger, run the selected stage, and
-    always finish the logger."""
+    """Check every option (``decovln.core.checks``), remove temporary folders that killed runs left
+    in the cache, build the logger, run the selected stage, and always finish the logger."""
     from decovln.core.checks import check_config
     from decovln.core.stages import import_stages
 
     import_stages()
     stage = TASKS.get(cfg.task.name)
     check_config(cfg)
+    clean_cache(cfg.paths.cache)
     ctx = RunContext(Path(run_dir), Path(cfg.paths.cache), build_logger(cfg))
     try:
         return stage(cfg, ctx)

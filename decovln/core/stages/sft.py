@@ -107,7 +107,7 @@ def train_sft(cfg: DictConfig, ctx: RunContext, path: Path) -> None:
           f"{stops:.1%} of train decisions end with STOP")
     ckpt_dir = ctx.cache_dir / "sft-checkpoints" / config_hash(sft_key(cfg))
     data = {**plain(cfg.sft.data), "seed": int(cfg.seed)}
-    common = dict(logger=ctx.logger, ckpt_dir=ckpt_dir, resume=bool(cfg.sft.resume))
+    common = dict(logger=ctx.logger, ckpt_dir=ckpt_dir, resume=bool(cfg.sft.resume), resume_option="sft.resume")
     if int(os.environ.get("RANK", os.environ.get("LOCAL_RANK", 0))) != 0:  # ddp: rank 0 writes the artifact
         fit(policy, train, val, cfg.trainer, cfg.sft.optim, data, **common)
         return

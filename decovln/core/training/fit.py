@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import zipfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -12,6 +13,7 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig
 from torch.utils.data import Dataset
 
+from decovln.core.artifacts import load_error
 from decovln.core.config import plain
 from decovln.core.interfaces import TrainablePolicy
 from decovln.core.loggers import RunLogger
@@ -32,13 +34,15 @@ def fit(
     ckpt_dir: str | Path = "checkpoints",
     resume: bool = False,
     save_dir: str | Path | None = None,
+    resume_option: str = "resume",
 ) -> TrainablePolicy:
     """Fine-tune ``policy`` in place and return it.
 
     ``cfg_trainer``: ``lightning.Trainer`` options (``conf/trainer``); ``cfg_optim``: ``OptimConfig``
     fields; ``cfg_data``: ``batch_size``, ``num_workers``, ``augment``, ``seed``. Checkpoints (the
     latest and ``last.ckpt``) go to ``ckpt_dir``; ``resume`` continues from ``last.ckpt`` there when it
-    exists. ``save_dir``: global rank 0 writes ``policy.save(save_dir)`` after training.
+    exists (``resume_option`` names the option in the error of an unreadable one). ``save_dir``:
+    global rank 0 writes ``policy.save(save_dir)`` after training.
     """
     data = plain(cfg_data)
     unknown = sorted(set(data) - set(DATA_OPTIONS))
@@ -55,6 +59,8 @@ def fit(
         default_root_dir=str(ckpt_dir),
     )
     last = ckpt_dir / "last.ckpt"
+    if resume and last.exists():
+        check_checkpoint(last, resume_option)
     trainer.fit(module, datamodule=datamodule, ckpt_path=str(last) if resume and last.exists() else None)
     if save_dir is not None:
         if trainer.is_global_zero:
@@ -62,6 +68,19 @@ def fit(
         trainer.strategy.barrier()
     policy.model.eval()
     return policy
+
+
+def check_checkpoint(path: Path, resume_option: str) -> None:
+    """Raise ``ArtifactError`` unless ``path`` is a whole torch checkpoint (a zip whose members'
+    CRCs match), naming it and how to go on: a killed save leaves it cut short."""
+    remedy = f"delete it to train from the start, or set {resume_option}=false"
+    try:
+        with zipfile.ZipFile(path) as archive:
+            bad = archive.testzip()
+    except (OSError, zipfile.BadZipFile) as exc:
+        raise load_error(path, exc, remedy) from None
+    if bad is not None:
+        raise load_error(path, RuntimeError(f"member {bad} is corrupt"), remedy)
 
 
 @torch.no_grad()
