@@ -304,8 +304,9 @@ def generate_episode_cache(cfg: DictConfig, cache_dir: str | os.PathLike, ground
     try:
         invalid = invalid_policy(cfg)
         dataset: EpisodeDataset = DATASETS.build(dataset_options(cfg))
-        splits = {split: validate_split(simulator, split, dataset.episodes(split, simulator), f"dataset {cfg.dataset.name}",
-                                        invalid) for split in dataset_splits(cfg)}
+        splits = {split: validate_split(simulator, split, dataset.episodes(split, simulator),
+                                        dataset.source(split) or f"dataset {cfg.dataset.name}", invalid)
+                  for split in dataset_splits(cfg)}
         vocab = build_vocab(e.instruction.instruction_text for eps in splits.values() for e in eps)
         expert = EXPERTS.build(cfg.expert) if ground_truth else None
         with building(target, episodes_key(cfg, ground_truth)) as tmp:

@@ -140,6 +140,10 @@ class EpisodeDataset(ABC):
     @abstractmethod
     def episodes(self, split: str, simulator: Simulator | None = None) -> list[Episode]: ...
 
+    def source(self, split: str) -> str | None:
+        """The file a split is read from, named in errors about its episodes (``None``: generated)."""
+        return None
+
 
 # --------------------------------------------------------------------------- encoders
 class Encoder(ABC):

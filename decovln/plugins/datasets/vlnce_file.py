@@ -26,10 +26,13 @@ class VLNCEFileEpisodes(EpisodeDataset):
         self.num_episodes = dict(num_episodes)
         self.seed = seed
 
+    def source(self, split: str) -> str:
+        return self.path_template.format(split=split)
+
     def episodes(self, split: str, simulator: Simulator | None = None) -> list[Episode]:
         if split not in self.num_episodes:
             raise ValueError(f"dataset vlnce_file: split {split!r} is not in num_episodes ({sorted(self.num_episodes)})")
-        episodes = read_episodes(self.path_template.format(split=split))
+        episodes = read_episodes(self.source(split))
         cap = self.num_episodes[split]
         if cap is None or cap >= len(episodes):
             return episodes
