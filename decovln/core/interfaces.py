@@ -241,6 +241,9 @@ class PolicyContext:
     """Everything a policy may look at for one decision of one episode.
 
     ``actions`` are the actions executed so far in the episode (``t`` of them), oldest first.
+    ``held_frames``: the frames (``t``) the loop still holds; later contexts of the episode show
+    only these or newer frames, so a policy may drop what it cached for any other (``None``: any
+    past frame may come back, as with a memory strategy that ``needs_all_frames``).
     """
 
     episode: Episode
@@ -252,6 +255,7 @@ class PolicyContext:
     memory_token_mask: np.ndarray | None = None
     info: dict[str, Any] = field(default_factory=dict)
     expert_action: Action | None = None
+    held_frames: frozenset[int] | None = None
 
 
 class Policy(ABC):

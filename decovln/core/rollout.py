@@ -84,6 +84,10 @@ class FrameHistory:
                 "return it must list it in live_frames() or set needs_all_frames = True"
             ) from None
 
+    def held(self) -> frozenset[int]:
+        """The ``t`` of every frame held now."""
+        return frozenset(self._frames)
+
     def recent(self, n: int = RECENT_FRAMES) -> list[FrameRecord]:
         """The ``n`` newest frames, oldest first."""
         return [self._frames[t] for t in range(max(0, self._count - n), self._count)]
@@ -297,6 +301,7 @@ def _decide(states: list[SlotState], sims: list[Simulator], policy: Policy, expe
                 memory_token_mask=selection.token_mask,
                 info=state.info,
                 expert_action=expert_action,
+                held_frames=None if state.keep_all_frames else state.history.held(),
             )
         )
     chunks: list[ActionChunk] = policy.act(contexts)

@@ -317,3 +317,14 @@ def test_long_instructions_are_cut_with_a_warning():
     assert end - start == 5 and len(ids) < len(sym.prompt._ids(long))
     with pytest.raises(ValueError, match="max_instruction_tokens=0"):
         VLMPolicy(corpus=INSTRUCTIONS, max_instruction_tokens=0, **TINY)
+
+
+def test_cache_forgets_frames_the_loop_no_longer_holds(policy):
+    """Issue 14 item 4: with a bounded memory the loop passes held_frames; the cache follows it."""
+    ep, history = episode("held", INSTRUCTIONS[0]), frames(7, 40)
+    for t in range(8, 40, 4):
+        held = frozenset({t - 8, *range(t - 3, t + 1)})
+        ctx = dataclasses.replace(context(ep, history[: t + 1], [t - 8]), held_frames=held)
+        policy.act([ctx])
+        assert {k[1] for k in policy._cache if k[0] == "held"} <= held
+    policy.end_episode("held")

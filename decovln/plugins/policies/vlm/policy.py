@@ -13,7 +13,9 @@ Memory token masks drop the masked tokens from the sequence (shorter prompts, as
 Visual tokens are cached per ``(episode_id, frame t)`` until the episode ends, so no frame is
 encoded twice, also when an episode sits out a call (the loop asks only the slots whose chunk is
 used up); a frame older than the recent window is kept pooled only. ``end_episode`` and ``reset``
-evict, and so does ``act`` for an episode whose ``t`` went back (a new run of the same episode).
+evict, and so does ``act`` for an episode whose ``t`` went back (a new run of the same episode),
+and for frames the loop no longer holds (``PolicyContext.held_frames``), so the cache of a bounded
+memory strategy stays flat in episode length.
 """
 
 from __future__ import annotations
@@ -181,6 +183,8 @@ class VLMPolicy(TrainablePolicy):
             if c.t < self._last_t.get(c.episode.episode_id, -1):
                 self.end_episode(c.episode.episode_id)
             self._last_t[c.episode.episode_id] = c.t
+            if c.held_frames is not None:
+                self._forget(c.episode.episode_id, c.held_frames)
         missing: dict[tuple[str, int], np.ndarray] = {}
         for c in contexts:
             if not c.recent:
@@ -236,6 +240,12 @@ class VLMPolicy(TrainablePolicy):
         self._cache.clear()
         self._pooled.clear()
         self._last_t.clear()
+
+    def _forget(self, episode_id: str, held: frozenset[int]) -> None:
+        """Drop the cached tokens of the episode's frames outside ``held``."""
+        for key in [k for k in self._cache if k[0] == episode_id and k[1] not in held]:
+            del self._cache[key]
+            self._pooled.discard(key)
 
     def end_episode(self, episode_id: str) -> None:
         for key in [k for k in self._cache if k[0] == episode_id]:
