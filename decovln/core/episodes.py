@@ -282,10 +282,11 @@ def validate_split(simulator: Simulator, split: str, episodes: Sequence[Episode]
     by_scene = itertools.groupby(sorted(episodes, key=lambda e: e.scene_id), key=lambda e: e.scene_id)
     for scene_id, scene_episodes in by_scene:
         for e, field, why in _scene_problems(simulator, scene_id, list(scene_episodes)):
-            message = f"{source}: split {split}: episode {e.episode_id}: field '{field}' {why}"
+            problem = f"episode {e.episode_id}: field '{field}' {why}"
             if invalid != "skip":
-                raise EpisodeError(message + " (dataset.invalid=skip drops such episodes with a warning)")
-            bad[e.episode_id] = message
+                raise EpisodeError(f"{source}: split {split}: {problem} "
+                                   "(dataset.invalid=skip drops such episodes with a warning)")
+            bad[e.episode_id] = problem
     if bad:
         log.warning("%s: split %s: skipped %d of %d invalid episodes (dataset.invalid=skip), first: %s",
                     source, split, len(bad), len(episodes), next(iter(bad.values())))

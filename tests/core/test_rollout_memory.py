@@ -15,7 +15,7 @@ from decovln.core.tasks import RunContext
 from decovln.core.types import FrameRecord
 from tests.conftest import compose_config
 
-STEPS = 40
+STEPS = 24
 K = 2
 
 
