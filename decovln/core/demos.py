@@ -35,6 +35,7 @@ import torch
 from torch.utils.data import Dataset
 
 from decovln.core.actions import CHUNK_SIZE, Action
+from decovln.core.artifacts import TMP_INFIX, load_error, owner_tag
 from decovln.core.interfaces import RECENT_FRAMES, MemoryStrategy, TrainablePolicy
 from decovln.core.progress import track
 from decovln.core.rollout import EpisodeResult, RolloutHook, SlotState
@@ -74,9 +75,9 @@ def episode_folder_name(episode_id: str) -> str:
 def write_episode(root: str | os.PathLike, state: SlotState, result: EpisodeResult) -> Path:
     """Write one finished episode atomically (temp folder, then rename)."""
     final = Path(root) / episode_folder_name(state.episode.episode_id)
-    tmp = final.with_name(f".{final.name}.tmp-{os.getpid()}")
+    tmp = final.with_name(f".{final.name}{TMP_INFIX}{owner_tag()}-episode")
     tmp.mkdir(parents=True, exist_ok=True)
-    history = state.history
+    history = state.history.all()
     np.save(tmp / "rgb.npy", np.stack([r.rgb for r in history]))
     if history[0].depth is not None:
         np.save(tmp / "depth.npy", np.stack([r.depth for r in history]).astype(np.float16))
@@ -105,6 +106,8 @@ def write_episode(root: str | os.PathLike, state: SlotState, result: EpisodeResu
 class EpisodeWriter(RolloutHook):
     """Rollout hook that records every finished episode (optionally only successful ones)."""
 
+    needs_all_frames = True
+
     def __init__(self, root: str | os.PathLike, only_successful: bool = False) -> None:
         self.root = Path(root)
         self.only_successful = only_successful
@@ -132,7 +135,12 @@ class EpisodeStore:
 
         def array(name: str) -> np.ndarray | None:
             path = folder / f"{name}.npy"
-            return np.load(path, mmap_mode="r") if path.exists() else None
+            if not path.exists():
+                return None
+            try:
+                return np.load(path, mmap_mode="r")
+            except (OSError, ValueError) as exc:  # e.g. a truncated array: "mmap length is greater than file size"
+                raise load_error(path, exc, f"delete the cache entry {self.root} to record it again") from None
 
         return RecordedEpisode(
             episode_id=meta["episode_id"],

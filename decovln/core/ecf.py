@@ -127,8 +127,13 @@ def _tolerance(cfg: DictConfig) -> float:
     return float(cfg.correction.get("on_path_tolerance", cfg.ecf.stats_on_path_tolerance))
 
 
+def vlqa_key(cfg: DictConfig) -> dict[str, Any]:
+    """The visual-language QA set: frames rendered from the simulator's scenes."""
+    return {"simulator": plain(cfg.simulator), "frames_per_scene": int(cfg.ecf.vlqa_frames_per_scene), "seed": int(cfg.seed)}
+
+
 def vlqa_artifact(cfg: DictConfig, ctx: RunContext) -> Path:
-    key = {"simulator": plain(cfg.simulator), "frames_per_scene": int(cfg.ecf.vlqa_frames_per_scene), "seed": int(cfg.seed)}
+    key = vlqa_key(cfg)
     path = artifact_path(ctx.cache_dir, "vlqa", key)
     if not is_complete(path):
         with building(path, key) as tmp:
@@ -186,7 +191,7 @@ def train_ecf(cfg: DictConfig, ctx: RunContext, iteration: int, path: Path) -> N
     with building(path, key) as tmp:
         fit(policy, train, None, ecf_trainer(cfg), cfg.ecf.optim, {**plain(cfg.ecf.data), "seed": int(cfg.seed)},
             logger=ctx.logger, ckpt_dir=ctx.cache_dir / "ecf-checkpoints" / config_hash(key),
-            resume=bool(cfg.ecf.resume), save_dir=tmp)
+            resume=bool(cfg.ecf.resume), resume_option="ecf.resume", save_dir=tmp)
         after = probe_loss(policy, probe)
         report = {"round": iteration, "samples": counts, "probe_loss_before": before, "probe_loss_after": after}
         atomic_write_json(tmp / "ecf.json", report)

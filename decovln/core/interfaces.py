@@ -9,7 +9,7 @@ from __future__ import annotations
 import enum
 import os
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -152,6 +152,10 @@ class EpisodeDataset(ABC):
     @abstractmethod
     def episodes(self, split: str, simulator: Simulator | None = None) -> list[Episode]: ...
 
+    def source(self, split: str) -> str | None:
+        """The file a split is read from, named in errors about its episodes (``None``: generated)."""
+        return None
+
 
 # --------------------------------------------------------------------------- encoders
 class Encoder(ABC):
@@ -221,10 +225,16 @@ class MemoryStrategy(ABC):
     ``RECENT_FRAMES`` most recent frames are not part of the memory; they go to the policy
     separately. ``recent_window`` is how many newest frames the strategy leaves out; the loop
     refuses a strategy whose window differs from ``RECENT_FRAMES`` (frames would be lost or shown twice).
+
+    ``needs_all_frames``: a later ``select`` may return any frame seen so far (uniform sampling over
+    the whole history, full AMR), so the loop holds every frame of the episode. A bounded strategy
+    sets it ``False`` and implements ``live_frames``; the loop then drops every other frame outside
+    the recent window, and its memory stays flat in episode length.
     """
 
     requires_depth: ClassVar[bool] = False
     recent_window: int = RECENT_FRAMES
+    needs_all_frames: bool = True
     k: int
 
     @abstractmethod
@@ -236,6 +246,11 @@ class MemoryStrategy(ABC):
     @abstractmethod
     def select(self) -> MemorySelection: ...
 
+    def live_frames(self) -> Iterable[int]:
+        """The observed frames (``t``) that a later ``select`` may still return; asked after every
+        ``observe`` when ``needs_all_frames`` is ``False``."""
+        raise NotImplementedError(f"{type(self).__name__} sets needs_all_frames = False but has no live_frames()")
+
 
 # --------------------------------------------------------------------------- policies
 @dataclass
@@ -243,6 +258,9 @@ class PolicyContext:
     """Everything a policy may look at for one decision of one episode.
 
     ``actions`` are the actions executed so far in the episode (``t`` of them), oldest first.
+    ``held_frames``: the frames (``t``) the loop still holds; later contexts of the episode show
+    only these or newer frames, so a policy may drop what it cached for any other (``None``: any
+    past frame may come back, as with a memory strategy that ``needs_all_frames``).
     """
 
     episode: Episode
@@ -254,6 +272,7 @@ class PolicyContext:
     memory_token_mask: np.ndarray | None = None
     info: dict[str, Any] = field(default_factory=dict)
     expert_action: Action | None = None
+    held_frames: frozenset[int] | None = None
 
 
 class Policy(ABC):

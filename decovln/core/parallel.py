@@ -6,12 +6,16 @@ which the main process gathers under a progress bar. With ``num_workers <= 1`` e
 in-process. Parts are described by a picklable ``RolloutJob`` whose ``build`` makes them. A worker
 builds them inside its first task, not in the pool's initializer, so a part that fails to build
 (a bad option, a corrupt checkpoint) raises its own error in the main process instead of the pool
-respawning the worker forever.
+respawning the worker forever. A worker exits by itself within a second of its parent dying
+(``exit_with_parent``), so a killed run leaves no rollouts running.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import threading
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -51,13 +55,33 @@ _JOB: RolloutJob | None = None
 _WORKER: tuple[RolloutJob, RolloutParts] | None = None
 
 
+PARENT_POLL_S = 0.5
+
+
+def exit_with_parent(poll_s: float = PARENT_POLL_S) -> threading.Thread:
+    """Watch the parent from a daemon thread and end this process as soon as it is gone (a worker
+    orphaned by a killed run is re-parented, so its parent pid changes)."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll_s)
+        os._exit(1)
+
+    thread = threading.Thread(target=watch, name="exit-with-parent", daemon=True)
+    thread.start()
+    return thread
+
+
 def _init_worker(job: RolloutJob) -> None:
     global _JOB
+    exit_with_parent()
     torch.set_num_threads(1)
     _JOB = job
 
 
-def _run_batch(batch: list[tuple[int, Episode]]) -> list[EpisodeResult]:
+def _run_batch(batch: list[tuple[int, Episode]],
+               on_result: Callable[[EpisodeResult], None] | None = None) -> list[EpisodeResult]:
     global _WORKER
     if _WORKER is None:
         assert _JOB is not None
@@ -73,6 +97,7 @@ def _run_batch(batch: list[tuple[int, Episode]]) -> list[EpisodeResult]:
         expert=parts.expert,
         hooks=parts.hooks,
         keep_frames=lambda e: e.episode_id in keep,
+        on_result=on_result,
         per_step=parts.per_step,
         step_limit=parts.step_limit,
     )
@@ -84,8 +109,11 @@ def run_rollouts(
     num_workers: int = 1,
     batch_episodes: int = 8,
     description: str = "rollouts",
+    on_result: Callable[[EpisodeResult], None] | None = None,
 ) -> list[EpisodeResult]:
-    """Run every episode once; results come back in the order of ``episodes``."""
+    """Run every episode once; results come back in the order of ``episodes``. ``on_result`` is
+    called in this process with each result as soon as it is here (in-process: as the episode ends;
+    with workers: as its batch ends), e.g. to append it to a file a killed run resumes from."""
     indexed = list(enumerate(episodes))
     batches = [indexed[i: i + batch_episodes] for i in range(0, len(indexed), batch_episodes)]
     results: list[EpisodeResult] = []
@@ -94,7 +122,7 @@ def run_rollouts(
         _WORKER = (job, job.build())
         try:
             for batch in track(batches, description, unit="batch"):
-                results.extend(_run_batch(batch))
+                results.extend(_run_batch(batch, on_result))
         finally:
             _WORKER = None
     else:
@@ -103,6 +131,8 @@ def run_rollouts(
         try:
             for batch_results in track(pool.imap_unordered(_run_batch, batches), description, len(batches), "batch"):
                 results.extend(batch_results)
+                for result in batch_results if on_result is not None else ():
+                    on_result(result)
             pool.close()
         except BaseException:
             pool.terminate()

@@ -12,6 +12,12 @@ The loop's pieces that do not depend on who moves the body are public, so the po
 episode state, its memory reset with the instruction), ``observe`` (encode each new frame once and
 hand it to the memory), ``decide`` (memory selection, the policy's context, one chunk per state)
 and ``score_episode`` (the VLN-CE metrics of a trajectory).
+
+The loop holds only the frames someone can still ask for: the ``RECENT_FRAMES`` newest, and those a
+later ``select`` of the memory strategy may return (``MemoryStrategy.live_frames``). Every frame is
+kept when the strategy ``needs_all_frames``, a hook ``needs_all_frames`` (demo and correction
+recording), the episode's frames are kept for a video (``keep_frames``) or ``keep_all_frames`` is set;
+otherwise a bounded strategy's episode costs the same memory at step 50 and at step 5,000.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -54,13 +60,71 @@ class EpisodeResult:
         }
 
 
+class FrameHistory:
+    """The frames of one episode by time ``t``; ``len`` counts every frame observed, dropped or not."""
+
+    def __init__(self) -> None:
+        self._frames: dict[int, FrameRecord] = {}
+        self._count = 0
+
+    def __len__(self) -> int:
+        return self._count
+
+    @property
+    def retained(self) -> int:
+        """How many frames are held now."""
+        return len(self._frames)
+
+    def append(self, record: FrameRecord) -> None:
+        self._frames[self._count] = record
+        self._count += 1
+
+    def __getitem__(self, t: int) -> FrameRecord:
+        if t < 0:
+            t += self._count
+        try:
+            return self._frames[t]
+        except KeyError:
+            raise IndexError(
+                f"frame t={t} of {self._count} is not held by the loop: a memory strategy whose select() may "
+                "return it must list it in live_frames() or set needs_all_frames = True"
+            ) from None
+
+    def held(self) -> frozenset[int]:
+        """The ``t`` of every frame held now."""
+        return frozenset(self._frames)
+
+    def recent(self, n: int = RECENT_FRAMES) -> list[FrameRecord]:
+        """The ``n`` newest frames, oldest first."""
+        return [self._frames[t] for t in range(max(0, self._count - n), self._count)]
+
+    def all(self) -> list[FrameRecord]:
+        """Every frame of the episode (only while none was dropped)."""
+        if len(self._frames) != self._count:
+            raise RuntimeError(f"the loop dropped {self._count - len(self._frames)} frames of this episode; "
+                               "a hook that reads every frame must set needs_all_frames = True")
+        return [self._frames[t] for t in range(self._count)]
+
+    def release(self) -> None:
+        """Drop every held frame (the episode is over); ``len`` still counts them."""
+        self._frames.clear()
+
+    def keep_only(self, live: Iterable[int]) -> None:
+        """Drop every frame that is neither in ``live`` nor among the ``RECENT_FRAMES`` newest."""
+        keep = set(live)
+        keep.update(range(max(0, self._count - RECENT_FRAMES), self._count))
+        for t in [t for t in self._frames if t not in keep]:
+            del self._frames[t]
+
+
 @dataclass
 class SlotState:
     """One running episode."""
 
     episode: Episode
     memory: MemoryStrategy | None
-    history: list[FrameRecord] = field(default_factory=list)
+    history: FrameHistory = field(default_factory=FrameHistory)
+    keep_all_frames: bool = True  # False: frames no one can ask for again are dropped
     trajectory: list[np.ndarray] = field(default_factory=list)
     actions: list[int] = field(default_factory=list)
     labels: list[int] = field(default_factory=list)  # the expert's action at each step, -1 where not asked
@@ -83,7 +147,10 @@ class SlotState:
 class RolloutHook:
     """Watches episodes; ``on_decision`` returning ``False`` aborts the episode (e.g. trust region),
     and setting ``state.override`` makes the agent execute that action next instead of the policy's
-    (the rest of the policy's chunk is dropped)."""
+    (the rest of the policy's chunk is dropped). A hook that reads every frame of an episode
+    (``state.history.all()``, e.g. to record it) sets ``needs_all_frames``."""
+
+    needs_all_frames: ClassVar[bool] = False
 
     def on_start(self, slot: int, state: SlotState, sim: Simulator) -> None:
         """After reset, with the first frame observed."""
@@ -108,6 +175,7 @@ def rollout(
     on_result: Callable[[EpisodeResult], None] | None = None,
     per_step: bool = False,
     step_limit: int | None = None,
+    keep_all_frames: bool = False,
 ) -> list[EpisodeResult]:
     """Run every episode to its end and return the results in completion order.
 
@@ -115,7 +183,9 @@ def rollout(
     ``per_step``: hooks see every step (``on_decision`` before each action, as the trust-region
     algorithm needs), not only chunk boundaries; the policy still decides at chunk boundaries.
     ``step_limit``: an episode ends after this many actions (besides the simulator's own limit).
+    ``keep_all_frames``: hold every frame of every episode (for comparison; see the module docstring).
     """
+    hooks_need_frames = keep_all_frames or any(h.needs_all_frames for h in hooks)
     queue = deque(episodes)
     slots: list[SlotState | None] = [None] * len(sims)
     results: list[EpisodeResult] = []
@@ -127,7 +197,8 @@ def rollout(
             return
         episode = queue.popleft()
         obs, info = sims[i].reset(options={"episode": episode})
-        state = begin(episode, make_memory() if make_memory is not None else None, encoder, info)
+        keep_all = hooks_need_frames or keep_frames(episode)
+        state = begin(episode, make_memory() if make_memory is not None else None, encoder, info, keep_all)
         slots[i] = state
         observe([state], [obs], encoder)
         state.trajectory.append(np.asarray(sims[i].agent_state.position, dtype=np.float64).copy())
@@ -194,13 +265,15 @@ def _asks_policy(state: SlotState, policy: Policy) -> bool:
 
 
 def begin(episode: Episode, memory: MemoryStrategy | None, encoder: Encoder | None,
-          info: dict[str, Any] | None = None) -> SlotState:
+          info: dict[str, Any] | None = None, keep_all_frames: bool = False) -> SlotState:
     """A fresh episode state; ``memory`` (``None``: no historical memory) is reset with the
-    instruction's embedding (``None`` without an encoder)."""
+    instruction's embedding (``None`` without an encoder). Every frame is kept when
+    ``keep_all_frames`` or the memory ``needs_all_frames``; otherwise only the live ones."""
     if memory is not None:
         text = episode.instruction.instruction_text
         memory.reset(None if encoder is None else encoder.encode_texts([text])[0])
-    return SlotState(episode=episode, memory=memory, info=dict(info or {}))
+    keep_all = keep_all_frames or (memory is not None and memory.needs_all_frames)
+    return SlotState(episode=episode, memory=memory, info=dict(info or {}), keep_all_frames=keep_all)
 
 
 def observe(states: Sequence[SlotState], observations: Sequence[dict[str, Any]], encoder: Encoder | None) -> None:
@@ -220,6 +293,8 @@ def observe(states: Sequence[SlotState], observations: Sequence[dict[str, Any]],
         state.history.append(record)
         if state.memory is not None:
             state.memory.observe(record)
+        if not state.keep_all_frames:
+            state.history.keep_only(state.memory.live_frames() if state.memory is not None else ())
 
 
 def decide(states: Sequence[SlotState], agent_states: Sequence[AgentState], policy: Policy,
@@ -241,11 +316,12 @@ def decide(states: Sequence[SlotState], agent_states: Sequence[AgentState], poli
                 t=state.t,
                 state=agent.copy(),
                 memory=[state.history[j] for j in selection.indices],
-                recent=state.history[-RECENT_FRAMES:],
+                recent=state.history.recent(RECENT_FRAMES),
                 actions=tuple(state.actions),
                 memory_token_mask=selection.token_mask,
                 info=state.info,
                 expert_action=expert_action,
+                held_frames=None if state.keep_all_frames else state.history.held(),
             )
         )
     chunks: list[ActionChunk] = policy.act(contexts)
@@ -298,6 +374,6 @@ def _result(state: SlotState, sim: Simulator, keep_frames: bool) -> EpisodeResul
         decisions=state.decisions,
         parse_failures=state.parse_failures,
         aborted=state.aborted,
-        frames=[r.rgb for r in state.history] if keep_frames else None,
+        frames=[r.rgb for r in state.history.all()] if keep_frames else None,
         ended_by="abort" if state.aborted else "stop" if state.stopped else "limit",
     )

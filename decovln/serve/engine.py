@@ -95,7 +95,7 @@ class PolicyEngine:
     def close(self, state: SlotState) -> None:
         """Free what the session held: the policy's per-episode cache, the memory and the frames."""
         self.policy.end_episode(state.episode.episode_id)
-        state.history.clear()
+        state.history.release()
         state.memory = None
 
     def _scene(self, scene_id: str) -> Simulator:
