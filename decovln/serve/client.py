@@ -149,7 +149,7 @@ class Link:
             try:
                 await self._handshake(connection)
                 delay = self.options.backoff_initial_s
-                await asyncio.gather(self._send_loop(connection), self._receive_loop(connection))
+                await self._serve(connection)
             except (ConnectionClosed, asyncio.TimeoutError):
                 pass
             except (LinkError, protocol.ProtocolError) as exc:
@@ -180,6 +180,19 @@ class Link:
                 continue  # the server lost the session: open a new one on this connection
             raise LinkError(f"server {self.options.url} refused the robot: {reply.get('code')}: {reply.get('message')}")
         raise LinkError(f"server {self.options.url}: no welcome after hello")
+
+    async def _serve(self, connection: ClientConnection) -> None:
+        """Send and receive on ``connection`` until either side ends; the other is cancelled then, so no
+        loop of a dead connection is left to take (and lose) messages queued for the next one."""
+        tasks = [asyncio.create_task(loop(connection)) for loop in (self._send_loop, self._receive_loop)]
+        try:
+            done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+            for task in done:
+                task.result()  # the error that ended it, if any
+        finally:
+            for task in tasks:
+                task.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
 
     async def _send_loop(self, connection: ClientConnection) -> None:
         while True:

@@ -102,16 +102,24 @@ class UnicycleController:
         self._best_cost = math.inf
         self._since_progress = 0.0
         self._aligning = False
+        self._passed = False
 
     # ------------------------------------------------------------------ targets
     def set_target(self, target: Pose, pose: Pose) -> None:
         self.target = target
         self._initial_cost = max(self._cost(pose), 1e-9)
-        self._best_cost, self._since_progress, self._aligning = math.inf, 0.0, False
+        self._best_cost, self._since_progress, self._aligning, self._passed = math.inf, 0.0, False, False
 
     def clear(self) -> None:
         """Drop the target; the base brakes at its acceleration limits."""
         self.target = None
+
+    @property
+    def overshoot(self) -> float:
+        """How far behind the base a target may lie and still count as reached in position: the braking
+        distance from full speed, plus the position tolerance."""
+        lim = self.limits
+        return lim.max_linear ** 2 / (2.0 * lim.max_linear_accel) + lim.position_tolerance
 
     @property
     def moving(self) -> bool:
@@ -144,15 +152,22 @@ class UnicycleController:
             self._best_cost, self._since_progress = cost, 0.0
         else:
             self._since_progress += dt
-        if rho <= lim.position_tolerance and abs(eh) <= lim.heading_tolerance or self._since_progress > lim.stall_s:
+        alpha = math.atan2(ey, ex)
+        # a target the base has driven past by no more than it needs to brake (a chunk composed on an
+        # older frame's pose while the base was still rolling): its position counts as reached, and stays
+        # so while the base brakes on past it, since the base does not reverse and turning round to drive
+        # back a few centimetres is no correction
+        behind = abs(alpha) > math.pi / 2
+        self._passed = behind and (self._passed or rho <= self.overshoot)
+        in_place = rho <= lim.position_tolerance or self._passed
+        if in_place and abs(eh) <= lim.heading_tolerance or self._since_progress > lim.stall_s:
             self.stalled += int(self._since_progress > lim.stall_s)
             self.target = None
             return 0.0, 0.0
         # hysteresis: once within the position tolerance, only the heading is corrected (unless pushed far off)
-        self._aligning = rho <= lim.position_tolerance or (self._aligning and rho <= 3 * lim.position_tolerance)
+        self._aligning = in_place or (self._aligning and rho <= 3 * lim.position_tolerance)
         if self._aligning:
             return 0.0, _braked(lim.k_alpha * eh, eh, lim.max_angular, lim.max_angular_accel, lim.heading_tolerance)
-        alpha = math.atan2(ey, ex)
         beta = wrap_angle(eh - alpha)
         if abs(alpha) > math.pi / 2:  # behind: turn in place towards it (the base does not reverse)
             return 0.0, _braked(lim.k_alpha * alpha, alpha, lim.max_angular, lim.max_angular_accel, 0.0)

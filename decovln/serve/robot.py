@@ -7,7 +7,9 @@ composed on the pose of the newest frame the decision saw), the next chunk is as
 current one's remaining share drops to ``request_at`` (0: stop-and-go, ask only at rest), the
 watchdog brakes the base when no chunk came for ``watchdog_s``, the controller's command moves the
 base (``Simulator.move_continuous``) and, at ``camera_hz``, the frame taken there is queued for
-sending. Nothing in the loop waits for the network: it only queues and polls (``Link``).
+sending. A base that makes no progress for ``controller.stall_s`` (blocked) gives up its target and
+the rest of its chunk, and asks for a new one: the next frames report the collision. Nothing in the
+loop waits for the network: it only queues and polls (``Link``).
 """
 
 from __future__ import annotations
@@ -160,7 +162,10 @@ class _Episode:
             self._watchdog(t)
             if self.controller.target is None and self.targets and not self.controller.moving:
                 self.controller.set_target(compose(self.pose(), self.targets.pop(0)), self.pose())
+            stalls = self.controller.stalled
             v, w = self.controller.update(self.pose(), dt)
+            if self.controller.stalled > stalls:
+                self.targets = []  # blocked: the rest of the chunk assumed this move; ask for a new chunk
             camera = (tick + 1) % camera_every == 0
             obs, info = self.sim.move_continuous(v * dt, w * dt, observe=camera)
             collided = collided or bool(info.get("collided"))

@@ -21,8 +21,9 @@ CAMERA = protocol.Camera(32, 32, 90.0)
 METADATA = {"policy": "forward", "memory": "recent", "forward_step": 0.25, "turn_angle": 15.0}
 
 
-def forward_engine() -> PolicyEngine:
-    return PolicyEngine(POLICIES.build({"name": "forward"}), memory_factory({"name": "recent", "k": 8}))
+def forward_engine(**policy: Any) -> PolicyEngine:
+    """The ``forward`` policy (``policy`` options, e.g. ``stop_after``) with ``recent`` memory."""
+    return PolicyEngine(POLICIES.build({"name": "forward", **policy}), memory_factory({"name": "recent", "k": 8}))
 
 
 @contextlib.contextmanager

@@ -15,50 +15,82 @@ import urllib.request
 from pathlib import Path
 
 import numpy as np
+from scipy import ndimage
 
+from decovln.core import geometry
 from decovln.core.loggers import NoLogger
 from decovln.core.stages.robot import robot_stage
 from decovln.core.tasks import RunContext
+from decovln.core.types import Episode, Goal, Instruction
 from decovln.plugins.simulators.houses.env import HousesEnv
 from decovln.serve.client import LinkOptions
-from decovln.serve.robot import RobotOptions, run_robot
+from decovln.serve.robot import RobotEpisode, RobotOptions, run_robot
 from decovln.serve.server import ServerOptions, ServerThread
 from tests.conftest import REPO
 from tests.serve.conftest import METADATA, forward_engine
 
-FAST = ["robot.time_scale=8", "serve.encode_frames=false", "memory=recent"]
+TIME_SCALE = 8
+# a chunk may take up to a wall second (a loaded CI machine) before the watchdog brakes: in simulated seconds
+FAST = [f"robot.time_scale={TIME_SCALE}", f"robot.watchdog_s={TIME_SCALE * 1.0}", "serve.encode_frames=false",
+        "memory=recent"]
+
+
+def _assert_continuous(result: RobotEpisode, options: RobotOptions) -> None:
+    """One position per control tick, none farther from the last than the base moves in a tick."""
+    assert len(result.trajectory) == round(result.duration_s * options.control_hz) + 1
+    steps = np.linalg.norm(np.diff(result.trajectory, axis=0), axis=1)
+    assert steps.max() <= options.controller.max_linear / options.control_hz + 1e-9
 
 
 def test_expert_robot_streams_to_an_inprocess_server_and_succeeds(make_cfg, tmp_path):
-    cfg = make_cfg("task=robot", "policy=expert", *FAST)
+    cfg = make_cfg("task=robot", "policy=expert", *FAST)  # val_unseen episode 0 of the smoke dataset
     ctx = RunContext(tmp_path / "run", Path(cfg.paths.cache), NoLogger())
     (result,) = robot_stage(cfg, ctx)["results"]
-    assert result.stopped and result.metrics["sr"] == 1.0 and result.metrics["spl"] > 0.5
+    assert result.stopped and result.metrics["sr"] == 1.0 and result.metrics["spl"] > 0.5, result
     assert len(result.decisions) > 5 and result.frames_sent > len(result.decisions)
     assert result.watchdog_stops == 0 and result.reconnects == 0 and 0 <= result.waiting_ratio < 1
-    assert len(result.trajectory) > 10 * len(result.decisions)  # continuous: many positions per decision
+    _assert_continuous(result, RobotOptions.from_config(cfg.robot))
     assert (ctx.run_dir / "robot.jsonl").is_file() and list((ctx.run_dir / "episodes").glob("*.png"))
 
 
-def _robot(url: str, options: RobotOptions, **kwargs):
-    sim = HousesEnv(resolution=32, num_train_scenes=1, num_val_unseen_scenes=0)
-    sim.reset(options={"scene_id": "train_000"})
-    episode = sim.episode
+def _open_episode(sim: HousesEnv) -> Episode:
+    """A fixed episode of the loaded scene: the start is its most open point (farthest from any obstacle),
+    facing +x, so the ``forward`` policy drives a full chunk before it meets anything."""
+    grid = sim.grid
+    clearance = ndimage.distance_transform_edt(grid.navigable)
+    start = grid.point(*np.unravel_index(int(np.argmax(clearance)), clearance.shape))
+    goal = grid.snap(start + np.array([2.0, 0.0]))
+    return Episode("open_start", 0, sim.scene_ids("train")[0], geometry.xy_to_position(start),
+                   geometry.heading_to_quaternion(0.0), [Goal(geometry.xy_to_position(goal), sim.success_distance)],
+                   [geometry.xy_to_position(start), geometry.xy_to_position(goal)], Instruction("walk forward"))
+
+
+def _robot(url: str, options: RobotOptions, sim: HousesEnv | None = None, **kwargs) -> RobotEpisode:
+    sim = sim or HousesEnv(resolution=32, num_train_scenes=1, num_val_unseen_scenes=0)
     try:
+        sim.load_scene(sim.scene_ids("train")[0])
+        episode = _open_episode(sim)
         return asyncio.run(run_robot(sim, [episode], LinkOptions(url, backoff_max_s=0.5), options, **kwargs))[0]
     finally:
         sim.close()
 
 
 def test_watchdog_stops_the_base_when_chunks_come_late():
-    options = RobotOptions(time_scale=2, max_time_s=12, watchdog_s=0.3, camera_hz=5)
-    with ServerThread(forward_engine(), ServerOptions(port=0), METADATA) as server:
-        result = _robot(server.url, options, delay_s=0.5)  # one-way: a chunk comes >= 2 s (simulated) after asking
-    assert result.watchdog_stops >= 1 and result.waiting_ratio > 0.3 and len(result.decisions) >= 2
+    delay_s = 0.25  # one-way, wall seconds
+    # max_time_s is only a safety net: the episode ends with the server's STOP after 40 frames (8 simulated s)
+    options = RobotOptions(time_scale=4, max_time_s=120, watchdog_s=0.3, camera_hz=5)
+    late = 2 * delay_s * options.time_scale  # simulated seconds from asking to the chunk, at the least
+    with ServerThread(forward_engine(stop_after=40), ServerOptions(port=0), METADATA) as server:
+        result = _robot(server.url, options, delay_s=delay_s)
+    assert result.stopped and len(result.decisions) >= 3, result  # moves, late chunks, then STOP
+    assert result.watchdog_stops >= 1 and result.waiting_s >= late and result.waiting_ratio > 0.3, result
+    _assert_continuous(result, options)
     still = np.linalg.norm(np.diff(result.trajectory, axis=0), axis=1) < 1e-9
     moved = int(np.argmax(~still))  # the first motion; after it, the base stood still again for a while
     runs = np.diff(np.flatnonzero(np.diff(np.concatenate([[0], still[moved:].astype(int), [0]]))))[::2]
-    assert runs.max() * (1 / options.control_hz) >= 0.5
+    # braked watchdog_s after asking, at rest after braking from full speed, until the chunk came (half: margin)
+    brake_s = options.controller.max_linear / options.controller.max_linear_accel
+    assert runs.max() / options.control_hz >= 0.5 * (late - options.watchdog_s - brake_s)
 
 
 def _free_port() -> int:
@@ -67,12 +99,28 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+class _Watched(HousesEnv):
+    """Sets ``moved`` once the base is 20 cm from its start (its first chunk is being executed)."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.moved = threading.Event()
+
+    def move_continuous(self, *args, **kwargs):
+        out = super().move_continuous(*args, **kwargs)
+        if not self.moved.is_set() and np.linalg.norm(self.trajectory[-1] - self.trajectory[0]) >= 0.2:
+            self.moved.set()
+        return out
+
+
 def test_robot_recovers_from_a_server_killed_mid_episode(tmp_path):
     port = _free_port()
     command = [sys.executable, "-m", "decovln", "task=serve", "policy=forward", "memory=recent", "scale=smoke",
                "logger=none", "serve.encode_frames=false", f"serve.port={port}", f"paths.runs={tmp_path}"]
     env = {**os.environ, "PYTHONPATH": str(REPO), "WANDB_MODE": "disabled"}
-    server = subprocess.Popen(command, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    log = tmp_path / "serve.log"
+    with log.open("wb") as sink:  # a file, not a pipe that nobody reads (a full pipe would block the server)
+        server = subprocess.Popen(command, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=sink)
     try:
         deadline = time.monotonic() + 60
         while True:
@@ -80,18 +128,20 @@ def test_robot_recovers_from_a_server_killed_mid_episode(tmp_path):
                 urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=1)
                 break
             except OSError:
-                assert server.poll() is None, server.stderr.read().decode()[-2000:]
+                assert server.poll() is None, log.read_text(errors="replace")[-2000:]
                 assert time.monotonic() < deadline, "task=serve did not come up"
                 time.sleep(0.2)
         results = []
-        robot = threading.Thread(target=lambda: results.append(
-            _robot(f"ws://127.0.0.1:{port}", RobotOptions(time_scale=2, max_time_s=12, watchdog_s=0.5))))
+        sim = _Watched(resolution=32, num_train_scenes=1, num_val_unseen_scenes=0)
+        # max_time_s is only a safety net: the restarted server answers STOP after 20 frames (2 simulated s)
+        options = RobotOptions(time_scale=2, max_time_s=60, watchdog_s=0.5)
+        robot = threading.Thread(target=lambda: results.append(_robot(f"ws://127.0.0.1:{port}", options, sim)))
         robot.start()
-        time.sleep(2.0)
-        server.send_signal(signal.SIGKILL)  # mid-episode, without a goodbye
+        assert sim.moved.wait(timeout=60), "the robot never moved"
+        server.send_signal(signal.SIGKILL)  # mid-chunk (1 m forward), without a goodbye
         server.wait(timeout=10)
         time.sleep(0.5)
-        with ServerThread(forward_engine(), ServerOptions(port=port), METADATA) as restarted:
+        with ServerThread(forward_engine(stop_after=20), ServerOptions(port=port), METADATA) as restarted:
             robot.join(timeout=60)
             opened = restarted.call(lambda: restarted.server.sessions)
     finally:
@@ -100,4 +150,4 @@ def test_robot_recovers_from_a_server_killed_mid_episode(tmp_path):
     (result,) = results
     assert result.reconnects >= 1 and result.new_sessions >= 1  # the restarted server knew nothing: a new session
     assert result.watchdog_stops >= 1  # the base was braked while the server was gone
-    assert len(result.decisions) >= 3 and opened == {}  # chunks after the restart, and the robot said bye
+    assert result.stopped and len(result.decisions) >= 3 and opened == {}  # chunks (STOP) after the restart, bye

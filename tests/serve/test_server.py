@@ -87,7 +87,8 @@ def test_token_is_required_off_loopback_and_checked(make_server):
 
 
 def test_resume_keeps_the_session_and_idle_sessions_are_freed(make_server):
-    server = make_server(idle_timeout_s=0.6)
+    idle_timeout_s = 1.0  # the reconnect below must come within it (a loaded CI machine: keep it well above ms)
+    server = make_server(idle_timeout_s=idle_timeout_s)
     ws, welcome = open_session(server.url)
     send(ws, frame(0))
     assert act(ws, 1)["type"] == "chunk"
@@ -97,12 +98,12 @@ def test_resume_keeps_the_session_and_idle_sessions_are_freed(make_server):
     session = server.call(lambda: server.server.sessions[welcome["session"]])
     memory, state = weakref.ref(session.state.memory), session.state
     del session
-    deadline = time.monotonic() + 5
+    deadline = time.monotonic() + 10 * idle_timeout_s
     while server.call(lambda: len(server.server.sessions)) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert server.call(lambda: len(server.server.sessions)) == 0
     assert receive(again)["code"] == "idle_timeout"
-    assert state.history == [] and state.memory is None
+    assert len(state.history) == 1 and state.history.retained == 0 and state.memory is None  # frames released
     gc.collect()
     assert memory() is None  # nothing holds the idle session's memory any more
 

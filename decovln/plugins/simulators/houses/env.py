@@ -27,6 +27,7 @@ _SCENE_RE = re.compile(r"^(train|unseen)_(\d{3,})$")
 
 MAX_LAYOUT_ATTEMPTS = 20
 POSE_LIMIT = 1000.0  # metres; bounds of the pose observation
+SLIDE_NORMAL_CELLS = 4  # move_continuous: an obstacle's normal is estimated from the cells this near
 
 
 def scene_seed(seed: int, scene_id: str, attempt: int = 0) -> int:
@@ -325,20 +326,72 @@ class HousesEnv(Simulator):
     def move_continuous(self, forward: float, turn: float, lateral: float = 0.0,
                         observe: bool = False) -> tuple[dict[str, Any] | None, dict[str, Any]]:
         """Midpoint-heading integration of one small motion; a blocked translation slides along the
-        wall as a forward step does, and around a corner it meets head-on. ``trajectory`` gains the
-        new position; ``steps`` is unchanged."""
+        obstacle (``_slide``). ``trajectory`` gains the new position; ``steps`` is unchanged."""
         if self._episode is None:
             raise RuntimeError("call reset() before move_continuous()")
         if not all(math.isfinite(v) for v in (forward, turn, lateral)):
             raise ValueError(f"move_continuous: forward={forward}, turn={turn}, lateral={lateral} must be finite")
         mid = self._state.heading + 0.5 * turn
         c, s = math.cos(mid), math.sin(mid)
-        collided = self._translate(np.array([c * forward - s * lateral, s * forward + c * lateral]), corners=True)
+        collided = self._slide(np.array([c * forward - s * lateral, s * forward + c * lateral]))
         self._state.heading = geometry.wrap_angle(self._state.heading + turn)
         self._positions.append(self._state.position.copy())
         d = self._goal_distance(self._state.position)
         self._oracle = self._oracle or d < self.success_distance
         return (self._observe() if observe else None), self._info(d, collided)
+
+    def _slide(self, delta: np.ndarray) -> bool:
+        """A small continuous translation against the navigation grid: ``delta`` if free, else its part
+        along the obstacle (``delta`` less its component into the obstacle, whose outward normal is
+        ``_obstacle_normal``: the edge the 5 cm cells' staircase outline approximates), else that part's
+        larger then smaller axis component (which step along the staircase cell by cell), else the
+        forward step's slides (``_translate`` with corners). Never longer than ``delta``; returns
+        whether the full move was blocked."""
+        if np.abs(delta).sum() < 1e-9:
+            return False
+        if self._try_move(delta):
+            return False
+        normal = self._obstacle_normal(self._state.position)
+        into = float(delta @ normal) if normal is not None else 0.0
+        if into < 0.0:
+            along = delta - into * normal
+            axes = sorted([np.array([along[0], 0.0]), np.array([0.0, along[1]])], key=lambda v: -abs(v).sum())
+            for dv in (along, *axes):
+                if np.abs(dv).sum() >= 1e-9 and self._try_move(dv):
+                    return True
+        self._translate(delta, corners=True)
+        return True
+
+    def _try_move(self, delta: np.ndarray) -> bool:
+        """Move by ``delta`` when its end and its midpoint are free."""
+        p = self._state.position
+        g = self.grid
+        target = p + delta
+        if not (g.is_free(target) and g.is_free(p + 0.5 * delta)):
+            return False
+        self._path_length += float(np.linalg.norm(delta))
+        self._state.position = target
+        return True
+
+    def _obstacle_normal(self, xy: np.ndarray, radius_cells: int = SLIDE_NORMAL_CELLS) -> np.ndarray | None:
+        """Unit vector away from the blocked cells within ``radius_cells`` of ``xy`` (each weighted by
+        how much nearer than the radius it is; cells off the grid count as blocked): the outward
+        normal of the obstacle edge there, smooth across the staircase of cells. ``None`` in the open."""
+        g = self.grid
+        i0, j0 = g.cell(xy)
+        offsets = np.arange(-radius_cells, radius_cells + 1)
+        ii, jj = np.meshgrid(i0 + offsets, j0 + offsets, indexing="ij")
+        h, w = g.shape
+        inside = (ii >= 0) & (ii < h) & (jj >= 0) & (jj < w)
+        blocked = ~inside
+        blocked[inside] = ~g.free[ii[inside], jj[inside]]
+        centres = np.stack([g.origin[0] + jj * g.res, g.origin[1] + ii * g.res], axis=-1)
+        away = (np.asarray(xy, dtype=np.float64)[:2] - centres)[blocked]
+        dist = np.linalg.norm(away, axis=1)
+        weight = np.clip(radius_cells * g.res - dist, 0.0, None) / np.maximum(dist, 1e-9)
+        normal = (away * weight[:, None]).sum(axis=0)
+        norm = float(np.linalg.norm(normal))
+        return normal / norm if norm > 1e-9 else None
 
     def _episode_metrics(self) -> dict[str, float] | None:
         try:
