@@ -5,7 +5,6 @@ from __future__ import annotations
 import logging
 import os
 import sys
-from pathlib import Path
 
 # Our own bars show progress; hub/transformers bars (also in spawned workers) would clutter them.
 # Set before anything imports huggingface_hub, which reads it once.
@@ -15,17 +14,16 @@ import hydra  # noqa: E402
 from hydra.core.hydra_config import HydraConfig  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
-from decovln.core.config import register_configs, validate  # noqa: E402
+from decovln.core.config import CONFIG_MODULE, register_configs, validate  # noqa: E402
 from decovln.core.registry import RegistryError  # noqa: E402
 from decovln.core.tasks import run_task  # noqa: E402
 
-CONFIG_DIR = str(Path(__file__).resolve().parent.parent / "conf")
 log = logging.getLogger("decovln")
 
 register_configs()
 
 
-@hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")
+@hydra.main(version_base="1.3", config_path=f"pkg://{CONFIG_MODULE}", config_name="config")
 def app(cfg: DictConfig) -> None:
     validate(cfg)
     try:

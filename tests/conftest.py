@@ -16,7 +16,7 @@ os.environ.setdefault("WANDB_MODE", "disabled")
 os.environ.setdefault("WANDB_SILENT", "true")
 
 REPO = Path(__file__).resolve().parent.parent
-CONF_DIR = REPO / "conf"
+CONF_DIR = REPO / "decovln" / "conf"
 
 
 def compose_config(overrides: Sequence[str] = (), runs_dir: str | Path | None = None) -> DictConfig:

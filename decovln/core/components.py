@@ -7,13 +7,28 @@ from typing import Any
 
 from decovln.core.artifacts import load_error
 from decovln.core.input_ablation import ablated_policy
-from decovln.core.interfaces import EXPERTS, MEMORY, POLICIES, RECENT_FRAMES, MemoryStrategy, Simulator, SIMULATORS
+from decovln.core.interfaces import (
+    EXPERTS,
+    MEMORY,
+    POLICIES,
+    RECENT_FRAMES,
+    SIMULATORS,
+    MemoryStrategy,
+    Policy,
+    Simulator,
+)
 from decovln.core.parallel import RolloutParts
 from decovln.core.rollout import RolloutHook
 
 
-def build_simulators(sim_cfg: Mapping[str, Any], count: int, **overrides: Any) -> list[Simulator]:
-    return [SIMULATORS.build({**sim_cfg, **overrides}) for _ in range(count)]
+def build_simulators(sim_cfg: Mapping[str, Any], count: int,
+                     step_noise: tuple[float, float] | None = None) -> list[Simulator]:
+    """``count`` simulators; ``step_noise`` (forward m, turn deg) replaces the configured noise."""
+    sims = [SIMULATORS.build(sim_cfg) for _ in range(count)]
+    if step_noise is not None:
+        for sim in sims:
+            sim.set_step_noise(*step_noise)
+    return sims
 
 
 def memory_factory(memory_cfg: Mapping[str, Any]) -> Callable[[], MemoryStrategy]:
@@ -29,8 +44,10 @@ def memory_factory(memory_cfg: Mapping[str, Any]) -> Callable[[], MemoryStrategy
     return lambda: MEMORY.build(memory_cfg)
 
 
-def build_policy(policy_cfg: Mapping[str, Any], checkpoint: str | None = None) -> Any:
-    """A policy from its config, or a trained one from ``checkpoint`` (its class's ``load``)."""
+def build_policy(policy_cfg: Mapping[str, Any] | Policy, checkpoint: str | None = None) -> Any:
+    """A policy from its config (or as given), or a trained one from ``checkpoint`` (its class's ``load``)."""
+    if isinstance(policy_cfg, Policy):
+        return policy_cfg
     if checkpoint is None:
         return POLICIES.build(policy_cfg)
     cls = POLICIES.get(policy_cfg["name"])
@@ -44,21 +61,22 @@ def build_policy(policy_cfg: Mapping[str, Any], checkpoint: str | None = None) -
 def rollout_parts(
     simulator: Mapping[str, Any],
     memory: Mapping[str, Any],
-    policy: Mapping[str, Any],
+    policy: Mapping[str, Any] | Policy,
     num_envs: int,
     expert: Mapping[str, Any] | None = None,
     checkpoint: str | None = None,
     encoder_loader: Callable[[], Any] | None = None,
     hooks: Sequence[RolloutHook] = (),
-    simulator_overrides: Mapping[str, Any] | None = None,
+    step_noise: tuple[float, float] | None = None,
     per_step: bool = False,
     step_limit: int | None = None,
     ablate: str | None = None,
 ) -> RolloutParts:
     """Everything one rollout worker needs (module-level, so a spawned worker can call it);
+    ``policy``: its config node, or a policy instance (picklable); ``step_noise``: see ``build_simulators``;
     ``ablate``: the policy is denied one input (``decovln.core.input_ablation``)."""
     return RolloutParts(
-        sims=build_simulators(simulator, num_envs, **dict(simulator_overrides or {})),
+        sims=build_simulators(simulator, num_envs, step_noise),
         policy=ablated_policy(build_policy(policy, checkpoint), ablate),
         make_memory=memory_factory(memory),
         encoder=encoder_loader() if encoder_loader is not None else None,

@@ -11,10 +11,15 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from hydra import compose, initialize_config_module
 from hydra.core.config_store import ConfigStore
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 SCALES = ("smoke", "small", "paper")
+CONFIG_MODULE = "decovln.conf"
+"""The package holding ``config.yaml`` and the groups (``pkg://decovln.conf``)."""
 
 
 @dataclass
@@ -62,3 +67,22 @@ def plain(node: Mapping[str, Any] | DictConfig | None) -> dict[str, Any]:
     if isinstance(node, DictConfig):
         return OmegaConf.to_container(node, resolve=True)
     return dict(node or {})
+
+
+def compose_option(cfg: DictConfig, group: str, option: str) -> DictConfig:
+    """The node of ``group=option`` as its yaml composes in this run (its overrides and scale; the
+    run's own settings of ``group`` dropped), e.g. a baseline memory strategy beside ``cfg.memory``."""
+    if HydraConfig.initialized():
+        overrides = list(HydraConfig.get().overrides.task)
+    else:
+        overrides = [f"scale={cfg.scale_name}", f"seed={cfg.seed}"]
+    overrides = [o for o in overrides if not _sets_group(o, group)] + [f"{group}={option}"]
+    if GlobalHydra.instance().is_initialized():
+        return compose(config_name="config", overrides=overrides)[group]
+    with initialize_config_module(CONFIG_MODULE, version_base="1.3"):
+        return compose(config_name="config", overrides=overrides)[group]
+
+
+def _sets_group(override: str, group: str) -> bool:
+    key = override.lstrip("+~").split("=", 1)[0]
+    return key == group or key.startswith(f"{group}.") or key.startswith(f"{group}@")

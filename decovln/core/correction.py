@@ -94,14 +94,12 @@ class CorrectionHook(RolloutHook):
     needs_all_frames = True
 
     def __init__(self, strategy: CorrectionStrategy, iteration: int, root: str | Path,
-                 expert_cfg: Mapping[str, Any], forward_step: float, turn_angle: float,
-                 max_pairs_per_episode: int | None = None) -> None:
+                 expert_cfg: Mapping[str, Any], max_pairs_per_episode: int | None = None) -> None:
         if max_pairs_per_episode is not None and max_pairs_per_episode < 1:
             raise ValueError(f"ecf.max_pairs_per_episode={max_pairs_per_episode} must be >= 1 or null (no cap)")
         self.max_pairs = max_pairs_per_episode
         self.strategy, self.iteration, self.root = strategy, int(iteration), Path(root)
         self.expert_cfg = dict(expert_cfg)
-        self.forward_step, self.turn_angle = float(forward_step), float(turn_angle)
         self._expert: Expert | None = None
         self._episodes: dict[int, dict[str, Any]] = {}
 
@@ -128,7 +126,7 @@ class CorrectionHook(RolloutHook):
             return False
         expert_acts = self.strategy.expert_acts(self.iteration, episode.episode_id, t)
         if label == StepLabel.STORE or expert_acts:
-            chunk = expert_chunk(sim, self.expert, agent, episode, self.forward_step, self.turn_angle)
+            chunk = expert_chunk(sim, self.expert, agent, episode, sim.forward_step, sim.turn_angle)
         if label == StepLabel.STORE:
             selection = state.memory.select() if state.memory is not None else None
             record["pairs"].append(StateActionPair(

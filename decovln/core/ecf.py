@@ -99,13 +99,12 @@ def correction_artifact(cfg: DictConfig, ctx: RunContext, iteration: int) -> Pat
     sim = plain(cfg.simulator)
     with building(path, key) as tmp:
         hook = CorrectionHook(strategy(cfg), iteration, tmp, plain(cfg.expert),
-                              forward_step=float(sim["forward_step"]), turn_angle=float(sim["turn_angle"]),
                               max_pairs_per_episode=cfg.ecf.get("max_pairs_per_episode"))
         job = RolloutJob(rollout_parts, dict(
             simulator=sim, memory=plain(cfg.memory), policy=plain(cfg.policy), expert=plain(cfg.expert),
             num_envs=int(cfg.ecf.num_envs), checkpoint=str(checkpoint), encoder_loader=encoder_loader(cfg, ctx),
             hooks=[hook], per_step=True,
-            simulator_overrides={"forward_noise": float(cfg.ecf.forward_noise), "turn_noise": float(cfg.ecf.turn_noise)},
+            step_noise=(float(cfg.ecf.forward_noise), float(cfg.ecf.turn_noise)),
         ))
         budget = round_budget(cfg, iteration)
         kept = collect_corrections(job, tmp, [episodes[i] for i in order], budget, int(cfg.ecf.num_workers),
@@ -113,18 +112,20 @@ def correction_artifact(cfg: DictConfig, ctx: RunContext, iteration: int) -> Pat
         if kept < budget:
             print(f"warning: {cfg.correction.name} round {iteration}: the {len(episodes)} {cfg.ecf.split} episodes "
                   f"gave {kept} pairs < budget {budget}")
-        stats = {**collection_stats(tmp, _stats_tau(cfg), _tolerance(cfg)), "budget": budget, "round": iteration}
+        tolerance, tau = stats_region(cfg)
+        stats = {**collection_stats(tmp, tau, tolerance), "budget": budget, "round": iteration}
         atomic_write_json(tmp / "stats.json", stats)
         ctx.logger.log_metrics({f"ecf/round{iteration}/{k}": float(v) for k, v in stats.items() if not isinstance(v, dict)})
     return path
 
 
-def _stats_tau(cfg: DictConfig) -> float:
-    return float(cfg.correction.get("tau", cfg.ecf.stats_tau))
-
-
-def _tolerance(cfg: DictConfig) -> float:
-    return float(cfg.correction.get("on_path_tolerance", cfg.ecf.stats_on_path_tolerance))
+def stats_region(cfg: DictConfig) -> tuple[float, float]:
+    """``(on-path tolerance, tau)`` of the collection statistics: the strategy's ``region``, else
+    ``ecf.stats_on_path_tolerance`` and ``ecf.stats_tau``."""
+    region = strategy(cfg).region
+    if region is None:
+        return float(cfg.ecf.stats_on_path_tolerance), float(cfg.ecf.stats_tau)
+    return float(region[0]), float(region[1])
 
 
 def vlqa_key(cfg: DictConfig) -> dict[str, Any]:

@@ -35,16 +35,14 @@ from decovln.core.actions import Action
 from decovln.core.artifacts import artifact_path, atomic_write_bytes, building, is_complete
 from decovln.core.config import plain
 from decovln.core.geometry import position_to_xy, xy_to_position
-from decovln.core.interfaces import DATASETS, EXPERTS, POLICIES, SIMULATORS, EpisodeDataset, Expert, Simulator
+from decovln.core.expert_policy import ExpertPolicy
+from decovln.core.interfaces import DATASETS, EXPERTS, SIMULATORS, EpisodeDataset, Expert, Simulator
 from decovln.core.metrics import dedupe_locations, path_length
 from decovln.core.progress import progress_bar
 from decovln.core.text import PAD, UNK
 from decovln.core.types import Episode, EpisodeError
 
 STAGE = "episodes"
-NOISE_KEYS = ("forward_noise", "turn_noise")
-# Simulator options that change how a run steps, never the scenes it renders: left out of cache keys.
-RUNTIME_KEYS = (*NOISE_KEYS, "render_observations")
 log = logging.getLogger(__name__)
 WORD_SPLIT = str.maketrans({c: " " for c in ",.;:!?\"()"})
 
@@ -153,7 +151,7 @@ def expert_ground_truth(
     out: dict[str, dict[str, Any]] = {}
     by_id = {e.episode_id: e for e in episodes}
     with progress_bar(description, len(episodes), "ep") as advance:
-        results = rollout([simulator], episodes, POLICIES.build({"name": "expert"}), None, expert=expert,
+        results = rollout([simulator], episodes, ExpertPolicy(), None, expert=expert,
                           on_result=lambda _: advance())
     for result in results:
         height = by_id[result.episode_id].start_position[1]
@@ -177,8 +175,9 @@ def dataset_splits(cfg: DictConfig) -> list[str]:
 
 
 def simulator_key(cfg: DictConfig) -> dict[str, Any]:
-    """The simulator options that determine what it renders and where (``RUNTIME_KEYS`` aside)."""
-    return {k: v for k, v in plain(cfg.simulator).items() if k not in RUNTIME_KEYS}
+    """The simulator options that determine what it renders and where (its ``runtime_options`` aside)."""
+    runtime = SIMULATORS.get(cfg.simulator.name).runtime_options
+    return {k: v for k, v in plain(cfg.simulator).items() if k not in runtime}
 
 
 def episodes_key(cfg: DictConfig, ground_truth: bool = True) -> dict[str, Any]:
@@ -198,7 +197,9 @@ def build_simulator(cfg: DictConfig) -> Simulator:
     can, without rendering observations (generation and ground truth need geometry only)."""
     node = plain(cfg.simulator)
     blind = {"render_observations": False} if "render_observations" in node else {}
-    return SIMULATORS.build(node, **{k: 0.0 for k in NOISE_KEYS if k in node}, **blind)
+    simulator = SIMULATORS.build(node, **blind)
+    simulator.set_step_noise(0.0, 0.0)
+    return simulator
 
 
 def split_statistics(episodes: Sequence[Episode]) -> dict[str, float]:

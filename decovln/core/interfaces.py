@@ -81,7 +81,16 @@ class Simulator(gym.Env, ABC):
     dicts with ``rgb`` (uint8 HxWx3), ``depth`` (float32 HxWx1, metres), ``pose`` (x, y, heading),
     ``heading`` and ``step``; ``info`` of every step carries the metrics so far and ``collided``.
     Positions given to the distance methods are ground-plane ``(x, y)`` (see ``core.geometry``).
+
+    ``forward_step`` (metres of one ``MOVE_FORWARD``) and ``turn_angle`` (degrees of one turn) are
+    what core's kinematic look-ahead and the robot client plan with. ``runtime_options``: the
+    constructor options that change how episodes are stepped but not the scenes, left out of the
+    episode cache key.
     """
+
+    forward_step: float
+    turn_angle: float
+    runtime_options: ClassVar[tuple[str, ...]] = ()
 
     @property
     @abstractmethod
@@ -127,6 +136,15 @@ class Simulator(gym.Env, ABC):
     @abstractmethod
     def render_frame(self, state: AgentState) -> dict[str, np.ndarray]:
         """Render ``rgb``, ``depth`` and ``segmentation`` at an arbitrary pose of the current scene."""
+
+    def set_step_noise(self, forward: float, turn: float) -> None:
+        """Standard deviations of the noise added to each move from now on: ``forward`` metres per
+        forward step, ``turn`` degrees per turn (``0, 0``: exact steps)."""
+        if forward or turn:
+            raise NotImplementedError(
+                f"simulator {type(self).__name__} has no step noise (Simulator.set_step_noise); "
+                f"set collect.forward_noise=0 collect.turn_noise=0 (and ecf.*) or implement it"
+            )
 
     def move_continuous(self, forward: float, turn: float, lateral: float = 0.0,
                         observe: bool = False) -> tuple[dict[str, Any] | None, dict[str, Any]]:
@@ -245,6 +263,11 @@ class MemoryStrategy(ABC):
 
     @abstractmethod
     def select(self) -> MemorySelection: ...
+
+    @property
+    @abstractmethod
+    def nbytes(self) -> int:
+        """Bytes the strategy holds for the current episode (what grows with its length)."""
 
     def live_frames(self) -> Iterable[int]:
         """The observed frames (``t``) that a later ``select`` may still return; asked after every
@@ -372,6 +395,13 @@ class CorrectionStrategy(ABC):
     """
 
     iterations: int = 1
+
+    @property
+    def region(self) -> tuple[float, float] | None:
+        """``(on-path tolerance, outer radius)`` in metres of the deviation band whose states this
+        strategy stores, reported in the collection statistics; ``None``: it has no such band (the
+        statistics use ``ecf.stats_on_path_tolerance`` and ``ecf.stats_tau``)."""
+        return None
 
     @abstractmethod
     def label(self, distance_to_path: float) -> StepLabel: ...

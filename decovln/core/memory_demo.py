@@ -22,16 +22,17 @@ from decovln.core.interfaces import Encoder, MemoryStrategy, Simulator
 from decovln.core.types import AgentState, Episode, FrameRecord, MemorySelection
 
 
-def expert_walk(simulator: Simulator, episode: Episode, forward_step: float, turn_angle_deg: float,
-                max_frames: int) -> list[dict[str, np.ndarray]]:
-    """Frames (rgb, depth, pose) of a turn-then-move walk along the shortest path to the goal."""
+def expert_walk(simulator: Simulator, episode: Episode, max_frames: int) -> list[dict[str, np.ndarray]]:
+    """Frames (rgb, depth, pose) of a turn-then-move walk along the shortest path to the goal, in the
+    simulator's own step sizes."""
+    forward_step = simulator.forward_step
     simulator.load_scene(episode.scene_id)
     xy = position_to_xy(episode.start_position)
     heading = quaternion_to_heading(episode.start_rotation)
     waypoints = simulator.shortest_path(xy, position_to_xy(episode.goal_position))
     if len(waypoints) == 0:
         raise ValueError(f"episode {episode.episode_id}: goal unreachable in scene {episode.scene_id}")
-    turn = math.radians(turn_angle_deg)
+    turn = math.radians(simulator.turn_angle)
     frames = []
 
     def shoot() -> None:
@@ -62,8 +63,9 @@ def run_strategy(memory: MemoryStrategy, frames: list[dict], embeddings: torch.T
 
 
 def strip_figure(path: Path, instruction_text: str, frames: list[dict], relevance: np.ndarray,
-                 selections: dict[str, MemorySelection], patch_grid: int = 8) -> None:
-    """One row of chosen frames per strategy (time and relevance under each), then relevance over time."""
+                 selections: dict[str, MemorySelection]) -> None:
+    """One row of chosen frames per strategy (time and relevance under each), then relevance over time;
+    a token mask (square patch grid per frame) dims the pruned patches."""
     k = max(len(s.indices) for s in selections.values())
     rows = len(selections)
     fig = plt.figure(figsize=(1.6 * max(k, 4), 1.9 * rows + 2.2))
@@ -79,6 +81,7 @@ def strip_figure(path: Path, instruction_text: str, frames: list[dict], relevanc
             image = frames[t]["rgb"].astype(np.float32) / 255.0
             if sel.token_mask is not None:  # dim the pruned patch tokens
                 h, w = image.shape[:2]
+                patch_grid = math.isqrt(sel.token_mask[c].size)
                 keep = sel.token_mask[c].reshape(patch_grid, patch_grid)
                 image = image * np.kron(np.where(keep, 1.0, 0.25), np.ones((math.ceil(h / patch_grid), math.ceil(w / patch_grid))))[:h, :w, None]
             ax.imshow(image)

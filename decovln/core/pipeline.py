@@ -20,6 +20,7 @@ from decovln.core.config import plain
 from decovln.core.demos import EpisodeWriter
 from decovln.core.encoders import encoder_key, ensure_encoder, load_encoder_from
 from decovln.core.episodes import episodes_key, load_episodes, load_ground_truth
+from decovln.core.expert_policy import ExpertPolicy
 from decovln.core.interfaces import POLICIES, SIMULATORS, SceneSemantics, TrainablePolicy
 from decovln.core.parallel import RolloutJob, run_rollouts
 from decovln.core.tasks import RunContext
@@ -70,13 +71,12 @@ def demos_artifact(cfg: DictConfig, ctx: RunContext) -> Path:
             dict(
                 simulator=plain(cfg.simulator),
                 memory=plain(cfg.memory),
-                policy={"name": "expert", "noise": float(cfg.collect.noise),
-                        "noise_length": int(cfg.collect.noise_length), "seed": int(cfg.seed)},
+                policy=ExpertPolicy(float(cfg.collect.noise), int(cfg.collect.noise_length), int(cfg.seed)),
                 expert=plain(cfg.expert),
                 num_envs=int(cfg.collect.num_envs),
                 encoder_loader=encoder_loader(cfg, ctx),
                 hooks=[EpisodeWriter(tmp, only_successful=bool(cfg.collect.only_successful))],
-                simulator_overrides={"forward_noise": cfg.collect.forward_noise, "turn_noise": cfg.collect.turn_noise},
+                step_noise=(float(cfg.collect.forward_noise), float(cfg.collect.turn_noise)),
             ),
         )
         results = run_rollouts(job, episodes, int(cfg.collect.num_workers), description="collect demos")

@@ -9,7 +9,8 @@ from omegaconf.errors import ConfigAttributeError, ValidationError
 
 from tests.conftest import CONF_DIR, compose_config
 
-GROUPS = sorted(p.name for p in CONF_DIR.iterdir() if p.is_dir() and p.name not in ("experiment", "sizes"))
+GROUPS = sorted(p.name for p in CONF_DIR.iterdir()
+                if p.is_dir() and p.name not in ("experiment", "sizes") and not p.name.startswith("_"))
 SCALES = sorted(p.stem for p in (CONF_DIR / "scale").glob("*.yaml"))
 OPTIONS = [(g, p.stem) for g in GROUPS for p in sorted((CONF_DIR / g).glob("*.yaml"))]
 

@@ -74,6 +74,7 @@ class EveryOther(MemoryStrategy):
         self.seen.append(record.t)
     def select(self):
         return MemorySelection(self.seen[::2][-self.k:])
+    nbytes = 0
 '''
 
 

@@ -47,8 +47,7 @@ def parts(cfg, hook, policy=FORWARD, num_envs=2):
 
 
 def make_hook(cfg, strategy, root, iteration=1):
-    sim = plain(cfg.simulator)
-    return CorrectionHook(strategy, iteration, root, plain(cfg.expert), sim["forward_step"], sim["turn_angle"])
+    return CorrectionHook(strategy, iteration, root, plain(cfg.expert))
 
 
 def run(cfg, hook, episodes, policy=FORWARD):
@@ -143,9 +142,7 @@ def sim_expert_action(cfg, sim, pair, episode):
 def test_pairs_per_episode_are_capped_and_capped_episodes_are_not_aborts(setup, tmp_path):
     cfg, _, episodes = setup
     strategy = CORRECTIONS.build({"name": "trust_region", "tau": 50.0, "on_path_tolerance": 0.0})
-    sim = plain(cfg.simulator)
-    hook = CorrectionHook(strategy, 1, tmp_path, plain(cfg.expert), sim["forward_step"], sim["turn_angle"],
-                          max_pairs_per_episode=3)
+    hook = CorrectionHook(strategy, 1, tmp_path, plain(cfg.expert), max_pairs_per_episode=3)
     run(cfg, hook, episodes)
     stats = collection_stats(tmp_path, 50.0, 0.0)
     assert stats["pairs"] <= 3 * len(episodes) and stats["capped_rate"] > 0
@@ -153,4 +150,4 @@ def test_pairs_per_episode_are_capped_and_capped_episodes_are_not_aborts(setup, 
     for folder in (tmp_path / "episodes").iterdir():
         assert len(read_pairs(folder)) <= 3
     with pytest.raises(ValueError, match="max_pairs_per_episode"):
-        CorrectionHook(strategy, 1, tmp_path, plain(cfg.expert), 0.25, 15.0, max_pairs_per_episode=0)
+        CorrectionHook(strategy, 1, tmp_path, plain(cfg.expert), max_pairs_per_episode=0)

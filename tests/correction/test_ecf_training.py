@@ -45,7 +45,7 @@ def test_ecf_mixture_fine_tuning_lowers_the_loss(setup, tmp_path):
     sim = plain(cfg.simulator)
     strategy = CORRECTIONS.build({"name": "trust_region", "tau": 3.0})
     root = tmp_path / "correction"
-    hook = CorrectionHook(strategy, 1, root, plain(cfg.expert), sim["forward_step"], sim["turn_angle"])
+    hook = CorrectionHook(strategy, 1, root, plain(cfg.expert))
     job = RolloutJob(rollout_parts, dict(simulator=sim, memory=plain(cfg.memory), policy=FORWARD, num_envs=2,
                                          expert=plain(cfg.expert), hooks=[hook], per_step=True))
     assert collect_corrections(job, root, episodes, 16, num_workers=1, round_episodes=2) == 16
@@ -70,7 +70,7 @@ def test_correction_episodes_label_the_pairs_steps_for_a_recurrent_policy(setup,
     sim = plain(cfg.simulator)
     strategy = CORRECTIONS.build({"name": "trust_region", "tau": 3.0})
     root = tmp_path / "correction"
-    hook = CorrectionHook(strategy, 1, root, plain(cfg.expert), sim["forward_step"], sim["turn_angle"])
+    hook = CorrectionHook(strategy, 1, root, plain(cfg.expert))
     job = RolloutJob(rollout_parts, dict(simulator=sim, memory=plain(cfg.memory), policy=FORWARD, num_envs=2,
                                          expert=plain(cfg.expert), hooks=[hook], per_step=True,
                                          encoder_loader=None))

@@ -1,4 +1,5 @@
-"""``task=memory_demo``: the memory strip of one val_unseen episode (``memory=`` vs ``task.baseline``)."""
+"""``task=memory_demo``: the memory strip of one val_unseen episode (``memory=`` vs ``task.baseline``,
+composed from its ``conf/memory/<baseline>.yaml`` with ``memory.k``)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig
 
+from decovln.core.config import compose_option, plain
 from decovln.core.encoders import load_encoder
 from decovln.core.episodes import dataset_options
 from decovln.core.interfaces import DATASETS, MEMORY, SIMULATORS
@@ -26,18 +28,17 @@ def memory_demo(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     # the longest of the first few episodes shows the memory best
     episode = max(episodes[opts.episode_index : opts.episode_index + opts.candidates],
                   key=lambda e: float(e.info.get("geodesic_distance", 0.0)))
-    frames = expert_walk(simulator, episode, float(cfg.simulator.forward_step), float(cfg.simulator.turn_angle),
-                         int(opts.max_frames))
+    frames = expert_walk(simulator, episode, int(opts.max_frames))
     simulator.close()
     embeddings = encoder.encode_images(np.stack([f["rgb"] for f in frames]))
     instruction = encoder.encode_texts([episode.instruction.instruction_text])[0]
     relevance = (embeddings @ instruction).numpy()
-    strategies = {opts.baseline: MEMORY.build({"name": opts.baseline, "k": cfg.memory.k}), cfg.memory.name: MEMORY.build(cfg.memory)}
+    baseline = {**plain(compose_option(cfg, "memory", opts.baseline)), "k": cfg.memory.k}
+    strategies = {opts.baseline: MEMORY.build(baseline), cfg.memory.name: MEMORY.build(cfg.memory)}
     selections = {name: run_strategy(memory, frames, embeddings, instruction) for name, memory in strategies.items()}
     path = ctx.run_dir / "memory_strip.png"
     ctx.run_dir.mkdir(parents=True, exist_ok=True)
-    grid = int(cfg.memory.get("patch_grid", 8))
-    strip_figure(path, episode.instruction.instruction_text, frames, relevance, selections, patch_grid=grid)
+    strip_figure(path, episode.instruction.instruction_text, frames, relevance, selections)
     eligible = max(0, len(frames) - strategies[cfg.memory.name].recent_window)
     rows = [[name, *selection_stats(sel, embeddings, relevance, eligible)] for name, sel in selections.items()]
     columns = ["strategy", "mean relevance", "largest gap (frames)", "mean pairwise cos"]

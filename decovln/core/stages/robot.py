@@ -66,8 +66,8 @@ def robot_stage(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
 
         results = asyncio.run(run_robot(
             sim, episodes, link, options, delay_s=float(opts.delay_ms) / 1e3, jitter_s=float(opts.jitter_ms) / 1e3,
-            hfov=float(cfg.simulator.hfov), forward_step=float(cfg.simulator.forward_step),
-            turn_angle=float(cfg.simulator.turn_angle), instruction=instruction, on_result=done))
+            hfov=float(cfg.simulator.hfov), forward_step=sim.forward_step,
+            turn_angle=sim.turn_angle, instruction=instruction, on_result=done))
     sim.close()
     label = f"{cfg.policy.name} + {cfg.memory.name}, {options.execution}, request_at={options.request_at}"
     print_table(f"robot: {label}, {len(results)} episodes of {opts.split}", SUMMARY_COLUMNS, [summary_row(results)])

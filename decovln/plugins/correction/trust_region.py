@@ -26,6 +26,10 @@ class TrustRegion(CorrectionStrategy):
                              f"got on_path_tolerance={on_path_tolerance}, tau={tau}")
         self.tau, self.on_path_tolerance = float(tau), float(on_path_tolerance)
 
+    @property
+    def region(self) -> tuple[float, float]:
+        return self.on_path_tolerance, self.tau
+
     def label(self, distance_to_path: float) -> StepLabel:
         if distance_to_path > self.tau:
             return StepLabel.ABORT

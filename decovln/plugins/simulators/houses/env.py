@@ -50,6 +50,7 @@ class HousesEnv(Simulator):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    runtime_options = ("forward_noise", "turn_noise", "render_observations")
 
     def __init__(self, seed: int = 0, num_train_scenes: int = 20, num_val_unseen_scenes: int = 6,
                  min_rooms: int = 3, max_rooms: int = 8, resolution: int = 64, hfov: float = 90.0,
@@ -64,15 +65,13 @@ class HousesEnv(Simulator):
                             ("max_steps", max_steps), ("scene_cache_size", scene_cache_size)):
             if int(value) < 1:
                 raise ValueError(f"simulator option {name} must be >= 1, got {value}")
-        if forward_noise < 0 or turn_noise < 0:
-            raise ValueError(f"forward_noise and turn_noise must be >= 0, got {forward_noise}, {turn_noise}")
         self.seed_base = int(seed)
         self.num_train_scenes, self.num_val_unseen_scenes = int(num_train_scenes), int(num_val_unseen_scenes)
         self.min_rooms, self.max_rooms = int(min_rooms), int(max_rooms)
         self.forward_step, self.turn_angle = float(forward_step), float(turn_angle)
         self.max_steps, self.success_distance = int(max_steps), float(success_distance)
         self.agent_radius, self.grid_resolution = float(agent_radius), float(grid_resolution)
-        self.forward_noise, self.turn_noise = float(forward_noise), float(turn_noise)
+        self.set_step_noise(forward_noise, turn_noise)
         self.max_depth = float(max_depth)
         self.render_observations = bool(render_observations)
         self.render_mode = render_mode
@@ -100,6 +99,11 @@ class HousesEnv(Simulator):
         self._oracle = False
         self._stopped = False
         self._last_obs: dict[str, Any] | None = None
+
+    def set_step_noise(self, forward: float, turn: float) -> None:
+        if forward < 0 or turn < 0:
+            raise ValueError(f"forward_noise and turn_noise must be >= 0, got {forward}, {turn}")
+        self.forward_noise, self.turn_noise = float(forward), float(turn)
 
     # ------------------------------------------------------------------ scenes
     def scene_ids(self, split: str) -> list[str]:
