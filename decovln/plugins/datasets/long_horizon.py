@@ -42,8 +42,8 @@ class LongHorizonEpisodes(EpisodeDataset):
         seed: int = 0,
         source_split: str = "val_unseen",
         min_length: float = 18.0,
-        join_radius: float = 1.0,
-        pool_size: int = 200,
+        join_radius: float = 1.5,
+        pool_size: int = 500,
         pool_min_length: float = 5.0,
         pool_max_length: float = 25.0,
     ) -> None:
