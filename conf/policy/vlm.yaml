@@ -10,6 +10,7 @@ pretrained: null
 vocabulary: words        # words | symbols (action text of the answers)
 pool: 1                  # memory frames pooled to ceil(grid/pool)^2 tokens
 history: 0               # the last N executed actions shown in the prompt (0: none)
+instruction_position: before  # before the visual context (the paper) | after it, last before the answer
 max_instruction_tokens: 512  # longer instructions are cut (with a warning naming how many tokens)
 instruction_loss: 0.0    # weight of next-token prediction on the instruction beside the answer loss (training only)
 vision_init: encoder     # the vision tower starts from the pipeline's pretrained encoder (as LLaVA's from

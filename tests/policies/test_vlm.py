@@ -286,13 +286,15 @@ def test_greedy_equals_token_by_token_decoding_without_cache(policy):
         assert parse_actions(policy.prompt.decode(answer), policy.prompt.vocabulary).actions == actions
 
 
-def test_instruction_loss_trains_on_the_instruction_and_scores_only_answers():
-    aux = VLMPolicy(corpus=INSTRUCTIONS, vocabulary="symbols", instruction_loss=0.5, **TINY)
+@pytest.mark.parametrize("position", ["before", "after"])
+def test_instruction_loss_trains_on_the_instruction_and_scores_only_answers(position):
+    aux = VLMPolicy(corpus=INSTRUCTIONS, vocabulary="symbols", instruction_loss=0.5, instruction_position=position, **TINY)
     history = frames(5, 6)
     sample = TrainingSample(INSTRUCTIONS[1], np.stack([f.rgb for f in history[:2]]),
                             np.stack([f.rgb for f in history[2:]]), [Action.TURN_RIGHT, Action.STOP])
     batch_ = aux.collate([sample])
-    start, end = aux.prompt.instruction_span(INSTRUCTIONS[1])
+    start, end = aux.prompt.instruction_span(INSTRUCTIONS[1], len(batch_["labels"][0]) - 3)
+    assert batch_["input_ids"][0, start:end].tolist() == aux.prompt._ids(INSTRUCTIONS[1])
     labelled = (batch_["labels"][0] != -100).nonzero().flatten().tolist()
     assert labelled == [*range(start, end), *range(len(batch_["labels"][0]) - 3, len(batch_["labels"][0]))]
     aux.model.train()
@@ -313,7 +315,7 @@ def test_long_instructions_are_cut_with_a_warning():
     long = " ".join(INSTRUCTIONS * 20)
     with pytest.warns(UserWarning, match=r"cut to its first 5 \(policy.max_instruction_tokens\)"):
         ids = sym.prompt.prompt(long, [], [16])
-    start, end = sym.prompt.instruction_span(INSTRUCTIONS[0])
+    start, end = sym.prompt.instruction_span(INSTRUCTIONS[0], len(ids))
     assert end - start == 5 and len(ids) < len(sym.prompt._ids(long))
     with pytest.raises(ValueError, match="max_instruction_tokens=0"):
         VLMPolicy(corpus=INSTRUCTIONS, max_instruction_tokens=0, **TINY)
@@ -328,3 +330,14 @@ def test_cache_forgets_frames_the_loop_no_longer_holds(policy):
         policy.act([ctx])
         assert {k[1] for k in policy._cache if k[0] == "held"} <= held
     policy.end_episode("held")
+
+
+def test_the_instruction_can_sit_after_the_visual_context():
+    after = VLMPolicy(corpus=INSTRUCTIONS, instruction_position="after", **TINY)
+    ids = after.prompt.prompt(INSTRUCTIONS[0], [4], [16], history=[1, 2])
+    instruction = after.prompt._ids(INSTRUCTIONS[0])
+    tail = after.prompt._pieces["tail"]
+    assert ids[len(ids) - len(tail) - len(instruction): len(ids) - len(tail)] == instruction
+    assert max(i for i, t in enumerate(ids) if t == after.prompt.image_id) < len(ids) - len(tail) - len(instruction)
+    with pytest.raises(ValueError, match="instruction_position='middle'; valid: before, after"):
+        VLMPolicy(corpus=INSTRUCTIONS, instruction_position="middle", **TINY)

@@ -68,6 +68,7 @@ class VLMPolicy(TrainablePolicy):
         pool: int = 1,
         history: int = 0,
         max_instruction_tokens: int = 512,
+        instruction_position: str = "before",
         instruction_loss: float = 0.0,
         vision_init: str | None = None,
         image_size: int = 64,
@@ -104,7 +105,7 @@ class VLMPolicy(TrainablePolicy):
         else:
             from decovln.core.text import train_tokenizer
 
-            tokenizer = train_tokenizer([*corpus, *template_texts(vocabulary)], tokenizer_vocab_size, SPECIAL_TOKENS,
+            tokenizer = train_tokenizer([*corpus, *template_texts(vocabulary, instruction_position)], tokenizer_vocab_size, SPECIAL_TOKENS,
                                         added_tokens=action_tokens(vocabulary))
             vision = (
                 _pretrained_vision(vision_init) if vision_init is not None
@@ -113,7 +114,7 @@ class VLMPolicy(TrainablePolicy):
             model = _build_model(tokenizer, vision, text_hidden, text_layers, text_heads, text_kv_heads, seed)
             model.to(DTYPES[dtype])
         self.tokenizer = tokenizer
-        self.prompt = NavigationPrompt(tokenizer, vocabulary, history, max_instruction_tokens)
+        self.prompt = NavigationPrompt(tokenizer, vocabulary, history, max_instruction_tokens, instruction_position)
         self.trie = AnswerTrie(self.prompt)
         self.pad_id = tokenizer.pad_token_id if tokenizer.pad_token_id is not None else self.prompt.end_id
         _freeze_unused_vision(model)
@@ -127,6 +128,7 @@ class VLMPolicy(TrainablePolicy):
         self.frame_tokens = self.prefix + self.grid**2
         self.options: dict[str, Any] = {
             "vocabulary": vocabulary, "pool": pool, "history": history, "max_instruction_tokens": max_instruction_tokens,
+            "instruction_position": instruction_position,
             "instruction_loss": float(instruction_loss), "image_mean": list(image_mean),
             "image_std": list(image_std), "dtype": dtype,
         }
@@ -341,7 +343,7 @@ class VLMPolicy(TrainablePolicy):
                 answer_weights = [1.0] * len(answer)
             prompt_labels, prompt_weights = [IGNORE] * len(prompt), [0.0] * len(prompt)
             if aux:  # next-token prediction on the instruction's own tokens, beside the answer
-                start, end = self.prompt.instruction_span(s.instruction)
+                start, end = self.prompt.instruction_span(s.instruction, len(prompt))
                 prompt_labels[start:end], prompt_weights[start:end] = prompt[start:end], [aux] * (end - start)
             ids.append(prompt + answer)
             labels.append(prompt_labels + answer)

@@ -59,12 +59,29 @@ def action_tokens(vocabulary: str) -> list[str]:
     return [VOCABULARIES[vocabulary][a] for a in ACTION_ORDER] if vocabulary == "symbols" else []
 
 
-def prompt_pieces(vocabulary: str) -> dict[str, str]:
-    """The fixed texts of the prompt around the instruction and the frames."""
+INSTRUCTION_POSITIONS = ("before", "after")
+
+
+def prompt_pieces(vocabulary: str, instruction_position: str = "before") -> dict[str, str]:
+    """The fixed texts of the prompt around the instruction and the frames (``instruction_position``:
+    the instruction before the visual context, as the paper, or after it, last before the answer)."""
+    if instruction_position not in INSTRUCTION_POSITIONS:
+        raise ValueError(f"policy 'vlm': instruction_position={instruction_position!r}; valid: {', '.join(INSTRUCTION_POSITIONS)}")
     if vocabulary not in VOCABULARIES:
         raise ValueError(f"policy 'vlm': vocabulary={vocabulary!r}; valid: {', '.join(VOCABULARIES)}")
     words = VOCABULARIES[vocabulary]
     space = SEPARATORS[vocabulary].join(words[a] for a in ACTION_ORDER)
+    if instruction_position == "after":
+        return {
+            "head": f"{IM_START}system\n{SYSTEM_MESSAGE}{IM_END}\n{IM_START}user\n",
+            "task": f"Action space: {{{space}}}\nPredict the next {CHUNK_SIZE} actions.\n",
+            "history": "Previous actions: ",
+            "memory": "Historical memory:\n",
+            "current": "Current observation:\n",
+            "newline": "\n",
+            "instruction": "Instruction: ",
+            "tail": f"{IM_END}\n{IM_START}assistant\n",
+        }
     return {
         "head": f"{IM_START}system\n{SYSTEM_MESSAGE}{IM_END}\n{IM_START}user\nInstruction: ",
         "task": f"\nAction space: {{{space}}}\nPredict the next {CHUNK_SIZE} actions.\n",
@@ -76,9 +93,9 @@ def prompt_pieces(vocabulary: str) -> dict[str, str]:
     }
 
 
-def template_texts(vocabulary: str) -> list[str]:
+def template_texts(vocabulary: str, instruction_position: str = "before") -> list[str]:
     """Every fixed prompt piece and every valid answer: the tokenizer corpus besides instructions."""
-    return [*prompt_pieces(vocabulary).values(), *(answer_text(c, vocabulary) for c in valid_chunks())]
+    return [*prompt_pieces(vocabulary, instruction_position).values(), *(answer_text(c, vocabulary) for c in valid_chunks())]
 
 
 class NavigationPrompt:
@@ -89,7 +106,8 @@ class NavigationPrompt:
     warning that says how many were cut.
     """
 
-    def __init__(self, tokenizer, vocabulary: str, history: int = 0, max_instruction_tokens: int = 512) -> None:
+    def __init__(self, tokenizer, vocabulary: str, history: int = 0, max_instruction_tokens: int = 512,
+                 instruction_position: str = "before") -> None:
         if history < 0:
             raise ValueError(f"policy 'vlm': history={history} must be >= 0")
         if max_instruction_tokens < 1:
@@ -101,7 +119,8 @@ class NavigationPrompt:
         self.tokenizer, self.vocabulary, self.history = tokenizer, vocabulary, int(history)
         self.image_id = tokenizer.convert_tokens_to_ids(IMAGE_TOKEN)
         self.end_id = tokenizer.convert_tokens_to_ids(IM_END)
-        self._pieces = {k: self._ids(v) for k, v in prompt_pieces(vocabulary).items()}
+        self.instruction_position = instruction_position
+        self._pieces = {k: self._ids(v) for k, v in prompt_pieces(vocabulary, instruction_position).items()}
 
     def _ids(self, text: str) -> list[int]:
         return self.tokenizer(text, add_special_tokens=False)["input_ids"]
@@ -120,7 +139,8 @@ class NavigationPrompt:
         """Prompt ids with ``n`` image placeholders per frame (memory frames, then recent frames);
         ``history``: the actions executed so far (the last ``self.history`` are shown)."""
         p = self._pieces
-        ids = p["head"] + self._instruction(instruction) + p["task"]
+        after = self.instruction_position == "after"
+        ids = p["head"] + ([] if after else self._instruction(instruction)) + p["task"]
         if self.history:
             shown = list(history)[-self.history:]
             ids += p["history"] + (self._ids(answer_text(shown, self.vocabulary)) if shown else []) + p["newline"]
@@ -130,12 +150,19 @@ class NavigationPrompt:
         ids += p["current"]
         for n in recent_tokens:
             ids += [self.image_id] * n + p["newline"]
+        if after:
+            ids += p["instruction"] + self._instruction(instruction)
         return ids + p["tail"]
 
-    def instruction_span(self, instruction: str) -> tuple[int, int]:
-        """Where the instruction's tokens sit in ``prompt(instruction, ...)``: ``[start, end)``."""
+    def instruction_span(self, instruction: str, prompt_length: int) -> tuple[int, int]:
+        """Where the instruction's tokens sit in a ``prompt(instruction, ...)`` of ``prompt_length``
+        ids: ``[start, end)``."""
+        length = len(self._instruction(instruction))
+        if self.instruction_position == "after":
+            end = prompt_length - len(self._pieces["tail"])
+            return end - length, end
         start = len(self._pieces["head"])
-        return start, start + len(self._instruction(instruction))
+        return start, start + length
 
     def answer(self, actions: Sequence[Action]) -> list[int]:
         return self._ids(answer_text(actions, self.vocabulary)) + [self.end_id]
