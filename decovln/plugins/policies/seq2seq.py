@@ -179,7 +179,7 @@ class Seq2SeqPolicy(TrainablePolicy):
         record has none, as for a blanked frame) and its grid of log1p mean depth (zeros without depth),
         from the depth sensor or from the encoder's estimate (``depth_source``)."""
         dim, grid = self.options["frame_dim"], self.options["depth_grid"]
-        estimated = self.options.get("depth_source", "sensor") == "estimate"
+        estimated = self.options["depth_source"] == "estimate"
         out = np.zeros((len(records), dim + grid * grid), np.float32)
         for i, r in enumerate(records):
             if r.embedding is not None:

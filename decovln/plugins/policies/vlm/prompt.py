@@ -71,26 +71,21 @@ def prompt_pieces(vocabulary: str, instruction_position: str = "before") -> dict
         raise ValueError(f"policy 'vlm': vocabulary={vocabulary!r}; valid: {', '.join(VOCABULARIES)}")
     words = VOCABULARIES[vocabulary]
     space = SEPARATORS[vocabulary].join(words[a] for a in ACTION_ORDER)
-    if instruction_position == "after":
-        return {
-            "head": f"{IM_START}system\n{SYSTEM_MESSAGE}{IM_END}\n{IM_START}user\n",
-            "task": f"Action space: {{{space}}}\nPredict the next {CHUNK_SIZE} actions.\n",
-            "history": "Previous actions: ",
-            "memory": "Historical memory:\n",
-            "current": "Current observation:\n",
-            "newline": "\n",
-            "instruction": "Instruction: ",
-            "tail": f"{IM_END}\n{IM_START}assistant\n",
-        }
-    return {
-        "head": f"{IM_START}system\n{SYSTEM_MESSAGE}{IM_END}\n{IM_START}user\nInstruction: ",
-        "task": f"\nAction space: {{{space}}}\nPredict the next {CHUNK_SIZE} actions.\n",
+    user = f"{IM_START}system\n{SYSTEM_MESSAGE}{IM_END}\n{IM_START}user\n"
+    task = f"Action space: {{{space}}}\nPredict the next {CHUNK_SIZE} actions.\n"
+    after = instruction_position == "after"
+    pieces = {
+        "head": user if after else f"{user}Instruction: ",
+        "task": task if after else f"\n{task}",
         "history": "Previous actions: ",
         "memory": "Historical memory:\n",
         "current": "Current observation:\n",
         "newline": "\n",
-        "tail": f"{IM_END}\n{IM_START}assistant\n",
     }
+    if after:
+        pieces["instruction"] = "Instruction: "
+    pieces["tail"] = f"{IM_END}\n{IM_START}assistant\n"
+    return pieces
 
 
 def template_texts(vocabulary: str, instruction_position: str = "before") -> list[str]:
