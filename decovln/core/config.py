@@ -77,10 +77,15 @@ def compose_option(cfg: DictConfig, group: str, option: str) -> DictConfig:
     else:
         overrides = [f"scale={cfg.scale_name}", f"seed={cfg.seed}"]
     overrides = [o for o in overrides if not _sets_group(o, group)] + [f"{group}={option}"]
+    return compose_config(overrides)[group]
+
+
+def compose_config(overrides: list[str]) -> DictConfig:
+    """``config.yaml`` composed with ``overrides`` (inside a running app or outside one)."""
     if GlobalHydra.instance().is_initialized():
-        return compose(config_name="config", overrides=overrides)[group]
+        return compose(config_name="config", overrides=overrides)
     with initialize_config_module(CONFIG_MODULE, version_base="1.3"):
-        return compose(config_name="config", overrides=overrides)[group]
+        return compose(config_name="config", overrides=overrides)
 
 
 def _sets_group(override: str, group: str) -> bool:

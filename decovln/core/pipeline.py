@@ -15,6 +15,7 @@ from typing import Any
 from omegaconf import DictConfig
 
 from decovln.core.artifacts import artifact_path, building, is_complete
+from decovln.core.bases import base_fingerprint
 from decovln.core.components import rollout_parts
 from decovln.core.config import plain
 from decovln.core.demos import EpisodeWriter
@@ -96,11 +97,14 @@ TRAINING_OPTIONS = ("max_epochs", "max_steps", "precision", "accumulate_grad_bat
 
 
 def sft_key(cfg: DictConfig) -> dict[str, Any]:
-    """Demos, memory, policy, the SFT options, the trainer options that change the weights, seed."""
+    """Demos, memory, policy, the SFT options, the trainer options that change the weights, seed; and
+    the packaged base the policy starts from (``policy.pretrained=base:<name>``), by its own key."""
     trainer = {k: v for k, v in plain(cfg.trainer).items() if k in TRAINING_OPTIONS}
     sft = {k: v for k, v in plain(cfg.sft).items() if k != "resume"}
-    return {"demos": demos_key(cfg), "memory": plain(cfg.memory), "policy": plain(cfg.policy),
-            "sft": sft, "trainer": trainer, "seed": int(cfg.seed)}
+    key = {"demos": demos_key(cfg), "memory": plain(cfg.memory), "policy": plain(cfg.policy),
+           "sft": sft, "trainer": trainer, "seed": int(cfg.seed)}
+    base = base_fingerprint(cfg.policy.get("pretrained"))
+    return key if base is None else {**key, "base": base}
 
 
 def sft_path(cfg: DictConfig, ctx: RunContext) -> Path:

@@ -119,3 +119,9 @@ def test_terminal_stays_clean(capfd):
     e.close()
     out, _ = capfd.readouterr()
     assert out == ""
+
+
+def test_an_exact_fit_of_furniture_is_no_crash():
+    """Seeds whose room fits a piece exactly (a range that rounds to high < low) generate a house."""
+    for seed in (398, 400, 776):
+        assert generate_house("train_000", seed).rooms

@@ -32,6 +32,7 @@ import torch.nn.functional as F
 
 from decovln.core.actions import ActionChunk, parse_actions
 from decovln.core.artifacts import atomic_write_json
+from decovln.core.bases import base_key, base_name, resolve_pretrained
 from decovln.core.interfaces import POLICIES, PolicyContext, TrainablePolicy
 from decovln.core.types import FrameRecord, TrainingSample
 from decovln.plugins.policies.vlm.prompt import (
@@ -96,7 +97,13 @@ class VLMPolicy(TrainablePolicy):
         if pretrained is not None and vision_init not in (None, "encoder"):
             raise ValueError(f"policy 'vlm': give pretrained={pretrained!r} or vision_init={vision_init!r}, not both")
         if pretrained is not None:
-            model, tokenizer = _load_pretrained(pretrained, DTYPES[dtype])
+            _check_base(pretrained, {
+                "vocabulary": vocabulary, "pool": pool, "history": history, "max_instruction_tokens": max_instruction_tokens,
+                "instruction_position": instruction_position, "text_hidden": text_hidden, "text_layers": text_layers,
+                "text_heads": text_heads, "text_kv_heads": text_kv_heads, "tokenizer_vocab_size": tokenizer_vocab_size,
+                "image_mean": list(image_mean), "image_std": list(image_std),
+            })
+            model, tokenizer = _load_pretrained(resolve_pretrained(pretrained), DTYPES[dtype])
         elif corpus is None:
             raise ValueError(
                 "policy 'vlm': give `corpus` (instruction texts to train the tokenizer on) for a new model, "
@@ -486,6 +493,21 @@ def _load_pretrained(name: str, dtype: torch.dtype):
             f"differs from the model's image_token_id ({model.config.image_token_id})"
         )
     return model, tokenizer
+
+
+def _check_base(pretrained: str, options: dict[str, Any]) -> None:
+    """A packaged base (``base:<name>``) was trained with fixed prompt and sizes: options that
+    differ from its recorded ones are an error, not silently ignored."""
+    name = base_name(pretrained)
+    if name is None:
+        return
+    recorded = base_key(name)["policy"]
+    for option, value in options.items():
+        if option in recorded and recorded[option] != value:
+            raise ValueError(
+                f"policy.{option}={value!r}: the base {pretrained!r} was trained with {option}={recorded[option]!r}; "
+                f"keep its value, or train from scratch with policy.pretrained=null"
+            )
 
 
 def _freeze_unused_vision(model) -> None:

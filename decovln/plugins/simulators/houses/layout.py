@@ -198,11 +198,11 @@ def _wall_pose(room: Room, w: float, d: float, rng: np.random.Generator) -> tupl
     t = WALL_THICKNESS / 2
     side = int(rng.integers(0, 4))
     if side in (0, 1):  # south / north wall: width runs along x
-        if x1 - x0 - 2 * t < w:
+        if x1 - x0 - 2 * t < w or x1 - t - w / 2 < x0 + t + w / 2:
             return None
         cx = rng.uniform(x0 + t + w / 2, x1 - t - w / 2)
         return (cx, y0 + t + d / 2, 0.0) if side == 0 else (cx, y1 - t - d / 2, 180.0)
-    if y1 - y0 - 2 * t < w:
+    if y1 - y0 - 2 * t < w or y1 - t - w / 2 < y0 + t + w / 2:
         return None
     cy = rng.uniform(y0 + t + w / 2, y1 - t - w / 2)
     return (x0 + t + d / 2, cy, -90.0) if side == 2 else (x1 - t - d / 2, cy, 90.0)
@@ -215,9 +215,11 @@ def _free_pose(room: Room, w: float, d: float, rng: np.random.Generator,
     yaw = float(rng.choice([0.0, 90.0]))
     fw, fd = (w, d) if yaw == 0.0 else (d, w)
     m = margin
-    if x1 - x0 - 2 * m < fw or y1 - y0 - 2 * m < fd:
+    xs, ys = (x0 + m + fw / 2, x1 - m - fw / 2), (y0 + m + fd / 2, y1 - m - fd / 2)
+    # an exact fit can round to an empty range (high < low), which numpy refuses
+    if x1 - x0 - 2 * m < fw or y1 - y0 - 2 * m < fd or xs[1] < xs[0] or ys[1] < ys[0]:
         return None
-    return rng.uniform(x0 + m + fw / 2, x1 - m - fw / 2), rng.uniform(y0 + m + fd / 2, y1 - m - fd / 2), yaw
+    return rng.uniform(*xs), rng.uniform(*ys), yaw
 
 
 def _chair_poses(anchor: SceneObject, anchor_yaw: float, rng: np.random.Generator) -> list[tuple]:

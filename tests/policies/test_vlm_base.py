@@ -1,0 +1,88 @@
+"""Packaged policy bases: ``task=pretrain_policy`` exports one, ``policy.pretrained=base:<name>``
+starts SFT from it, and every base shipped in the package matches the recipe that rebuilds it."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from decovln.core import bases
+from decovln.core.artifacts import COMPLETE_MARKER, config_hash
+from decovln.core.interfaces import POLICIES
+from decovln.core.pipeline import sft_key
+from decovln.core.stages.pretrain_policy import recipe_config
+from decovln.core.tasks import run_task
+from tests.conftest import compose_config
+
+SMOKE = ["scale=smoke", "logger=none", "sft.val_fraction=0.25", "collect.num_workers=1"]
+
+
+@pytest.fixture(scope="module")
+def built_base(tmp_path_factory):
+    """A smoke-scale base exported into a private bases folder: (bases folder, run dir)."""
+    root = tmp_path_factory.mktemp("base")
+    cfg = compose_config([*SMOKE, "task=pretrain_policy", f"task.output={root / 'bases' / 'tiny'}",
+                          "task.recipe=['policy=vlm','memory=uniform','seed=7']"], runs_dir=root / "runs")
+    out = run_task(cfg, root / "run")
+    return root / "bases", root, out
+
+
+def test_the_export_is_a_checked_base_with_half_precision_weights(built_base, monkeypatch):
+    folder, _, out = built_base
+    base = folder / "tiny"
+    monkeypatch.setattr(bases, "BASES_DIR", folder)
+    assert bases.available_bases() == ["tiny"]
+    info = bases.base_info("tiny")
+    assert info["recipe"] == ["policy=vlm", "memory=uniform", "seed=7"] and "held_out_houses" in info
+    key = json.loads((base / COMPLETE_MARKER).read_text())["key"]
+    assert key["seed"] == 7 and key["memory"]["name"] == "uniform" and key["policy"]["pretrained"] is None
+    from safetensors.torch import load_file
+
+    assert {str(v.dtype) for v in load_file(base / "model.safetensors").values()} == {"torch.float16"}
+    assert (base / "model.safetensors").stat().st_size < (
+        __import__("pathlib").Path(out["sft_artifact"]) / "model.safetensors").stat().st_size
+
+
+def test_sft_starts_from_the_base_and_keys_on_it(built_base, monkeypatch):
+    folder, root, _ = built_base
+    monkeypatch.setattr(bases, "BASES_DIR", folder)
+    cfg = compose_config([*SMOKE, "task=sft", "policy.pretrained=base:tiny"], runs_dir=root / "runs")
+    key = sft_key(cfg)
+    assert key["base"] == config_hash(bases.base_key("tiny"))
+    assert "base" not in sft_key(compose_config([*SMOKE, "task=sft"], runs_dir=root / "runs"))
+    out = run_task(cfg, root / "run-sft")
+    trained = POLICIES.build(cfg.policy, pretrained=out["path"])
+    base = POLICIES.build(cfg.policy)
+    assert trained.tokenizer.get_vocab() == base.tokenizer.get_vocab()  # the base's tokenizer, not a new one
+    assert trained.model.config.text_config.hidden_size == base.model.config.text_config.hidden_size
+
+
+def test_options_that_differ_from_the_base_and_damaged_bases_are_refused(built_base, monkeypatch, tmp_path):
+    folder, root, _ = built_base
+    monkeypatch.setattr(bases, "BASES_DIR", folder)
+    cfg = compose_config([*SMOKE, "policy.pretrained=base:tiny", "policy.history=5"], runs_dir=root / "runs")
+    with pytest.raises(ValueError, match=r"policy.history=5: the base 'base:tiny' was trained with history="):
+        POLICIES.build(cfg.policy)
+    with pytest.raises(ValueError, match=r"no such base .* valid: base:tiny"):
+        bases.resolve_pretrained("base:nope")
+    import shutil
+
+    damaged = tmp_path / "bases"
+    shutil.copytree(folder, damaged)
+    (damaged / "tiny" / bases.BASE_INFO).write_text("{}")
+    monkeypatch.setattr(bases, "BASES_DIR", damaged)
+    with pytest.raises(ValueError, match="do not match their _complete.json"):
+        bases.resolve_pretrained("base:tiny")
+
+
+@pytest.mark.parametrize("name", bases.available_bases())
+def test_packaged_base_matches_its_recipe_and_loads(name):
+    """The shipped base is what ``task=pretrain_policy`` builds today: same SFT key (so the recipe,
+    the data and the code's defaults that enter the key are unchanged), and it loads."""
+    info = bases.base_info(name)
+    cfg = compose_config([f"scale={info['scale']}", "logger=none", "task=pretrain_policy", f"task.base={name}"])
+    assert [str(o) for o in cfg.task.recipe] == info["recipe"], "conf/task/pretrain_policy.yaml's recipe changed"
+    assert config_hash(sft_key(recipe_config(cfg))) == config_hash(bases.base_key(name))
+    policy = POLICIES.build(compose_config([f"scale={info['scale']}", f"policy.pretrained=base:{name}"]).policy)
+    assert policy.model.config.text_config.num_hidden_layers == bases.base_key(name)["policy"]["text_layers"]
