@@ -4,8 +4,11 @@ starts SFT from it, and every base shipped in the package matches the recipe tha
 from __future__ import annotations
 
 import json
+import shutil
+from pathlib import Path
 
 import pytest
+from safetensors.torch import load_file
 
 from decovln.core import bases
 from decovln.core.artifacts import COMPLETE_MARKER, config_hash
@@ -37,11 +40,9 @@ def test_the_export_is_a_checked_base_with_half_precision_weights(built_base, mo
     assert info["recipe"] == ["policy=vlm", "memory=uniform", "seed=7"] and "held_out_houses" in info
     key = json.loads((base / COMPLETE_MARKER).read_text())["key"]
     assert key["seed"] == 7 and key["memory"]["name"] == "uniform" and key["policy"]["pretrained"] is None
-    from safetensors.torch import load_file
-
     assert {str(v.dtype) for v in load_file(base / "model.safetensors").values()} == {"torch.float16"}
     assert (base / "model.safetensors").stat().st_size < (
-        __import__("pathlib").Path(out["sft_artifact"]) / "model.safetensors").stat().st_size
+        Path(out["sft_artifact"]) / "model.safetensors").stat().st_size
 
 
 def test_sft_starts_from_the_base_and_keys_on_it(built_base, monkeypatch):
@@ -66,8 +67,6 @@ def test_options_that_differ_from_the_base_and_damaged_bases_are_refused(built_b
         POLICIES.build(cfg.policy)
     with pytest.raises(ValueError, match=r"no such base .* valid: base:tiny"):
         bases.resolve_pretrained("base:nope")
-    import shutil
-
     damaged = tmp_path / "bases"
     shutil.copytree(folder, damaged)
     (damaged / "tiny" / bases.BASE_INFO).write_text("{}")

@@ -6,7 +6,7 @@ defaults:
   - /sizes/vlm@_here_: ${scale}   # per-scale numbers: conf/sizes/vlm/<scale>.yaml
 
 name: vlm
-pretrained: null
+pretrained: null         # a folder or hub name of a transformers LLaVA checkpoint, or base:<name> (decovln/bases)
 vocabulary: words        # words | symbols (action text of the answers)
 pool: 1                  # memory frames pooled to ceil(grid/pool)^2 tokens
 history: 0               # the last N executed actions shown in the prompt (0: none)
