@@ -30,8 +30,14 @@ paths:
   cache: ${paths.runs}/cache
 
 hydra:
+  callbacks:
+    sweep_report:   # every multirun ends with the table of its sweep directory (task=report does the same)
+      _target_: decovln.core.report.callback.SweepReport
   job:
     chdir: false
+    config:
+      override_dirname:   # a job folder's name: its overrides, without paths (a path would nest folders)
+        exclude_keys: [paths.runs, paths.cache, sweep, eval.checkpoint]
   run:
     dir: ${paths.runs}/${task.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:

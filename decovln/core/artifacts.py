@@ -8,6 +8,13 @@ again, and removes the temporary folders of processes that no longer run (``clea
 The completion marker (``_complete.json``) holds the key and each file's size and SHA-256; an entry
 whose files no longer match (truncated, corrupted, deleted) is not complete: it is named in a
 warning and rebuilt. Digests are checked once per process and entry.
+
+Jobs that run side by side (``hydra/launcher=joblib``, SLURM jobs on one shared cache) build an
+entry once: ``build_once`` holds a lock file ``.<hash>.lock`` beside the entry while it builds, and a
+second job that needs the same entry waits for the lock, then loads what the first one built. The
+holder refreshes the lock's time stamp every few seconds; a lock whose process is gone (same host)
+or that was not refreshed for ``DECOVLN_LOCK_STALE_S`` seconds (default 300, any host) is stale and
+taken over, with a warning naming it.
 """
 
 from __future__ import annotations
@@ -20,7 +27,9 @@ import os
 import shutil
 import socket
 import tempfile
-from collections.abc import Iterator
+import threading
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +37,9 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 COMPLETE_MARKER = "_complete.json"
 TMP_INFIX = ".tmp-"
+LOCK_SUFFIX = ".lock"
+STALE_ENV = "DECOVLN_LOCK_STALE_S"
+DEFAULT_STALE_S = 300.0
 log = logging.getLogger(__name__)
 _verified: set[tuple[str, int]] = set()  # (entry, marker mtime) whose files matched their digests
 
@@ -197,3 +209,132 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
 
 def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
     atomic_write_text(path, json.dumps(obj, indent=2, default=str))
+
+
+# --------------------------------------------------------------------------- build locks
+class LockError(RuntimeError):
+    """A build lock cannot be taken (this process holds it already)."""
+
+
+def lock_path(path: str | os.PathLike) -> Path:
+    """The lock file of the cache entry ``path``: ``.<name>.lock`` beside it."""
+    final = Path(path)
+    return final.parent / f".{final.name}{LOCK_SUFFIX}"
+
+
+def stale_after() -> float:
+    """Seconds without a refresh after which a lock counts as stale (``DECOVLN_LOCK_STALE_S``)."""
+    text = os.environ.get(STALE_ENV, str(DEFAULT_STALE_S))
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"{STALE_ENV}={text!r}: expected a number of seconds > 0") from None
+    if not value > 0:
+        raise ValueError(f"{STALE_ENV}={text!r}: expected a number of seconds > 0")
+    return value
+
+
+def _distributed_rank() -> int:
+    """This process's rank in a distributed (DDP / SLURM) job; 0 outside one."""
+    for name in ("RANK", "LOCAL_RANK", "SLURM_PROCID"):
+        if os.environ.get(name, "").isdigit():
+            return int(os.environ[name])
+    return 0
+
+
+def _read_owner(lock: Path) -> tuple[str, float] | None:
+    """``(owner tag, mtime)`` of a lock file, ``None`` when it is gone; an owner not yet written is ``""``."""
+    try:
+        mtime = lock.stat().st_mtime
+        text = lock.read_text()
+    except FileNotFoundError:
+        return None
+    try:
+        owner = str(json.loads(text)["owner"]) if text else ""
+    except (ValueError, KeyError, TypeError):
+        owner = ""
+    return owner, mtime
+
+
+def _stale_reason(owner: str, mtime: float, timeout: float) -> str | None:
+    """Why a lock of ``owner`` last refreshed at ``mtime`` is stale, or ``None`` while it is held."""
+    pid, _, host = owner.partition("@")
+    if host == socket.gethostname() and pid.isdigit() and not _alive(int(pid)):
+        return f"its process {pid} on this host is gone"
+    age = time.time() - mtime
+    if age > timeout:
+        return f"it was not refreshed for {age:.0f} s (> {STALE_ENV}={timeout:g})"
+    return None
+
+
+def _heartbeat(lock: Path, stop: threading.Event, every: float) -> None:
+    while not stop.wait(every):
+        with contextlib.suppress(FileNotFoundError):
+            os.utime(lock)
+
+
+@contextlib.contextmanager
+def artifact_lock(path: str | os.PathLike, poll: float = 0.5) -> Iterator[None]:
+    """Hold the build lock of the cache entry ``path``; wait while another process holds it.
+
+    Only rank 0 of a distributed job takes locks: the other ranks join its training, so a rank that
+    waited for its own rank 0 would never start.
+    """
+    if _distributed_rank() != 0:
+        yield
+        return
+    lock = lock_path(path)
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    me, timeout = owner_tag(), stale_after()
+    waited_since: float | None = None
+    while True:
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            held = _read_owner(lock)
+            if held is None:
+                continue
+            owner, mtime = held
+            if owner == me:
+                raise LockError(f"{lock}: this process ({me}) already holds the build lock of {path}") from None
+            reason = _stale_reason(owner, mtime, timeout)
+            if reason is not None:
+                if _read_owner(lock) == held:  # still the lock judged stale, not a fresh one
+                    log.warning("removing the stale build lock %s of %s: %s", lock, owner or "an unknown owner", reason)
+                    with contextlib.suppress(FileNotFoundError):
+                        lock.unlink()
+                continue
+            if waited_since is None:
+                waited_since = time.monotonic()
+                print(f"waiting for {path}: {owner or 'another process'} is building it (lock {lock}; taken over "
+                      f"when its process is gone or after {timeout:g} s without a refresh)", flush=True)
+            time.sleep(poll)
+            continue
+        with os.fdopen(fd, "w") as f:
+            f.write(json.dumps({"owner": me, "started": time.time()}))
+        break
+    if waited_since is not None:
+        print(f"{path}: lock free after {time.monotonic() - waited_since:.0f} s of waiting", flush=True)
+    stop = threading.Event()
+    beat = threading.Thread(target=_heartbeat, args=(lock, stop, max(0.1, min(10.0, timeout / 5))), daemon=True)
+    beat.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        beat.join()
+        if (_read_owner(lock) or ("",))[0] == me:
+            with contextlib.suppress(FileNotFoundError):
+                lock.unlink()
+
+
+def build_once(path: str | os.PathLike, build: Callable[[], object]) -> Path:
+    """The cache entry ``path``: returned when complete, else ``build()`` under its lock. A job that
+    waited for another job's lock finds the entry complete and loads it instead of building it."""
+    path = Path(path)
+    if is_complete(path):
+        return path
+    with artifact_lock(path):
+        if not is_complete(path):
+            build()
+    return path

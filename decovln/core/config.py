@@ -9,13 +9,15 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Optional
 
 from hydra import compose, initialize_config_module
 from hydra.core.config_store import ConfigStore
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import MISSING, DictConfig, OmegaConf
+
+from decovln.core.report.spec import ReportConfig
 
 SCALES = ("smoke", "small", "paper")
 CONFIG_MODULE = "decovln.conf"
@@ -33,7 +35,9 @@ class DecoVLNConfig:
     seed: int = 0
     experiment_name: str = "default"
     scale_name: str = MISSING
+    sweep: Optional[str] = None  # task=report: the sweep directory to tabulate
     paths: PathsConfig = field(default_factory=PathsConfig)
+    report: ReportConfig = field(default_factory=ReportConfig)  # an experiment's table (decovln.core.report.spec)
     task: Any = MISSING
     simulator: Any = MISSING
     dataset: Any = MISSING

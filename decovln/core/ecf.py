@@ -21,7 +21,7 @@ import numpy as np
 from omegaconf import DictConfig
 from torch.utils.data import ConcatDataset, Dataset, Subset
 
-from decovln.core.artifacts import artifact_path, atomic_write_json, building, config_hash, is_complete
+from decovln.core.artifacts import artifact_path, atomic_write_json, build_once, building, config_hash
 from decovln.core.components import build_policy, rollout_parts
 from decovln.core.config import plain
 from decovln.core.demos import cached_frame_features
@@ -91,8 +91,10 @@ def correction_artifact(cfg: DictConfig, ctx: RunContext, iteration: int) -> Pat
     """The correction data of round ``iteration`` (collected now when missing), with ``stats.json``."""
     key = correction_key(cfg, iteration)
     path = artifact_path(ctx.cache_dir, "correction", key)
-    if is_complete(path):
-        return path
+    return build_once(path, lambda: _collect_corrections(cfg, ctx, iteration, path, key))
+
+
+def _collect_corrections(cfg: DictConfig, ctx: RunContext, iteration: int, path: Path, key: dict[str, Any]) -> None:
     checkpoint = policy_for_round(cfg, ctx, iteration)
     episodes = episodes_for(cfg, ctx, cfg.ecf.split)
     order = np.random.default_rng([int(cfg.seed), iteration]).permutation(len(episodes))
@@ -116,7 +118,6 @@ def correction_artifact(cfg: DictConfig, ctx: RunContext, iteration: int) -> Pat
         stats = {**collection_stats(tmp, tau, tolerance), "budget": budget, "round": iteration}
         atomic_write_json(tmp / "stats.json", stats)
         ctx.logger.log_metrics({f"ecf/round{iteration}/{k}": float(v) for k, v in stats.items() if not isinstance(v, dict)})
-    return path
 
 
 def stats_region(cfg: DictConfig) -> tuple[float, float]:
@@ -136,11 +137,13 @@ def vlqa_key(cfg: DictConfig) -> dict[str, Any]:
 def vlqa_artifact(cfg: DictConfig, ctx: RunContext) -> Path:
     key = vlqa_key(cfg)
     path = artifact_path(ctx.cache_dir, "vlqa", key)
-    if not is_complete(path):
+
+    def build() -> None:
         with building(path, key) as tmp:
             count = write_qa_set(SIMULATORS.build(plain(cfg.simulator)), tmp, int(cfg.ecf.vlqa_frames_per_scene), int(cfg.seed))
             print(f"VL QA set: {count} questions")
-    return path
+
+    return build_once(path, build)
 
 
 def mixture(correction: Dataset, extras: dict[str, tuple[Dataset, float]], seed: int) -> tuple[Dataset, dict[str, int]]:
@@ -205,9 +208,7 @@ def ecf_artifact(cfg: DictConfig, ctx: RunContext, iteration: int | None = None)
     """The ECF checkpoint after round ``iteration`` (default: the last), built when missing."""
     iteration = strategy(cfg).iterations if iteration is None else iteration
     path = artifact_path(ctx.cache_dir, "ecf", ecf_key(cfg, iteration))
-    if not is_complete(path):
-        train_ecf(cfg, ctx, iteration, path)
-    return path
+    return build_once(path, lambda: train_ecf(cfg, ctx, iteration, path))
 
 
 def round_reports(cfg: DictConfig, ctx: RunContext) -> list[dict[str, Any]]:

@@ -29,7 +29,15 @@ import torch
 import torch.nn.functional as F
 from omegaconf import DictConfig
 
-from decovln.core.artifacts import COMPLETE_MARKER, artifact_path, atomic_write_json, building, is_complete, load_error
+from decovln.core.artifacts import (
+    COMPLETE_MARKER,
+    artifact_path,
+    atomic_write_json,
+    build_once,
+    building,
+    is_complete,
+    load_error,
+)
 from decovln.core.config import plain
 from decovln.core.episodes import dataset_key, load_episodes, simulator_key
 from decovln.core.interfaces import ENCODERS, Encoder, SceneSemantics, SIMULATORS, Simulator, TrainableEncoder
@@ -254,15 +262,16 @@ def ensure_encoder(cfg: DictConfig, cache_dir: str | Path | None = None, logger:
     """The encoder artifact of ``cfg``, made if missing: a trainable encoder is pretrained into it; for
     any other encoder it holds only the config (``_complete.json``), so every encoder loads by path."""
     path = encoder_artifact(cfg, cache_dir)
-    if is_complete(path):
-        return path
-    if isinstance(ENCODERS.build(cfg.encoder), TrainableEncoder):
-        console.print(f"[bold]encoder[/bold] {cfg.encoder.name}: no artifact at {path}, pretraining it")
-        pretrain_encoder(cfg, path, logger, cache_dir)
-    else:
-        with building(path, encoder_key(cfg)):
-            pass
-    return path
+
+    def build() -> None:
+        if isinstance(ENCODERS.build(cfg.encoder), TrainableEncoder):
+            console.print(f"[bold]encoder[/bold] {cfg.encoder.name}: no artifact at {path}, pretraining it")
+            pretrain_encoder(cfg, path, logger, cache_dir)
+        else:
+            with building(path, encoder_key(cfg)):
+                pass
+
+    return build_once(path, build)
 
 
 def load_encoder_from(path: str | Path) -> Encoder:

@@ -32,7 +32,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from decovln.core.actions import Action
-from decovln.core.artifacts import artifact_path, atomic_write_bytes, building, is_complete
+from decovln.core.artifacts import artifact_path, atomic_write_bytes, build_once, building
 from decovln.core.config import plain
 from decovln.core.geometry import position_to_xy, xy_to_position
 from decovln.core.expert_policy import ExpertPolicy
@@ -300,8 +300,10 @@ def validate_split(simulator: Simulator, split: str, episodes: Sequence[Episode]
 def generate_episode_cache(cfg: DictConfig, cache_dir: str | os.PathLike, ground_truth: bool = True) -> Path:
     """Generate every split of the configured dataset into the cache (skipped when complete)."""
     target = episodes_dir(cfg, cache_dir, ground_truth)
-    if is_complete(target):
-        return target
+    return build_once(target, lambda: _generate(cfg, target, ground_truth))
+
+
+def _generate(cfg: DictConfig, target: Path, ground_truth: bool) -> None:
     simulator = build_simulator(cfg)
     try:
         invalid = invalid_policy(cfg)
@@ -320,7 +322,6 @@ def generate_episode_cache(cfg: DictConfig, cache_dir: str | os.PathLike, ground
                 write_split(tmp, split, eps, vocab, gt)
     finally:
         simulator.close()
-    return target
 
 
 def load_episodes(cfg: DictConfig, split: str, cache_dir: str | os.PathLike, ground_truth: bool = True) -> list[Episode]:

@@ -285,3 +285,37 @@ def mean_ci_over_seeds(seed_means: Sequence[float], confidence: float = 0.95) ->
 def format_mean_ci(mean: float, half_width: float, scale: float = 1.0, digits: int = 1) -> str:
     """``"52.3 ± 1.2"``; ``scale=100`` turns rates into percentages."""
     return f"{mean * scale:.{digits}f} ± {half_width * scale:.{digits}f}"
+
+
+def paired_difference_over_seeds(
+    baseline: Mapping[Any, Sequence[Mapping[str, Any]]],
+    other: Mapping[Any, Sequence[Mapping[str, Any]]],
+    key: str,
+    n_boot: int = 2000,
+    seed: int = 0,
+    confidence: float = 0.95,
+) -> dict[str, float]:
+    """``other - baseline`` of metric ``key``, paired by episode id within each seed (both map a
+    seed to its records; the seeds of both are used): ``{"mean", "ci_low", "ci_high", "n",
+    "seeds"}``. The mean is the mean over seeds of each seed's mean difference, as a cell's mean is
+    the mean of its seeds; the CI is a percentile bootstrap that resamples the episodes within each
+    seed (the seeds are strata), so it covers the episode sample, not the spread between seeds."""
+    seeds = [s for s in baseline if s in other]
+    if not seeds:
+        raise ValueError(f"paired_difference_over_seeds({key!r}): no seed in both runs "
+                         f"(baseline {sorted(map(str, baseline))}, other {sorted(map(str, other))})")
+    per_seed = []
+    for s in seeds:
+        base = {r["episode_id"]: float(r[key]) for r in baseline[s]}
+        pairs = {r["episode_id"]: float(r[key]) for r in other[s]}
+        if set(base) != set(pairs) or not base:
+            missing, extra = sorted(set(base) - set(pairs)), sorted(set(pairs) - set(base))
+            raise ValueError(f"paired_difference_over_seeds({key!r}), seed {s}: the runs cover different episodes "
+                             f"(missing {missing[:3]}, extra {extra[:3]}); evaluate both on the same split")
+        per_seed.append(np.array([pairs[e] - base[e] for e in sorted(base)]))
+    rng = np.random.default_rng(seed)
+    boot = np.mean([d[rng.integers(0, len(d), size=(n_boot, len(d)))].mean(axis=1) for d in per_seed], axis=0)
+    alpha = (1.0 - confidence) / 2
+    low, high = np.quantile(boot, [alpha, 1.0 - alpha])
+    return {"mean": float(np.mean([d.mean() for d in per_seed])), "ci_low": float(low), "ci_high": float(high),
+            "n": float(sum(len(d) for d in per_seed)), "seeds": float(len(seeds))}

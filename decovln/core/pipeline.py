@@ -14,7 +14,7 @@ from typing import Any
 
 from omegaconf import DictConfig
 
-from decovln.core.artifacts import artifact_path, building, is_complete
+from decovln.core.artifacts import artifact_path, build_once, building
 from decovln.core.components import rollout_parts
 from decovln.core.config import plain
 from decovln.core.demos import EpisodeWriter
@@ -60,8 +60,10 @@ def demos_key(cfg: DictConfig) -> dict[str, Any]:
 def demos_artifact(cfg: DictConfig, ctx: RunContext) -> Path:
     """Expert demonstrations on the train split, with stochastic steps (``task=collect``)."""
     path = artifact_path(ctx.cache_dir, "demos", demos_key(cfg))
-    if is_complete(path):
-        return path
+    return build_once(path, lambda: _collect_demos(cfg, ctx, path))
+
+
+def _collect_demos(cfg: DictConfig, ctx: RunContext, path: Path) -> None:
     episodes = episodes_for(cfg, ctx, cfg.collect.split)
     if cfg.collect.num_episodes is not None:
         episodes = episodes[: int(cfg.collect.num_episodes)]
@@ -84,7 +86,6 @@ def demos_artifact(cfg: DictConfig, ctx: RunContext) -> Path:
         sr = sum(r.metrics["sr"] for r in results) / max(1, len(results))
         ctx.logger.log_metrics({"collect/episodes": len(results), "collect/kept": kept, "collect/expert_sr": sr})
         print(f"collected {len(results)} expert episodes (noisy steps), expert SR {sr:.1%}, kept {kept}")
-    return path
 
 
 # --------------------------------------------------------------------------- policies
@@ -112,9 +113,7 @@ def sft_artifact(cfg: DictConfig, ctx: RunContext) -> Path:
     from decovln.core.stages.sft import train_sft
 
     path = sft_path(cfg, ctx)
-    if not is_complete(path):
-        train_sft(cfg, ctx, path)
-    return path
+    return build_once(path, lambda: train_sft(cfg, ctx, path))
 
 
 def policy_checkpoint(cfg: DictConfig, ctx: RunContext) -> str | None:

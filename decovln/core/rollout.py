@@ -33,7 +33,7 @@ import numpy as np
 from decovln.core.actions import Action, ActionChunk
 from decovln.core.geometry import position_to_xy
 from decovln.core.interfaces import RECENT_FRAMES, Encoder, Expert, MemoryStrategy, Policy, PolicyContext, Simulator
-from decovln.core.metrics import episode_metrics
+from decovln.core.metrics import episode_metrics, path_length
 from decovln.core.types import AgentState, Episode, FrameRecord, MemorySelection
 
 
@@ -48,15 +48,20 @@ class EpisodeResult:
     aborted: bool = False
     frames: list[np.ndarray] | None = None
     ended_by: str = "stop"  # "stop" (the policy stopped), "limit" (a step limit), "abort" (a hook)
+    memory_bytes: int = 0  # peak over decisions: the memory strategy's bytes plus the frames the loop held
+    select_s: float = 0.0  # time spent in memory.select, summed over the decisions
 
     def record(self) -> dict[str, Any]:
-        """The per-episode JSONL record (besides ``episode_id``)."""
+        """The per-episode JSONL record (besides ``episode_id``): the metrics, how the episode ended,
+        the peak ``memory_bytes`` and the mean selection time per decision ``select_ms``."""
         return {
             **self.metrics,
             "decisions": self.decisions,
             "parse_failures": self.parse_failures,
             "aborted": self.aborted,
             "ended_by": self.ended_by,
+            "memory_bytes": self.memory_bytes,
+            "select_ms": 1000.0 * self.select_s / max(1, self.decisions),
         }
 
 
@@ -66,6 +71,7 @@ class FrameHistory:
     def __init__(self) -> None:
         self._frames: dict[int, FrameRecord] = {}
         self._count = 0
+        self.nbytes = 0  # of the arrays of the frames held now
 
     def __len__(self) -> int:
         return self._count
@@ -78,6 +84,7 @@ class FrameHistory:
     def append(self, record: FrameRecord) -> None:
         self._frames[self._count] = record
         self._count += 1
+        self.nbytes += frame_nbytes(record)
 
     def __getitem__(self, t: int) -> FrameRecord:
         if t < 0:
@@ -108,13 +115,20 @@ class FrameHistory:
     def release(self) -> None:
         """Drop every held frame (the episode is over); ``len`` still counts them."""
         self._frames.clear()
+        self.nbytes = 0
 
     def keep_only(self, live: Iterable[int]) -> None:
         """Drop every frame that is neither in ``live`` nor among the ``RECENT_FRAMES`` newest."""
         keep = set(live)
         keep.update(range(max(0, self._count - RECENT_FRAMES), self._count))
         for t in [t for t in self._frames if t not in keep]:
-            del self._frames[t]
+            self.nbytes -= frame_nbytes(self._frames.pop(t))
+
+
+def frame_nbytes(record: FrameRecord) -> int:
+    """Bytes of a frame's arrays: RGB, depth, embedding and depth estimate."""
+    arrays = (record.rgb, record.depth, record.embedding, record.depth_estimate)
+    return sum(int(a.nbytes) for a in arrays if a is not None)
 
 
 @dataclass
@@ -134,6 +148,8 @@ class SlotState:
     info: dict[str, Any] = field(default_factory=dict)
     decisions: int = 0
     parse_failures: int = 0
+    memory_bytes: int = 0  # peak over decisions (EpisodeResult.memory_bytes)
+    select_s: float = 0.0
     stopped: bool = False
     aborted: bool = False
     done: bool = False
@@ -302,9 +318,10 @@ def decide(states: Sequence[SlotState], agent_states: Sequence[AgentState], poli
            timings: dict[str, float] | None = None) -> list[ActionChunk]:
     """One decision per state: the memory's selection, the policy's context at ``agent_states``
     (with the expert's action where given), one batched ``policy.act``. Counts decisions and parse
-    failures; ``timings`` (if given) receives ``select_s`` and ``generate_s``."""
+    failures, and per state its selection time and peak memory (the strategy's ``nbytes`` plus the
+    frames the loop holds); ``timings`` (if given) receives ``select_s`` and ``generate_s``."""
     start = time.perf_counter()
-    selections = [state.memory.select() if state.memory is not None else MemorySelection([]) for state in states]
+    selections = [_select(state) for state in states]
     selected = time.perf_counter()
     contexts = []
     for state, agent, selection, expert_action in zip(
@@ -334,6 +351,18 @@ def decide(states: Sequence[SlotState], agent_states: Sequence[AgentState], poli
     return chunks
 
 
+def _select(state: SlotState) -> MemorySelection:
+    """The memory's selection for ``state``, timed, with the state's peak memory updated."""
+    if state.memory is None:
+        state.memory_bytes = max(state.memory_bytes, state.history.nbytes)
+        return MemorySelection([])
+    start = time.perf_counter()
+    selection = state.memory.select()
+    state.select_s += time.perf_counter() - start
+    state.memory_bytes = max(state.memory_bytes, int(state.memory.nbytes) + state.history.nbytes)
+    return selection
+
+
 def _decide(states: list[SlotState], sims: list[Simulator], policy: Policy, expert: Expert | None) -> None:
     expert_actions: list[Action | None] = [None] * len(states)
     if policy.needs_expert:
@@ -350,10 +379,11 @@ def _decide(states: list[SlotState], sims: list[Simulator], policy: Policy, expe
 def score_episode(episode: Episode, trajectory: np.ndarray, sim: Simulator, stopped: bool,
                   steps: int) -> dict[str, float]:
     """VLN-CE metrics of ``trajectory`` (``[T, 2]``) against the episode's dense expert locations
-    (``info["gt_locations"]``, else its reference path), geodesics from ``sim``."""
+    (``info["gt_locations"]``, else its reference path), geodesics from ``sim``, and the length of
+    that reference (``reference_length``, m: the x axis of SR against path length)."""
     reference = np.array([position_to_xy(p) for p in episode.info.get("gt_locations") or episode.reference_path])
     goal = position_to_xy(episode.goal_position)
-    return episode_metrics(
+    metrics = episode_metrics(
         np.asarray(trajectory, dtype=np.float64),
         reference,
         lambda xy: sim.geodesic_distance(xy, goal),
@@ -362,6 +392,7 @@ def score_episode(episode: Episode, trajectory: np.ndarray, sim: Simulator, stop
         steps=steps,
         goal=goal,
     )
+    return {**metrics, "reference_length": path_length(reference)}
 
 
 def _result(state: SlotState, sim: Simulator, keep_frames: bool) -> EpisodeResult:
@@ -376,4 +407,6 @@ def _result(state: SlotState, sim: Simulator, keep_frames: bool) -> EpisodeResul
         aborted=state.aborted,
         frames=[r.rgb for r in state.history.all()] if keep_frames else None,
         ended_by="abort" if state.aborted else "stop" if state.stopped else "limit",
+        memory_bytes=state.memory_bytes,
+        select_s=state.select_s,
     )

@@ -2,6 +2,9 @@
 
 A stage is ``fn(cfg, ctx) -> dict | None``; ``ctx`` gives it the run directory, the artifact cache
 and the logger. Stages live in ``decovln/core/stages/`` and reach plugins only through registries.
+A stage that makes its own runs (``task=report``: the summary run of a sweep's group) sets
+``fn.own_logger = True`` and gets ``NoLogger``. In a multirun, each job's wandb run is named after
+its overrides (``hydra.job.override_dirname``) and finished before the next job starts.
 """
 
 from __future__ import annotations
@@ -11,11 +14,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from decovln.core.artifacts import clean_cache
 from decovln.core.config import plain
-from decovln.core.loggers import LOGGERS, RunLogger
+from decovln.core.loggers import LOGGERS, NoLogger, RunLogger
 from decovln.core.registry import Registry
 
 
@@ -34,6 +39,8 @@ def build_logger(cfg: DictConfig) -> RunLogger:
     options = plain(cfg.logger)
     if options.get("name") == "wandb":
         options.setdefault("config", plain(cfg))
+        if options.get("run_name") is None and HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN:
+            options["run_name"] = HydraConfig.get().job.override_dirname or None
     return LOGGERS.build(options)
 
 
@@ -47,7 +54,8 @@ def run_task(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any] | None:
     stage = TASKS.get(cfg.task.name)
     check_config(cfg)
     clean_cache(cfg.paths.cache)
-    ctx = RunContext(Path(run_dir), Path(cfg.paths.cache), build_logger(cfg))
+    logger = NoLogger() if getattr(stage, "own_logger", False) else build_logger(cfg)
+    ctx = RunContext(Path(run_dir), Path(cfg.paths.cache), logger)
     try:
         return stage(cfg, ctx)
     finally:

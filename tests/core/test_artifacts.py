@@ -1,6 +1,24 @@
+import json
+import logging
+import multiprocessing
+import socket
+import subprocess
+import sys
+import time
+
 import pytest
 
-from decovln.core.artifacts import artifact_path, atomic_write_text, building, config_hash, is_complete
+from decovln.core.artifacts import (
+    STALE_ENV,
+    LockError,
+    artifact_lock,
+    artifact_path,
+    atomic_write_text,
+    building,
+    config_hash,
+    is_complete,
+    lock_path,
+)
 
 
 def test_config_hash_ignores_key_order():
@@ -23,3 +41,58 @@ def test_building_is_atomic(tmp_path):
 def test_atomic_write_leaves_no_temp(tmp_path):
     atomic_write_text(tmp_path / "x.json", "{}")
     assert [p.name for p in tmp_path.iterdir()] == ["x.json"]
+
+
+def _build_slowly(path, counter, holding) -> None:
+    from decovln.core.artifacts import build_once
+
+    def build() -> None:
+        holding.set()
+        time.sleep(0.5)
+        with open(counter, "a") as f:
+            f.write("built\n")
+        with building(path, key={"n": 1}) as tmp:
+            (tmp / "data.txt").write_text("1")
+
+    build_once(path, build)
+
+
+def test_two_jobs_needing_one_missing_artifact_build_it_once(tmp_path, capfd):
+    """The second job waits for the first one's lock, then finds the entry complete and loads it."""
+    ctx = multiprocessing.get_context("fork")  # the children only touch files
+    target, counter, holding = artifact_path(tmp_path, "demos", {"n": 1}), tmp_path / "count", ctx.Event()
+    first = ctx.Process(target=_build_slowly, args=(target, counter, holding))
+    first.start()
+    assert holding.wait(10)
+    second = ctx.Process(target=_build_slowly, args=(target, counter, ctx.Event()))
+    second.start()
+    first.join(10)
+    second.join(10)
+    assert first.exitcode == second.exitcode == 0
+    assert counter.read_text() == "built\n" and is_complete(target)
+    assert "is building it (lock" in capfd.readouterr().out and not lock_path(target).exists()
+
+
+def test_a_stale_lock_is_taken_over_with_a_warning(tmp_path, monkeypatch, caplog):
+    """A lock whose process is gone (this host), or not refreshed for DECOVLN_LOCK_STALE_S (any host)."""
+    target = artifact_path(tmp_path, "demos", {"n": 1})
+    target.parent.mkdir(parents=True)
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    lock_path(target).write_text(json.dumps({"owner": f"{gone.stdout.strip()}@{socket.gethostname()}"}))
+    with caplog.at_level(logging.WARNING), artifact_lock(target):
+        pass
+    assert "on this host is gone" in caplog.text and not lock_path(target).exists()
+
+    monkeypatch.setenv(STALE_ENV, "0.3")
+    lock_path(target).write_text(json.dumps({"owner": "1@another-host"}))  # refreshed now, then never again
+    start = time.monotonic()
+    with artifact_lock(target, poll=0.05):
+        assert lock_path(target).exists()
+    assert time.monotonic() - start >= 0.3 and "was not refreshed for" in caplog.text
+
+
+def test_a_lock_held_by_this_process_is_an_error_not_a_hang(tmp_path):
+    target = artifact_path(tmp_path, "demos", {"n": 1})
+    with artifact_lock(target), pytest.raises(LockError, match="already holds the build lock"):
+        with artifact_lock(target):
+            pass

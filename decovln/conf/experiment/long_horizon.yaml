@@ -1,8 +1,9 @@
 # @package _global_
-# The paper's long-horizon evaluation (figure tra): uniform, AMR and AMR + CF on the long-horizon
-# split (stitched episodes over 18 m), trained on the same train split as the other tables; each
-# row's SR and SPL difference from uniform, paired by episode.
-#   python -m decovln +experiment=long_horizon [-m]
+# The paper's long-horizon evaluation (fig:tra): uniform, AMR and AMR + CF on the long-horizon split
+# (stitched episodes over 18 m), trained on the same train split as the other tables; each row's SR
+# and SPL difference from uniform, paired by episode and seed, and SR against four equal-count bins
+# of the reference path length as a figure (results.png). The paper's figure gives no numbers.
+#   python -m decovln +experiment=long_horizon -m          # seeds 0, 1, 2: one table
 defaults:
   - override /dataset: long_horizon
   - override /policy: vlm
@@ -19,6 +20,19 @@ task:
     uniform: [memory=uniform]
     AMR: [memory=amr]
     AMR + CF: [memory=amr, correction=trust_region]
+
+report:
+  baseline: uniform
+  paper_source: "fig:tra (a figure without numbers in the text)"
+  claims:
+    - {claim: "AMR mitigates forgetting over long horizons: AMR > uniform on SR", row: AMR, than: uniform, metric: sr}
+    - {claim: "CF mitigates compounding errors over long horizons: AMR + CF > AMR on SR", row: AMR + CF, than: AMR, metric: sr}
+  figure:
+    metric: sr
+    panels:
+      - title: SR against the reference path length
+        xlabel: reference path length (m)
+        bins: 4
 
 hydra:
   sweeper:

@@ -4,7 +4,9 @@ Writes per-episode JSONL, prints the metrics table (mean and 95 % bootstrap CI),
 maps and videos of the first ``eval.maps`` episodes (of each shard), and logs everything.
 ``eval.shard=i/n`` runs every n-th episode; shards of one evaluation meet in one cache folder
 (``<cache>/eval/<hash>``) and are merged, checked against the exact episode set, as soon as the last
-one finishes. A finished evaluation is not run again: its table is printed from the cache.
+one finishes. A finished evaluation is not run again: its table is printed from the cache. Two jobs
+that need the same evaluation run it once (a lock; the second waits, then reads it). The job leaves
+its records in its run directory (``decovln.core.jobs``) for the table of its sweep.
 """
 
 from __future__ import annotations
@@ -17,11 +19,12 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig
 
-from decovln.core.artifacts import atomic_write_json, config_hash
+from decovln.core.artifacts import artifact_lock, atomic_write_json, config_hash
 from decovln.core.config import plain
 from decovln.core.episodes import episodes_key
 from decovln.core.geometry import position_to_xy
 from decovln.core.input_ablation import check_ablation, swap_instructions
+from decovln.core.jobs import write_job
 from decovln.core.metrics import METRIC_KEYS, MetricsWriter, aggregate, read_metrics
 from decovln.core.parallel import run_rollouts
 from decovln.core.pipeline import episodes_for, evaluation_job, policy_key, scene_semantics
@@ -32,6 +35,7 @@ from decovln.core.visualize import plot_topdown, save_video
 
 TABLE_KEYS = ("ne", "os", "sr", "spl", "ndtw", "sdtw")
 ENDINGS = ("stop", "limit", "abort")  # how episodes end (EpisodeResult.ended_by)
+RECORD_FORMAT = 2  # 2: records carry memory_bytes, select_ms and reference_length
 
 
 def parse_shard(text: str) -> tuple[int, int]:
@@ -80,14 +84,16 @@ def eval_key(cfg: DictConfig, ctx: RunContext, episode_ids: list[str], limit: in
     """Everything the numbers of an evaluation depend on, every node resolved (``${seed}`` enters
     as its value): the policy (its trained artifact's key), memory, simulator, expert, the episodes'
     own key (dataset and simulator that generated them), the split and its episode ids, the step
-    limit, the ablation and the seed."""
+    limit, the ablation, the seed and the format of the records."""
     return {"policy": policy_key(cfg, ctx), "memory": plain(cfg.memory), "simulator": plain(cfg.simulator),
             "expert": plain(cfg.expert), "episodes": episodes_key(cfg), "split": cfg.eval.split,
-            "episode_ids": episode_ids, "step_limit": limit, "ablate": ablate, "seed": int(cfg.seed)}
+            "episode_ids": episode_ids, "step_limit": limit, "ablate": ablate, "seed": int(cfg.seed),
+            "records": RECORD_FORMAT}
 
 
 def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict[str, Any]:
-    """Evaluate the configured policy and memory on ``cfg.eval.split``; returns the summary."""
+    """Evaluate the configured policy and memory on ``cfg.eval.split``; returns the summary, its
+    per-episode ``records`` and the cache ``folder``."""
     index, count = parse_shard(cfg.eval.shard)
     all_episodes = episodes_for(cfg, ctx, cfg.eval.split)
     if cfg.eval.num_episodes is not None:
@@ -102,16 +108,10 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
     shard_path = folder / f"shard-{index}-of-{count}.jsonl"
     partial = shard_path.with_suffix(".jsonl.partial")
     if not shard_path.exists():
-        with MetricsWriter(partial) as writer:
-            done = set(writer.ids)
-            todo = [e for e in episodes if e.episode_id not in done]
-            if done:
-                print(f"eval: resuming {partial}: {len(done)} of {len(episodes)} episodes already recorded")
-            job = evaluation_job(cfg, ctx, keep_frames=int(cfg.eval.maps), step_limit=limit)
-            results = run_rollouts(job, todo, int(cfg.eval.num_workers), description=f"eval {label or ''}".strip(),
-                                   on_result=lambda r: writer.write(r.episode_id, r.record()))
-        os.replace(partial, shard_path)
-        _pictures(cfg, ctx, results, all_episodes)
+        with artifact_lock(shard_path):
+            if not shard_path.exists():
+                _run_shard(cfg, ctx, episodes, all_episodes, limit, partial, label)
+                os.replace(partial, shard_path)
     if not all((folder / f"shard-{i}-of-{count}.jsonl").exists() for i in range(count)):
         print(f"shard {index}/{count} written to {shard_path}; the merge waits for the other shards")
         return {"shard": shard_path}
@@ -127,7 +127,21 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
     print_table(title, ["metric", "mean [95 % CI]"], metrics_rows(summary)
                 + [(f"ended by {e}", f"{summary[f'ended_by_{e}']['mean']:.1%}") for e in ENDINGS])
     ctx.logger.log_metrics({f"eval/{cfg.eval.split}/{k}": v["mean"] for k, v in summary.items()})
-    return {**summary, "records": records}
+    return {**summary, "records": records, "folder": folder}
+
+
+def _run_shard(cfg: DictConfig, ctx: RunContext, episodes: list, all_episodes: list, limit: int | None,
+               partial: Path, label: str | None) -> None:
+    """Roll out the shard's episodes not yet in ``partial`` (resumed), appending their records."""
+    with MetricsWriter(partial) as writer:
+        done = set(writer.ids)
+        todo = [e for e in episodes if e.episode_id not in done]
+        if done:
+            print(f"eval: resuming {partial}: {len(done)} of {len(episodes)} episodes already recorded")
+        job = evaluation_job(cfg, ctx, keep_frames=int(cfg.eval.maps), step_limit=limit)
+        results = run_rollouts(job, todo, int(cfg.eval.num_workers), description=f"eval {label or ''}".strip(),
+                               on_result=lambda r: writer.write(r.episode_id, r.record()))
+    _pictures(cfg, ctx, results, all_episodes)
 
 
 def _pictures(cfg: DictConfig, ctx: RunContext, results: list[EpisodeResult], episodes) -> None:
@@ -153,4 +167,7 @@ def _pictures(cfg: DictConfig, ctx: RunContext, results: list[EpisodeResult], ep
 
 @TASKS.register("eval")
 def eval_stage(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
-    return evaluate(cfg, ctx)
+    summary = evaluate(cfg, ctx)
+    if "records" in summary:  # every shard is in: the job's results (decovln.core.jobs)
+        write_job(ctx.run_dir, cfg, [(None, summary["records"], summary["folder"])])
+    return summary

@@ -6,7 +6,8 @@ results table (mean and 95 % bootstrap CI per metric) is printed and written as 
 With ``task.baseline`` (a row label), every row also gets its SR and SPL difference from that row,
 paired by episode, with a bootstrap CI. ``task=table`` is the same task without the main job's
 rows, for experiments that list their own. Cached stages are skipped, so a second run only prints
-the table again.
+the table again. The job leaves every row's records in its run directory (``decovln.core.jobs``)
+for the table of its sweep.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from omegaconf import DictConfig
 
 from decovln.core.artifacts import atomic_write_text
 from decovln.core.checks import check_config
+from decovln.core.jobs import write_job
 from decovln.core.metrics import paired_difference
 from decovln.core.pipeline import demos_artifact, encoder_loader, episodes_for, is_trainable, sft_artifact
 from decovln.core.progress import print_table
@@ -105,7 +107,8 @@ def pipeline(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     for split in ("train", "val_seen", cfg.eval.split):
         episodes_for(cfg, ctx, split)
     encoder_loader(cfg, ctx)
-    demos_artifact(cfg, ctx)
+    if any(is_trainable(row_cfg) for row_cfg in variants.values()):
+        demos_artifact(cfg, ctx)
     results: list[tuple[str, dict[str, Any]]] = []
     for label, row_cfg in variants.items():
         if is_trainable(row_cfg):
@@ -117,6 +120,8 @@ def pipeline(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     print_table(title, header(baseline), table_rows(results, baseline))
     atomic_write_text(ctx.run_dir / "results.md", f"# {title}\n\n" + table_text(results, True, baseline))
     atomic_write_text(ctx.run_dir / "results.csv", table_text(results, False, baseline))
+    write_job(ctx.run_dir, cfg, [(label, s["records"], s["folder"]) for label, s in results])
     ctx.logger.log_table("results", ["method", *COLUMNS], [[label, *[s[k]["mean"] for k in COLUMNS]] for label, s in results])
     print(f"results table: {ctx.run_dir / 'results.md'}")
-    return {"rows": {label: {k: v for k, v in s.items() if k != "records"} for label, s in results}, "minutes": minutes}
+    return {"rows": {label: {k: v for k, v in s.items() if k not in ("records", "folder")} for label, s in results},
+            "minutes": minutes}

@@ -8,7 +8,7 @@ from typing import Any
 
 from omegaconf import DictConfig
 
-from decovln.core.artifacts import atomic_write_json, is_complete
+from decovln.core.artifacts import artifact_lock, atomic_write_json, is_complete
 from decovln.core.encoders import (
     encoder_artifact,
     pretrain_encoder as run_pretraining,
@@ -30,7 +30,8 @@ def pretrain_encoder(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
         console.print(f"encoder artifact exists: {path} (task.force=true retrains)")
         report = json.loads((path / "report.json").read_text())
     else:
-        report = run_pretraining(cfg, path, ctx.logger)
+        with artifact_lock(path):
+            report = run_pretraining(cfg, path, ctx.logger)
     print_retrieval(report)
     print_depth_probe(report)
     trained = report["trained"]

@@ -1,0 +1,68 @@
+"""What a job leaves in its run directory for the table of its sweep (``decovln.core.report``).
+
+A job that evaluates writes the per-episode records of every row it evaluated under ``records/``
+and, last, ``job.json`` (its completion marker: a job folder without it was killed or failed). The
+run directory then carries everything the sweep's table needs, so a job run on another machine is
+tabulated by copying its folder into the sweep directory.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig
+
+from decovln.core.artifacts import atomic_write_json, atomic_write_text
+from decovln.core.metrics import read_metrics
+
+JOB_FILE = "job.json"
+RECORDS_DIR = "records"
+JOB_FORMAT = 1
+
+
+@dataclass
+class JobRow:
+    label: str | None  # the row of ``task.rows``; None for a job that evaluates one configuration
+    records: list[dict[str, Any]]
+
+
+@dataclass
+class JobResult:
+    folder: Path
+    seed: int
+    finished: float
+    rows: list[JobRow]
+
+
+def write_job(run_dir: str | Path, cfg: DictConfig, rows: Sequence[tuple[str | None, Sequence[dict[str, Any]], Path]]) -> Path:
+    """Write ``records/<i>.jsonl`` for each ``(label, records, eval cache folder)``, then ``job.json``."""
+    run_dir = Path(run_dir)
+    entries = []
+    for i, (label, records, cache) in enumerate(rows):
+        name = f"{RECORDS_DIR}/{i}.jsonl"
+        atomic_write_text(run_dir / name, "".join(json.dumps(r, default=float) + "\n" for r in records))
+        entries.append({"label": label, "records": name, "episodes": len(records), "eval_cache": str(cache)})
+    job = {"format": JOB_FORMAT, "experiment": cfg.experiment_name, "task": cfg.task.name, "seed": int(cfg.seed),
+           "dataset": cfg.dataset.name, "split": cfg.eval.split, "finished": time.time(), "rows": entries}
+    atomic_write_json(run_dir / JOB_FILE, job)
+    return run_dir / JOB_FILE
+
+
+def read_job(folder: str | Path) -> JobResult | None:
+    """The results of the job in ``folder``; ``None`` when it has no ``job.json`` (not finished)."""
+    folder = Path(folder)
+    path = folder / JOB_FILE
+    if not path.is_file():
+        return None
+    try:
+        job = json.loads(path.read_text())
+        rows = [JobRow(entry["label"], read_metrics(folder / entry["records"])) for entry in job["rows"]]
+        return JobResult(folder, int(job["seed"]), float(job["finished"]), rows)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: not a readable job record ({type(exc).__name__}: {exc}); "
+                         "run the job again to rewrite it") from None

@@ -1,0 +1,200 @@
+"""A sweep's table as text: ``results.md`` (one table per section, the claims, what is missing),
+``results.csv`` (one line per section, row and metric) and the terminal."""
+
+from __future__ import annotations
+
+import csv
+import io
+import shlex
+from collections.abc import Sequence
+
+from decovln.core.metrics import format_mean_ci
+from decovln.core.progress import print_table
+from decovln.core.report.spec import metric_info
+from decovln.core.report.sweep import GridPoint
+from decovln.core.report.table import Bins, Cell, Diff, Section, Table, Verdict, length_bins
+
+METHOD = ("cells: mean over seeds ± half-width of the 95 % Student-t interval over the per-seed means "
+          "(one seed: no interval); Δ: paired by episode and seed, the mean over seeds with a 95 % bootstrap "
+          "CI over the episodes of each seed; a claim holds when that CI excludes 0 in the paper's direction, "
+          "is reversed when it excludes 0 the other way, and is not separable at this scale otherwise.")
+CSV_COLUMNS = ["section", "row", "metric", "seeds", "mean", "ci_half_width", "paper", "baseline",
+               "diff_mean", "diff_ci_low", "diff_ci_high"]
+
+
+def format_cell(c: Cell | None, metric: str) -> str:
+    if c is None:
+        return "not recorded"
+    digits = metric_info(metric, "report").digits
+    if c.seeds == 1:
+        return f"{c.mean:.{digits}f} (1 seed)"
+    return format_mean_ci(c.mean, c.half, digits=digits)
+
+
+def format_diff(d: Diff | None, metric: str) -> str:
+    if d is None:
+        return "—"
+    digits = metric_info(metric, "report").digits
+    return f"{d.mean:+.{digits}f} [{d.low:+.{digits}f}, {d.high:+.{digits}f}]"
+
+
+def format_paper(value: float | None, metric: str, signed: bool = False) -> str:
+    """A paper value (in shown units already) with the metric's digits."""
+    if value is None:
+        return "—"
+    digits = metric_info(metric, "report").digits
+    return f"{value:+.{digits}f}" if signed else f"{value:.{digits}f}"
+
+
+def section_columns(table: Table, section: Section) -> list[tuple[str, str, str]]:
+    """``(header, kind, metric)`` of a section's columns: each metric, then its paper value where the
+    paper gives one in this section, then the paired differences."""
+    spec = table.spec
+    columns = [("row", "row", ""), ("seeds", "seeds", "")]
+    paper = spec.paper.get(section.name, {})
+    for metric in spec.metrics:
+        columns.append((metric_info(metric, "report").title, "cell", metric))
+        if any(metric in values for values in paper.values()):
+            columns.append(("paper", "paper", metric))
+    if spec.baseline is not None:
+        for metric in spec.paired:
+            columns.append((f"Δ{metric_info(metric, 'report').title} vs {spec.baseline}", "diff", metric))
+    return columns
+
+
+def section_body(table: Table, section: Section) -> list[list[str]]:
+    columns = section_columns(table, section)
+    body = []
+    for label, row in section.rows.items():
+        line = []
+        for _, kind, metric in columns:
+            if kind == "row":
+                line.append(label)
+            elif kind == "seeds":
+                line.append(", ".join(str(s) for s in sorted(row.seeds, key=str)))
+            elif kind == "cell":
+                line.append(format_cell(row.cells.get(metric), metric))
+            elif kind == "paper":
+                line.append(format_paper(table.paper(section.name, label, metric), metric))
+            else:
+                line.append("—" if label == table.spec.baseline else format_diff(row.diffs.get(metric), metric))
+        body.append(line)
+    return body
+
+
+def verdict_rows(table: Table) -> list[list[str]]:
+    def row(v: Verdict) -> list[str]:
+        return [v.claim.claim, v.section, format_diff(v.ours, v.claim.metric), format_paper(v.paper, v.claim.metric, signed=True), v.verdict]
+
+    return [row(v) for v in table.verdicts]
+
+
+VERDICT_HEADER = ["claim", "section", "ours: Δ [95 % CI]", "paper: Δ", "verdict"]
+
+
+def bins_tables(table: Table) -> list[tuple[str, list[str], list[list[str]]]]:
+    """``(title, header, body)`` of every path-length-bins panel, per section."""
+    figure = table.spec.figure
+    out = []
+    for panel in (figure.panels if figure is not None else []):
+        if panel.bins is None:
+            continue
+        for section in table.sections:
+            bins: Bins = length_bins(section, figure.metric, panel.bins)
+            ranges = [f"{a:.1f}–{b:.1f} m" for a, b in zip(bins.edges[:-1], bins.edges[1:])]
+            body = [[label, *[format_cell(c, figure.metric) if c is not None else "—" for c in cells]]
+                    for label, cells in bins.cells.items()]
+            out.append((f"{panel.title} — {section.name}", ["row", *ranges], body))
+    return out
+
+
+def missing_lines(table: Table) -> list[str]:
+    """One line per missing job: its swept values, why it is missing, and the command that runs it."""
+    sweep = table.sweep
+    lines = []
+    for i, point in enumerate(sweep.missing):
+        unfinished = sweep.unfinished.get(point)
+        why = (f"started but not finished (no job.json in {', '.join(map(str, unfinished))})" if unfinished
+               else "not run (no job folder)")
+        command = " ".join(["python -m decovln", *map(shlex.quote, point.overrides),
+                            shlex.quote(f"hydra.run.dir={sweep.folder}/missing_{i}")])
+        lines.append(f"{point.describe(sweep.swept)}: {why}; run it: `{command}`")
+    return lines
+
+
+def markdown_table(header: Sequence[str], body: Sequence[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in body]
+    return "\n".join(lines) + "\n"
+
+
+def markdown(table: Table) -> str:
+    sweep, spec = table.sweep, table.spec
+    done, total = len(sweep.jobs), len(sweep.grid)
+    seeds = sorted({sweep.seed(p) for p in sweep.jobs}, key=str)
+    out = [f"# {sweep.experiment}: the table of the sweep\n",
+           f"sweep: `{sweep.folder}` · jobs: {done} of {total} declared (swept: {', '.join(sweep.swept) or 'nothing'}) · "
+           f"seeds: {', '.join(map(str, seeds))}" + (f" · paper: {spec.paper_source}" if spec.paper_source else "") + "\n"]
+    if sweep.missing:
+        out.append(f"**Incomplete: {len(sweep.missing)} of {total} jobs are missing; the table below is partial** "
+                   "(a cell counts the seeds in its seeds column).\n")
+        out += [f"- {line}" for line in missing_lines(table)]
+        out.append("")
+    for section in table.sections:
+        episodes = sorted({len(rs) for row in section.rows.values() for rs in row.seeds.values()})
+        out.append(f"## {section.name} ({'/'.join(map(str, episodes))} episodes per seed)\n")
+        out.append(markdown_table([h for h, _, _ in section_columns(table, section)], section_body(table, section)))
+    for title, header, body in bins_tables(table):
+        out.append(f"## {title}\n")
+        out.append(markdown_table(header, body))
+    if table.verdicts:
+        out.append("## Claims of the paper\n")
+        out.append(markdown_table(VERDICT_HEADER, verdict_rows(table)))
+    if sweep.notes:
+        out.append("## Notes\n")
+        out += [f"- {note}" for note in sweep.notes]
+        out.append("")
+    out.append(f"_{METHOD}_\n")
+    return "\n".join(out)
+
+
+def csv_rows(table: Table) -> list[list[object]]:
+    spec = table.spec
+    rows: list[list[object]] = []
+    for section in table.sections:
+        for label, row in section.rows.items():
+            for metric in dict.fromkeys([*spec.metrics, *spec.paired]):
+                c, d = row.cells.get(metric), row.diffs.get(metric)
+                paper = table.paper(section.name, label, metric)
+                rows.append([section.name, label, metric, c.seeds if c else "", c.mean if c else "", c.half if c else "",
+                             "" if paper is None else paper, spec.baseline if d else "",
+                             d.mean if d else "", d.low if d else "", d.high if d else ""])
+    return rows
+
+
+def csv_text(table: Table) -> str:
+    out = io.StringIO()
+    csv.writer(out).writerows([CSV_COLUMNS, *csv_rows(table)])
+    return out.getvalue()
+
+
+def print_report(table: Table) -> None:
+    sweep = table.sweep
+    for section in table.sections:
+        print_table(f"{sweep.experiment} — {section.name}", [h for h, _, _ in section_columns(table, section)],
+                    section_body(table, section))
+    for title, header, body in bins_tables(table):
+        print_table(title, header, body)
+    if table.verdicts:
+        print_table(f"{sweep.experiment}: claims of the paper", VERDICT_HEADER, verdict_rows(table))
+    for note in sweep.notes:
+        print(f"note: {note}")
+    if sweep.missing:
+        print(f"INCOMPLETE: {len(sweep.missing)} of {len(sweep.grid)} jobs of {sweep.folder} are missing; "
+              "the table above is partial:")
+        for line in missing_lines(table):
+            print(f"  - {line}")
+
+
+def describe_missing(points: Sequence[GridPoint], swept: Sequence[str]) -> str:
+    return "; ".join(p.describe(swept) for p in points)
