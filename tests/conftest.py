@@ -19,12 +19,14 @@ REPO = Path(__file__).resolve().parent.parent
 CONF_DIR = REPO / "decovln" / "conf"
 
 
-def compose_config(overrides: Sequence[str] = (), runs_dir: str | Path | None = None) -> DictConfig:
-    """Compose ``conf/config.yaml`` as ``python -m decovln`` would, with ``overrides``."""
+def compose_config(overrides: Sequence[str] = (), runs_dir: str | Path | None = None,
+                   hydra: bool = False) -> DictConfig:
+    """Compose ``conf/config.yaml`` as ``python -m decovln`` would, with ``overrides`` (and with
+    ``hydra``, its ``hydra`` node: sweeper, callbacks, launcher)."""
     register_configs()
     extra = [f"paths.runs={runs_dir}"] if runs_dir is not None else []
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return compose(config_name="config", overrides=[*extra, *overrides])
+        return compose(config_name="config", overrides=[*extra, *overrides], return_hydra_config=hydra)
 
 
 @pytest.fixture

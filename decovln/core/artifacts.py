@@ -273,6 +273,35 @@ def _heartbeat(lock: Path, stop: threading.Event, every: float) -> None:
             os.utime(lock)
 
 
+def _take(lock: Path, me: str) -> bool:
+    """Create ``lock`` for ``me``; ``False`` when it exists."""
+    try:
+        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        return False
+    with os.fdopen(fd, "w") as f:
+        f.write(json.dumps({"owner": me, "started": time.time()}))
+    return True
+
+
+def _remove_if_stale(lock: Path, path: Path, me: str, timeout: float) -> bool:
+    """Remove ``lock`` when it is stale (with a warning); ``True`` when it is gone now."""
+    held = _read_owner(lock)
+    if held is None:
+        return True
+    owner, mtime = held
+    if owner == me:
+        raise LockError(f"{lock}: this process ({me}) already holds the build lock of {path}")
+    reason = _stale_reason(owner, mtime, timeout)
+    if reason is None:
+        return False
+    if _read_owner(lock) == held:  # still the lock judged stale, not a fresh one
+        log.warning("removing the stale build lock %s of %s: %s", lock, owner or "an unknown owner", reason)
+        with contextlib.suppress(FileNotFoundError):
+            lock.unlink()
+    return True
+
+
 @contextlib.contextmanager
 def artifact_lock(path: str | os.PathLike, poll: float = 0.5) -> Iterator[None]:
     """Hold the build lock of the cache entry ``path``; wait while another process holds it.
@@ -283,40 +312,24 @@ def artifact_lock(path: str | os.PathLike, poll: float = 0.5) -> Iterator[None]:
     if _distributed_rank() != 0:
         yield
         return
-    lock = lock_path(path)
+    path, lock = Path(path), lock_path(path)
     lock.parent.mkdir(parents=True, exist_ok=True)
     me, timeout = owner_tag(), stale_after()
     waited_since: float | None = None
-    while True:
-        try:
-            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            held = _read_owner(lock)
-            if held is None:
-                continue
-            owner, mtime = held
-            if owner == me:
-                raise LockError(f"{lock}: this process ({me}) already holds the build lock of {path}") from None
-            reason = _stale_reason(owner, mtime, timeout)
-            if reason is not None:
-                if _read_owner(lock) == held:  # still the lock judged stale, not a fresh one
-                    log.warning("removing the stale build lock %s of %s: %s", lock, owner or "an unknown owner", reason)
-                    with contextlib.suppress(FileNotFoundError):
-                        lock.unlink()
-                continue
-            if waited_since is None:
-                waited_since = time.monotonic()
-                print(f"waiting for {path}: {owner or 'another process'} is building it (lock {lock}; taken over "
-                      f"when its process is gone or after {timeout:g} s without a refresh)", flush=True)
-            time.sleep(poll)
+    while not _take(lock, me):
+        if _remove_if_stale(lock, path, me, timeout):
             continue
-        with os.fdopen(fd, "w") as f:
-            f.write(json.dumps({"owner": me, "started": time.time()}))
-        break
+        if waited_since is None:
+            waited_since = time.monotonic()
+            owner = (_read_owner(lock) or ("",))[0] or "another process"
+            print(f"waiting for {path}: {owner} is building it (lock {lock}; taken over when its process is "
+                  f"gone or after {timeout:g} s without a refresh)", flush=True)
+        time.sleep(poll)
     if waited_since is not None:
         print(f"{path}: lock free after {time.monotonic() - waited_since:.0f} s of waiting", flush=True)
     stop = threading.Event()
-    beat = threading.Thread(target=_heartbeat, args=(lock, stop, max(0.1, min(10.0, timeout / 5))), daemon=True)
+    every = max(0.1, min(10.0, timeout / 5))
+    beat = threading.Thread(target=_heartbeat, args=(lock, stop, every), daemon=True)
     beat.start()
     try:
         yield

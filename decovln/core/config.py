@@ -37,7 +37,7 @@ class DecoVLNConfig:
     scale_name: str = MISSING
     sweep: Optional[str] = None  # task=report: the sweep directory to tabulate
     paths: PathsConfig = field(default_factory=PathsConfig)
-    report: ReportConfig = field(default_factory=ReportConfig)  # an experiment's table (decovln.core.report.spec)
+    report: ReportConfig = field(default_factory=ReportConfig)  # an experiment's table (core/report/spec.py)
     task: Any = MISSING
     simulator: Any = MISSING
     dataset: Any = MISSING

@@ -94,7 +94,8 @@ def correction_artifact(cfg: DictConfig, ctx: RunContext, iteration: int) -> Pat
     return build_once(path, lambda: _collect_corrections(cfg, ctx, iteration, path, key))
 
 
-def _collect_corrections(cfg: DictConfig, ctx: RunContext, iteration: int, path: Path, key: dict[str, Any]) -> None:
+def _collect_corrections(cfg: DictConfig, ctx: RunContext, iteration: int, path: Path,
+                         key: dict[str, Any]) -> None:
     checkpoint = policy_for_round(cfg, ctx, iteration)
     episodes = episodes_for(cfg, ctx, cfg.ecf.split)
     order = np.random.default_rng([int(cfg.seed), iteration]).permutation(len(episodes))

@@ -39,7 +39,9 @@ class JobResult:
     rows: list[JobRow]
 
 
-def write_job(run_dir: str | Path, cfg: DictConfig, rows: Sequence[tuple[str | None, Sequence[dict[str, Any]], Path]]) -> Path:
+def write_job(
+    run_dir: str | Path, cfg: DictConfig, rows: Sequence[tuple[str | None, Sequence[dict[str, Any]], Path]]
+) -> Path:
     """Write ``records/<i>.jsonl`` for each ``(label, records, eval cache folder)``, then ``job.json``."""
     run_dir = Path(run_dir)
     entries = []
@@ -47,8 +49,16 @@ def write_job(run_dir: str | Path, cfg: DictConfig, rows: Sequence[tuple[str | N
         name = f"{RECORDS_DIR}/{i}.jsonl"
         atomic_write_text(run_dir / name, "".join(json.dumps(r, default=float) + "\n" for r in records))
         entries.append({"label": label, "records": name, "episodes": len(records), "eval_cache": str(cache)})
-    job = {"format": JOB_FORMAT, "experiment": cfg.experiment_name, "task": cfg.task.name, "seed": int(cfg.seed),
-           "dataset": cfg.dataset.name, "split": cfg.eval.split, "finished": time.time(), "rows": entries}
+    job = {
+        "format": JOB_FORMAT,
+        "experiment": cfg.experiment_name,
+        "task": cfg.task.name,
+        "seed": int(cfg.seed),
+        "dataset": cfg.dataset.name,
+        "split": cfg.eval.split,
+        "finished": time.time(),
+        "rows": entries,
+    }
     atomic_write_json(run_dir / JOB_FILE, job)
     return run_dir / JOB_FILE
 
@@ -64,5 +74,7 @@ def read_job(folder: str | Path) -> JobResult | None:
         rows = [JobRow(entry["label"], read_metrics(folder / entry["records"])) for entry in job["rows"]]
         return JobResult(folder, int(job["seed"]), float(job["finished"]), rows)
     except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise ValueError(f"{path}: not a readable job record ({type(exc).__name__}: {exc}); "
-                         "run the job again to rewrite it") from None
+        raise ValueError(
+            f"{path}: not a readable job record ({type(exc).__name__}: {exc}); "
+            "run the job again to rewrite it"
+        ) from None

@@ -310,12 +310,12 @@ def paired_difference_over_seeds(
         pairs = {r["episode_id"]: float(r[key]) for r in other[s]}
         if set(base) != set(pairs) or not base:
             missing, extra = sorted(set(base) - set(pairs)), sorted(set(pairs) - set(base))
-            raise ValueError(f"paired_difference_over_seeds({key!r}), seed {s}: the runs cover different episodes "
-                             f"(missing {missing[:3]}, extra {extra[:3]}); evaluate both on the same split")
+            raise ValueError(f"paired_difference_over_seeds({key!r}), seed {s}: the runs cover different "
+                             f"episodes (missing {missing[:3]}, extra {extra[:3]}); evaluate both on one split")
         per_seed.append(np.array([pairs[e] - base[e] for e in sorted(base)]))
     rng = np.random.default_rng(seed)
     boot = np.mean([d[rng.integers(0, len(d), size=(n_boot, len(d)))].mean(axis=1) for d in per_seed], axis=0)
     alpha = (1.0 - confidence) / 2
     low, high = np.quantile(boot, [alpha, 1.0 - alpha])
-    return {"mean": float(np.mean([d.mean() for d in per_seed])), "ci_low": float(low), "ci_high": float(high),
-            "n": float(sum(len(d) for d in per_seed)), "seeds": float(len(seeds))}
+    return {"mean": float(np.mean([d.mean() for d in per_seed])), "ci_low": float(low),
+            "ci_high": float(high), "n": float(sum(len(d) for d in per_seed)), "seeds": float(len(seeds))}

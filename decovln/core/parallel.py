@@ -7,7 +7,10 @@ in-process. Parts are described by a picklable ``RolloutJob`` whose ``build`` ma
 builds them inside its first task, not in the pool's initializer, so a part that fails to build
 (a bad option, a corrupt checkpoint) raises its own error in the main process instead of the pool
 respawning the worker forever. A worker exits by itself within a second of its parent dying
-(``exit_with_parent``), so a killed run leaves no rollouts running.
+(``exit_with_parent``), so a killed run leaves no rollouts running. In a process whose default
+start method is not one of Python's own (a job of ``hydra/launcher=joblib`` runs in a loky worker,
+default ``loky``), the default is set to ``spawn`` first: a spawned worker restores its parent's
+default before anything else and knows no other.
 """
 
 from __future__ import annotations
@@ -126,6 +129,8 @@ def run_rollouts(
         finally:
             _WORKER = None
     else:
+        if mp.get_start_method(allow_none=True) not in (None, *mp.get_all_start_methods()):
+            mp.set_start_method("spawn", force=True)
         ctx = mp.get_context("spawn")
         pool = ctx.Pool(num_workers, initializer=_init_worker, initargs=(job,))
         try:

@@ -39,7 +39,8 @@ def build_logger(cfg: DictConfig) -> RunLogger:
     options = plain(cfg.logger)
     if options.get("name") == "wandb":
         options.setdefault("config", plain(cfg))
-        if options.get("run_name") is None and HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN:
+        multirun = HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+        if options.get("run_name") is None and multirun:
             options["run_name"] = HydraConfig.get().job.override_dirname or None
     return LOGGERS.build(options)
 

@@ -77,7 +77,8 @@ def test_a_stale_lock_is_taken_over_with_a_warning(tmp_path, monkeypatch, caplog
     """A lock whose process is gone (this host), or not refreshed for DECOVLN_LOCK_STALE_S (any host)."""
     target = artifact_path(tmp_path, "demos", {"n": 1})
     target.parent.mkdir(parents=True)
-    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True)
     lock_path(target).write_text(json.dumps({"owner": f"{gone.stdout.strip()}@{socket.gethostname()}"}))
     with caplog.at_level(logging.WARNING), artifact_lock(target):
         pass

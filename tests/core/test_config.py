@@ -7,6 +7,7 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 from omegaconf.errors import ConfigAttributeError, ValidationError
 
+from decovln.core.report.callback import SweepReport, check_experiment
 from tests.conftest import CONF_DIR, compose_config
 
 GROUPS = sorted(p.name for p in CONF_DIR.iterdir()
@@ -76,11 +77,32 @@ EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
 def test_experiment_composes_and_declares_its_sweep(name, tmp_path):
     text = (CONF_DIR / "experiment" / f"{name}.yaml").read_text()
     assert text.startswith("# @package _global_"), f"conf/experiment/{name}.yaml must start with '# @package _global_'"
-    cfg = compose_config([f"+experiment={name}"], runs_dir=tmp_path)
+    cfg = compose_config([f"+experiment={name}"], runs_dir=tmp_path, hydra=True)
     assert cfg.experiment_name == name
-    for key, values in OmegaConf.load(CONF_DIR / "experiment" / f"{name}.yaml").hydra.sweeper.params.items():
+    params = OmegaConf.load(CONF_DIR / "experiment" / f"{name}.yaml").hydra.sweeper.params
+    assert params.seed == "0,1,2", f"conf/experiment/{name}.yaml: sweep seed: 0,1,2 (three seeds by default)"
+    for key, values in params.items():
         for value in str(values).split(","):  # every swept value composes
             compose_config([f"+experiment={name}", f"{key}={value}"], runs_dir=tmp_path)
+    check_experiment(cfg)  # its report block names rows and sections its own sweep makes
+    assert cfg.report.baseline is not None and cfg.report.claims and cfg.report.paper_source
+
+
+def test_a_bad_report_block_stops_a_multirun_before_any_job(tmp_path, caplog):
+    cfg = compose_config(["+experiment=ablation_tau", "report.baseline='tau = 2 m'"], runs_dir=tmp_path,
+                         hydra=True)
+    with pytest.raises(SystemExit):
+        SweepReport().on_multirun_start(cfg)
+    rows = "rows: tau = 1 m, tau = 3 m, tau = 6 m"
+    assert f"report.baseline='tau = 2 m' is not a row of the table; {rows}" in caplog.text
+
+
+def test_the_slurm_preset_runs_each_job_on_the_gpus_the_trainer_asks_for(tmp_path):
+    cfg = compose_config(["hydra/launcher=slurm", "trainer=ddp", "trainer.devices=8", "trainer.num_nodes=2"],
+                         runs_dir=tmp_path, hydra=True)
+    launcher = cfg.hydra.launcher
+    assert launcher._target_.endswith("SlurmLauncher")
+    assert (launcher.nodes, launcher.gpus_per_node, launcher.tasks_per_node) == (2, 8, 8)
 
 
 def test_ablation_tau_sweeps_the_trust_region():

@@ -25,8 +25,17 @@ import pytest
 from decovln.core.report.make import IncompleteSweep, make_report
 
 GRID = ["correction.tau=3.0", "dataset=r2r_style", "seed=0,1"]
-SMOKE = ["+experiment=ablation_tau", "policy=random", "scale=smoke", "logger=none", "eval.num_episodes=2",
-         "eval.maps=0", "eval.num_workers=1"]
+SMOKE = [
+    "+experiment=ablation_tau",
+    "policy=random",
+    "scale=smoke",
+    "logger=none",
+    "eval.num_episodes=2",
+    "eval.maps=0",
+    "eval.num_workers=1",
+    "dataset.num_episodes.train=2",
+    "encoder.pretrain.epochs=1",
+]
 
 
 def arguments(runs: Path, sweep_dir: Path, grid=GRID, *extra: str) -> list[str]:
@@ -54,7 +63,9 @@ def run_app(args: list[str]) -> str:
 
 def finished(cache: Path) -> dict[Path, int]:
     """The modification time of every file of a finished cache entry and of every finished eval shard."""
-    files = [p for marker in cache.glob("*/*/_complete.json") for p in marker.parent.rglob("*") if p.is_file()]
+    files = [
+        p for marker in cache.glob("*/*/_complete.json") for p in marker.parent.rglob("*") if p.is_file()
+    ]
     files += list(cache.glob("eval/*/shard-*.jsonl"))
     return {p: p.stat().st_mtime_ns for p in files}
 
@@ -64,8 +75,13 @@ def sweep(tmp_path_factory):
     """``(runs dir, cache files after the killed run, stdout of the resumed run)``."""
     runs = tmp_path_factory.mktemp("sweep")
     env = {**os.environ, "WANDB_MODE": "disabled"}
-    first = subprocess.Popen([sys.executable, "-m", "decovln", *arguments(runs, runs / "sweep")],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, start_new_session=True)
+    first = subprocess.Popen(
+        [sys.executable, "-m", "decovln", *arguments(runs, runs / "sweep")],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
+        start_new_session=True,
+    )
     deadline = time.monotonic() + 240
     while not list((runs / "sweep").glob("0_*/job.json")):
         assert first.poll() is None and time.monotonic() < deadline, "the first job did not finish"
@@ -105,7 +121,10 @@ def test_a_report_names_a_missing_job_and_a_job_run_elsewhere_completes_it(sweep
         make_report(copy)
     text = (copy / "results.md").read_text()
     assert "**Incomplete: 1 of 2 jobs are missing; the table below is partial**" in text
-    assert "- seed=1: not run (no job folder); run it: `python -m decovln" in text and "| tau = 3 m | 0 |" in text
+    assert (
+        "- seed=1: not run (no job folder); run it: `python -m decovln" in text
+        and "| tau = 3 m | 0 |" in text
+    )
 
     elsewhere = tmp_path / "elsewhere"
     run_app(arguments(runs, elsewhere, [*GRID[:2], "seed=1"], "hydra/launcher=submitit_local"))

@@ -21,7 +21,9 @@ def check_experiment(config: DictConfig) -> None:
     from decovln.core.report.table import check_declared
 
     where = f"experiment {config.experiment_name} (report:)"
-    sweep = declared_sweep(config, list(config.hydra.overrides.task), Path(str(config.hydra.sweep.dir)), where)
+    sweep = declared_sweep(
+        config, list(config.hydra.overrides.task), Path(str(config.hydra.sweep.dir)), where
+    )
     choices = OmegaConf.to_container(config.hydra.runtime.choices)
     sweep.defaults = {k: choices.get(k, OmegaConf.select(config, k)) for k in sweep.spec.sections}
     check_declared(sweep, list(config.task.get("rows") or {}) or [None], where)
@@ -51,4 +53,6 @@ class SweepReport(Callback):
         except NothingToReport as exc:
             log.info("no sweep table: %s", exc)
         except (OSError, ValueError) as exc:
-            log.error("no sweep table: %s (once fixed: python -m decovln task=report sweep=%s)", exc, sweep_dir)
+            log.error(
+                "no sweep table: %s (once fixed: python -m decovln task=report sweep=%s)", exc, sweep_dir
+            )

@@ -20,15 +20,32 @@ from decovln.core.report.table import Section, Table, length_bins
 def _x_panel(ax, table: Table, panel: PanelConfig, metric: str, reference: str | None) -> None:
     for i, section in enumerate(table.sections):
         color = f"C{i}"
-        points = [(x, section.rows[label].cells.get(metric)) for label, x in panel.x.items() if label in section.rows]
+        points = [
+            (x, section.rows[label].cells.get(metric))
+            for label, x in panel.x.items()
+            if label in section.rows
+        ]
         points = [(x, c) for x, c in points if c is not None]
         if points:
             points.sort(key=lambda p: p[0])
-            ax.errorbar([x for x, _ in points], [c.mean for _, c in points], yerr=[c.half for _, c in points],
-                        marker="o", capsize=3, color=color, label=section.name)
+            ax.errorbar(
+                [x for x, _ in points],
+                [c.mean for _, c in points],
+                yerr=[c.half for _, c in points],
+                marker="o",
+                capsize=3,
+                color=color,
+                label=section.name,
+            )
         ref = section.rows.get(reference) if reference is not None else None
         if ref is not None and ref.cells.get(metric) is not None:
-            ax.axhline(ref.cells[metric].mean, color=color, linestyle="--", linewidth=1, label=f"{reference} ({section.name})")
+            ax.axhline(
+                ref.cells[metric].mean,
+                color=color,
+                linestyle="--",
+                linewidth=1,
+                label=f"{reference} ({section.name})",
+            )
 
 
 def _bins_panel(ax, section: Section, panel: PanelConfig, metric: str) -> None:
@@ -36,8 +53,14 @@ def _bins_panel(ax, section: Section, panel: PanelConfig, metric: str) -> None:
     centres = [(a + b) / 2 for a, b in zip(bins.edges[:-1], bins.edges[1:])]
     for label, cells in bins.cells.items():
         points = [(x, c) for x, c in zip(centres, cells) if c is not None]
-        ax.errorbar([x for x, _ in points], [c.mean for _, c in points], yerr=[c.half for _, c in points],
-                    marker="o", capsize=3, label=label)
+        ax.errorbar(
+            [x for x, _ in points],
+            [c.mean for _, c in points],
+            yerr=[c.half for _, c in points],
+            marker="o",
+            capsize=3,
+            label=label,
+        )
     ax.set_xticks(centres, [f"{a:.0f}–{b:.0f}" for a, b in zip(bins.edges[:-1], bins.edges[1:])])
 
 
@@ -52,7 +75,9 @@ def draw_figure(table: Table, path: str | Path) -> Path | None:
     import matplotlib.pyplot as plt
 
     layout = [(panel, None) for panel in figure.panels if panel.x is not None]
-    layout += [(panel, section) for panel in figure.panels if panel.bins is not None for section in table.sections]
+    layout += [
+        (panel, section) for panel in figure.panels if panel.bins is not None for section in table.sections
+    ]
     fig, axes = plt.subplots(1, len(layout), figsize=(5 * len(layout), 4), squeeze=False)
     title = metric_info(figure.metric, "report.figure.metric").title
     for ax, (panel, section) in zip(axes[0], layout):

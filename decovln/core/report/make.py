@@ -11,7 +11,14 @@ from typing import Any
 from decovln.core.artifacts import atomic_write_text
 from decovln.core.loggers import LOGGERS
 from decovln.core.report.figure import draw_figure
-from decovln.core.report.render import CSV_COLUMNS, VERDICT_HEADER, csv_rows, csv_text, describe_missing, markdown
+from decovln.core.report.render import (
+    CSV_COLUMNS,
+    VERDICT_HEADER,
+    csv_rows,
+    csv_text,
+    describe_missing,
+    markdown,
+)
 from decovln.core.report.render import print_report, verdict_rows
 from decovln.core.report.sweep import open_sweep
 from decovln.core.report.table import Table, build_table
@@ -31,8 +38,13 @@ class Report:
 
 def summary_logger_options(options: dict[str, Any], experiment: str) -> dict[str, Any]:
     """The run logger's options for the summary run: in the experiment's group, as a report."""
-    names = {"group": experiment, "job_type": "report", "run_name": f"{experiment} (table)",
-             "experiment": experiment, "version": "report"}
+    names = {
+        "group": experiment,
+        "job_type": "report",
+        "run_name": f"{experiment} (table)",
+        "experiment": experiment,
+        "version": "report",
+    }
     return {**options, **{k: v for k, v in names.items() if k in options}}
 
 
@@ -46,18 +58,31 @@ def log_summary(report: Report, options: dict[str, Any]) -> None:
         if table.verdicts:
             logger.log_table("claims", VERDICT_HEADER, verdict_rows(table))
         for section in table.sections:
-            logger.log_metrics({f"{section.name}/{label}/{metric}": c.mean for label, row in section.rows.items()
-                                for metric, c in row.cells.items() if c is not None})
+            logger.log_metrics(
+                {
+                    f"{section.name}/{label}/{metric}": c.mean
+                    for label, row in section.rows.items()
+                    for metric, c in row.cells.items()
+                    if c is not None
+                }
+            )
         for path in report.files:
             if path.suffix == ".png":
                 logger.log_image("figure", path)
-        logger.log_metrics({"jobs/declared": len(sweep.grid), "jobs/finished": len(sweep.jobs),
-                            "jobs/missing": len(sweep.missing)})
+        logger.log_metrics(
+            {
+                "jobs/declared": len(sweep.grid),
+                "jobs/finished": len(sweep.jobs),
+                "jobs/missing": len(sweep.missing),
+            }
+        )
     finally:
         logger.finish()
 
 
-def make_report(sweep_dir: str | Path, logger_options: dict[str, Any] | None = None, strict: bool = True) -> Report:
+def make_report(
+    sweep_dir: str | Path, logger_options: dict[str, Any] | None = None, strict: bool = True
+) -> Report:
     """Tabulate ``sweep_dir``. With jobs missing, the files and the print say which and the table is
     marked partial; ``strict`` then raises ``IncompleteSweep`` after writing them."""
     sweep = open_sweep(sweep_dir)
@@ -74,7 +99,9 @@ def make_report(sweep_dir: str | Path, logger_options: dict[str, Any] | None = N
     if logger_options is not None:
         log_summary(report, logger_options)
     if strict and sweep.missing:
-        raise IncompleteSweep(f"sweep={sweep.folder}: {len(sweep.missing)} of {len(sweep.grid)} jobs are missing "
-                              f"({describe_missing(sweep.missing, sweep.swept)}); {files[0]} holds the partial table "
-                              "and the command for each missing job")
+        raise IncompleteSweep(
+            f"sweep={sweep.folder}: {len(sweep.missing)} of {len(sweep.grid)} jobs are missing "
+            f"({describe_missing(sweep.missing, sweep.swept)}); {files[0]} holds the partial table "
+            "and the command for each missing job"
+        )
     return report

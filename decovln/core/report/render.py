@@ -14,12 +14,25 @@ from decovln.core.report.spec import metric_info
 from decovln.core.report.sweep import GridPoint
 from decovln.core.report.table import Bins, Cell, Diff, Section, Table, Verdict, length_bins
 
-METHOD = ("cells: mean over seeds ± half-width of the 95 % Student-t interval over the per-seed means "
-          "(one seed: no interval); Δ: paired by episode and seed, the mean over seeds with a 95 % bootstrap "
-          "CI over the episodes of each seed; a claim holds when that CI excludes 0 in the paper's direction, "
-          "is reversed when it excludes 0 the other way, and is not separable at this scale otherwise.")
-CSV_COLUMNS = ["section", "row", "metric", "seeds", "mean", "ci_half_width", "paper", "baseline",
-               "diff_mean", "diff_ci_low", "diff_ci_high"]
+METHOD = (
+    "cells: mean over seeds ± half-width of the 95 % Student-t interval over the per-seed means "
+    "(one seed: no interval); Δ: paired by episode and seed, the mean over seeds with a 95 % bootstrap "
+    "CI over the episodes of each seed; a claim holds when that CI excludes 0 in the paper's direction, "
+    "is reversed when it excludes 0 the other way, and is not separable at this scale otherwise."
+)
+CSV_COLUMNS = [
+    "section",
+    "row",
+    "metric",
+    "seeds",
+    "mean",
+    "ci_half_width",
+    "paper",
+    "baseline",
+    "diff_mean",
+    "diff_ci_low",
+    "diff_ci_high",
+]
 
 
 def format_cell(c: Cell | None, metric: str) -> str:
@@ -77,14 +90,22 @@ def section_body(table: Table, section: Section) -> list[list[str]]:
             elif kind == "paper":
                 line.append(format_paper(table.paper(section.name, label, metric), metric))
             else:
-                line.append("—" if label == table.spec.baseline else format_diff(row.diffs.get(metric), metric))
+                line.append(
+                    "—" if label == table.spec.baseline else format_diff(row.diffs.get(metric), metric)
+                )
         body.append(line)
     return body
 
 
 def verdict_rows(table: Table) -> list[list[str]]:
     def row(v: Verdict) -> list[str]:
-        return [v.claim.claim, v.section, format_diff(v.ours, v.claim.metric), format_paper(v.paper, v.claim.metric, signed=True), v.verdict]
+        return [
+            v.claim.claim,
+            v.section,
+            format_diff(v.ours, v.claim.metric),
+            format_paper(v.paper, v.claim.metric, signed=True),
+            v.verdict,
+        ]
 
     return [row(v) for v in table.verdicts]
 
@@ -96,14 +117,16 @@ def bins_tables(table: Table) -> list[tuple[str, list[str], list[list[str]]]]:
     """``(title, header, body)`` of every path-length-bins panel, per section."""
     figure = table.spec.figure
     out = []
-    for panel in (figure.panels if figure is not None else []):
+    for panel in figure.panels if figure is not None else []:
         if panel.bins is None:
             continue
         for section in table.sections:
             bins: Bins = length_bins(section, figure.metric, panel.bins)
             ranges = [f"{a:.1f}–{b:.1f} m" for a, b in zip(bins.edges[:-1], bins.edges[1:])]
-            body = [[label, *[format_cell(c, figure.metric) if c is not None else "—" for c in cells]]
-                    for label, cells in bins.cells.items()]
+            body = [
+                [label, *[format_cell(c, figure.metric) if c is not None else "—" for c in cells]]
+                for label, cells in bins.cells.items()
+            ]
             out.append((f"{panel.title} — {section.name}", ["row", *ranges], body))
     return out
 
@@ -114,10 +137,18 @@ def missing_lines(table: Table) -> list[str]:
     lines = []
     for i, point in enumerate(sweep.missing):
         unfinished = sweep.unfinished.get(point)
-        why = (f"started but not finished (no job.json in {', '.join(map(str, unfinished))})" if unfinished
-               else "not run (no job folder)")
-        command = " ".join(["python -m decovln", *map(shlex.quote, point.overrides),
-                            shlex.quote(f"hydra.run.dir={sweep.folder}/missing_{i}")])
+        why = (
+            f"started but not finished (no job.json in {', '.join(map(str, unfinished))})"
+            if unfinished
+            else "not run (no job folder)"
+        )
+        command = " ".join(
+            [
+                "python -m decovln",
+                *map(shlex.quote, point.overrides),
+                shlex.quote(f"hydra.run.dir={sweep.folder}/missing_{i}"),
+            ]
+        )
         lines.append(f"{point.describe(sweep.swept)}: {why}; run it: `{command}`")
     return lines
 
@@ -132,18 +163,26 @@ def markdown(table: Table) -> str:
     sweep, spec = table.sweep, table.spec
     done, total = len(sweep.jobs), len(sweep.grid)
     seeds = sorted({sweep.seed(p) for p in sweep.jobs}, key=str)
-    out = [f"# {sweep.experiment}: the table of the sweep\n",
-           f"sweep: `{sweep.folder}` · jobs: {done} of {total} declared (swept: {', '.join(sweep.swept) or 'nothing'}) · "
-           f"seeds: {', '.join(map(str, seeds))}" + (f" · paper: {spec.paper_source}" if spec.paper_source else "") + "\n"]
+    swept = ", ".join(sweep.swept) or "nothing"
+    source = f" · paper: {spec.paper_source}" if spec.paper_source else ""
+    out = [
+        f"# {sweep.experiment}: the table of the sweep\n",
+        f"sweep: `{sweep.folder}` · jobs: {done} of {total} declared (swept: {swept}) · "
+        f"seeds: {', '.join(map(str, seeds))}{source}\n",
+    ]
     if sweep.missing:
-        out.append(f"**Incomplete: {len(sweep.missing)} of {total} jobs are missing; the table below is partial** "
-                   "(a cell counts the seeds in its seeds column).\n")
+        out.append(
+            f"**Incomplete: {len(sweep.missing)} of {total} jobs are missing; the table below is partial** "
+            "(a cell counts the seeds in its seeds column).\n"
+        )
         out += [f"- {line}" for line in missing_lines(table)]
         out.append("")
     for section in table.sections:
         episodes = sorted({len(rs) for row in section.rows.values() for rs in row.seeds.values()})
         out.append(f"## {section.name} ({'/'.join(map(str, episodes))} episodes per seed)\n")
-        out.append(markdown_table([h for h, _, _ in section_columns(table, section)], section_body(table, section)))
+        out.append(
+            markdown_table([h for h, _, _ in section_columns(table, section)], section_body(table, section))
+        )
     for title, header, body in bins_tables(table):
         out.append(f"## {title}\n")
         out.append(markdown_table(header, body))
@@ -159,6 +198,7 @@ def markdown(table: Table) -> str:
 
 
 def csv_rows(table: Table) -> list[list[object]]:
+    """One line per section, row and metric (``CSV_COLUMNS``, shown units; ``None`` where empty)."""
     spec = table.spec
     rows: list[list[object]] = []
     for section in table.sections:
@@ -166,9 +206,21 @@ def csv_rows(table: Table) -> list[list[object]]:
             for metric in dict.fromkeys([*spec.metrics, *spec.paired]):
                 c, d = row.cells.get(metric), row.diffs.get(metric)
                 paper = table.paper(section.name, label, metric)
-                rows.append([section.name, label, metric, c.seeds if c else "", c.mean if c else "", c.half if c else "",
-                             "" if paper is None else paper, spec.baseline if d else "",
-                             d.mean if d else "", d.low if d else "", d.high if d else ""])
+                rows.append(
+                    [
+                        section.name,
+                        label,
+                        metric,
+                        c.seeds if c else None,
+                        c.mean if c else None,
+                        c.half if c else None,
+                        paper,
+                        spec.baseline if d else None,
+                        d.mean if d else None,
+                        d.low if d else None,
+                        d.high if d else None,
+                    ]
+                )
     return rows
 
 
@@ -181,8 +233,11 @@ def csv_text(table: Table) -> str:
 def print_report(table: Table) -> None:
     sweep = table.sweep
     for section in table.sections:
-        print_table(f"{sweep.experiment} — {section.name}", [h for h, _, _ in section_columns(table, section)],
-                    section_body(table, section))
+        print_table(
+            f"{sweep.experiment} — {section.name}",
+            [h for h, _, _ in section_columns(table, section)],
+            section_body(table, section),
+        )
     for title, header, body in bins_tables(table):
         print_table(title, header, body)
     if table.verdicts:
@@ -190,8 +245,10 @@ def print_report(table: Table) -> None:
     for note in sweep.notes:
         print(f"note: {note}")
     if sweep.missing:
-        print(f"INCOMPLETE: {len(sweep.missing)} of {len(sweep.grid)} jobs of {sweep.folder} are missing; "
-              "the table above is partial:")
+        print(
+            f"INCOMPLETE: {len(sweep.missing)} of {len(sweep.grid)} jobs of {sweep.folder} are missing; "
+            "the table above is partial:"
+        )
         for line in missing_lines(table):
             print(f"  - {line}")
 

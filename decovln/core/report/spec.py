@@ -16,10 +16,10 @@ from omegaconf import MISSING
 
 @dataclass
 class ClaimConfig:
-    claim: str = MISSING           # as the paper states it, e.g. "AMR > uniform on SR"
-    row: str = MISSING             # the row the paper says is better ...
-    than: str = MISSING            # ... than this row
-    metric: str = "sr"             # better = higher, or lower for NE, memory and selection time
+    claim: str = MISSING  # as the paper states it, e.g. "AMR > uniform on SR"
+    row: str = MISSING  # the row the paper says is better ...
+    than: str = MISSING  # ... than this row
+    metric: str = "sr"  # better = higher, or lower for NE, memory and selection time
     sections: Optional[List[str]] = None  # the sections the claim is made for (null: every section)
 
 
@@ -27,8 +27,10 @@ class ClaimConfig:
 class PanelConfig:
     title: str = MISSING
     xlabel: str = ""
-    x: Optional[Dict[str, float]] = None  # row label -> x value: one line per section
-    bins: Optional[int] = None            # or: equal-count bins of the episodes' reference path length, one line per row
+    # row label -> x value: one line per section ...
+    x: Optional[Dict[str, float]] = None
+    # ... or a number of equal-count bins of the episodes' reference path length: one line per row
+    bins: Optional[int] = None
 
 
 @dataclass
@@ -40,13 +42,19 @@ class FigureConfig:
 
 @dataclass
 class ReportConfig:
-    baseline: Optional[str] = None  # the row every row is paired with (by episode and seed)
-    sections: List[str] = field(default_factory=lambda: ["dataset"])  # keys whose values split the table
+    # the row every row is paired with (by episode and seed)
+    baseline: Optional[str] = None
+    # keys whose values split the table into sections (one table per dataset)
+    sections: List[str] = field(default_factory=lambda: ["dataset"])
     metrics: List[str] = field(default_factory=lambda: ["ne", "os", "sr", "spl", "ndtw", "sdtw"])
-    paired: List[str] = field(default_factory=lambda: ["sr", "spl"])  # metrics of the paired-difference columns
-    labels: Dict[str, str] = field(default_factory=dict)  # "key=value" of a swept row axis -> row label
-    paper_source: Optional[str] = None  # where the paper's values come from (table label)
-    paper: Dict[str, Dict[str, Dict[str, float]]] = field(default_factory=dict)  # section -> row -> metric -> value
+    # the metrics of the paired-difference columns
+    paired: List[str] = field(default_factory=lambda: ["sr", "spl"])
+    # "key=value" of a swept row axis -> its row label
+    labels: Dict[str, str] = field(default_factory=dict)
+    # where the paper's values come from (its table's label)
+    paper_source: Optional[str] = None
+    # section -> row -> metric -> the paper's value, as printed (%, m)
+    paper: Dict[str, Dict[str, Dict[str, float]]] = field(default_factory=dict)
     claims: List[ClaimConfig] = field(default_factory=list)
     figure: Optional[FigureConfig] = None
 
@@ -54,7 +62,7 @@ class ReportConfig:
 @dataclass(frozen=True)
 class MetricInfo:
     title: str
-    scale: float = 100.0        # stored value -> shown value (rates in %)
+    scale: float = 100.0  # stored value -> shown value (rates in %)
     digits: int = 1
     lower_is_better: bool = False
 
@@ -90,11 +98,16 @@ def check_spec(spec: ReportConfig, rows: Iterable[str], sections: Iterable[str],
 
     def row(label: str, field_name: str) -> None:
         if label not in rows:
-            raise SpecError(f"{where}: {field_name}={label!r} is not a row of the table; rows: {', '.join(rows)}")
+            raise SpecError(
+                f"{where}: {field_name}={label!r} is not a row of the table; rows: {', '.join(rows)}"
+            )
 
     def section(name: str, field_name: str) -> None:
         if name not in sections:
-            raise SpecError(f"{where}: {field_name}={name!r} is not a section of the table; sections: {', '.join(sections)}")
+            valid = ", ".join(sections)
+            raise SpecError(
+                f"{where}: {field_name}={name!r} is not a section of the table; sections: {valid}"
+            )
 
     for name in [*spec.metrics, *spec.paired]:
         metric_info(name, f"{where}: report.metrics / report.paired")
@@ -118,9 +131,13 @@ def check_spec(spec: ReportConfig, rows: Iterable[str], sections: Iterable[str],
             row(spec.figure.reference, "report.figure.reference")
         for i, panel in enumerate(spec.figure.panels):
             if (panel.x is None) == (panel.bins is None):
-                raise SpecError(f"{where}: report.figure.panels[{i}] ({panel.title!r}) needs exactly one of x "
-                                "(row label -> x value) and bins (a number of path-length bins)")
+                raise SpecError(
+                    f"{where}: report.figure.panels[{i}] ({panel.title!r}) needs exactly one of x "
+                    "(row label -> x value) and bins (a number of path-length bins)"
+                )
             for label in panel.x or {}:
                 row(label, f"report.figure.panels[{i}].x")
             if panel.bins is not None and panel.bins < 1:
-                raise SpecError(f"{where}: report.figure.panels[{i}].bins={panel.bins}: expected a number >= 1")
+                raise SpecError(
+                    f"{where}: report.figure.panels[{i}].bins={panel.bins}: expected a number >= 1"
+                )

@@ -70,10 +70,10 @@ def swept_keys(grid: Sequence[GridPoint]) -> list[str]:
 @dataclass
 class Job:
     folder: Path
-    coords: dict[str, Any]       # its own overrides, parsed
-    choices: dict[str, Any]      # hydra.runtime.choices: group -> option
-    config: DictConfig           # .hydra/config.yaml (unresolved)
-    result: JobResult | None     # None: not finished (no job.json)
+    coords: dict[str, Any]  # its own overrides, parsed
+    choices: dict[str, Any]  # hydra.runtime.choices: group -> option
+    config: DictConfig  # .hydra/config.yaml (unresolved)
+    result: JobResult | None  # None: not finished (no job.json)
 
     def value(self, key: str) -> Any:
         """This job's value of ``key``: its override, else its group choice, else its config value."""
@@ -91,7 +91,14 @@ def load_job(folder: Path) -> Job:
     hydra_file = hydra_dir / "hydra.yaml"
     choices = {}
     if hydra_file.is_file():
-        choices = OmegaConf.to_container(OmegaConf.load(hydra_file).hydra.runtime.choices) or {}
+        choices = (
+            OmegaConf.to_container(
+                OmegaConf.select(
+                    OmegaConf.load(hydra_file), "hydra.runtime.choices", default=OmegaConf.create({})
+                )
+            )
+            or {}
+        )
     config_file = hydra_dir / "config.yaml"
     config = OmegaConf.load(config_file) if config_file.is_file() else OmegaConf.create({})
     return Job(folder, dict(parse_override(o) for o in overrides), choices, config, read_job(folder))
@@ -102,13 +109,13 @@ class Sweep:
     folder: Path
     experiment: str
     spec: ReportConfig
-    grid: list[GridPoint]                                   # the jobs this sweep launched (or would launch)
+    grid: list[GridPoint]  # the jobs this sweep launched (or would launch)
     axis: list[str]  # keys that make rows: swept here or by the experiment (not seed, not sections)
     own_grid: list[GridPoint] = field(default_factory=list)  # the experiment's own sweep, command line aside
     jobs: dict[GridPoint, Job] = field(default_factory=dict)  # finished, one per point (the newest)
     unfinished: dict[GridPoint, list[Path]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
-    defaults: dict[str, Any] = field(default_factory=dict)   # section values where no job tells them
+    defaults: dict[str, Any] = field(default_factory=dict)  # section values where no job tells them
 
     @property
     def missing(self) -> list[GridPoint]:
@@ -140,8 +147,10 @@ def _declaration(folder: Path, jobs: Sequence[Job]) -> tuple[DictConfig, list[st
         cfg = OmegaConf.load(multirun)
         return cfg, list(OmegaConf.to_container(cfg.hydra.overrides.task) or []), str(multirun)
     if not jobs:
-        raise FileNotFoundError(f"sweep={folder}: neither {MULTIRUN_FILE} nor any job folder (.hydra/overrides.yaml) "
-                                "is in it; pass the directory a multirun wrote (runs/multirun/<experiment>/<date>/<time>)")
+        raise FileNotFoundError(
+            f"sweep={folder}: neither {MULTIRUN_FILE} nor any job folder (.hydra/overrides.yaml) "
+            "is in it; pass the directory a multirun wrote (runs/multirun/<experiment>/<date>/<time>)"
+        )
     first = jobs[0]
     hydra_cfg = OmegaConf.load(first.folder / ".hydra" / "hydra.yaml")
     cfg = OmegaConf.merge(first.config, {"hydra": {"sweeper": hydra_cfg.hydra.sweeper}})
@@ -195,9 +204,13 @@ def open_sweep(folder: str | Path) -> Sweep:
         sweep.jobs[point] = newest
         if len(candidates) > 1:
             others = ", ".join(str(j.folder) for j in candidates if j is not newest)
-            sweep.notes.append(f"{point.describe(sweep.swept)}: {len(candidates)} finished jobs; the newest, "
-                               f"{newest.folder}, is used (not {others})")
+            sweep.notes.append(
+                f"{point.describe(sweep.swept)}: {len(candidates)} finished jobs; the newest, "
+                f"{newest.folder}, is used (not {others})"
+            )
     if len(extras) > 1:
-        sweep.notes.append("jobs differ in overrides outside the grid: "
-                           + "; ".join(f"{' '.join(e) or '(none)'} ({n} jobs)" for e, n in extras.items()))
+        sweep.notes.append(
+            "jobs differ in overrides outside the grid: "
+            + "; ".join(f"{' '.join(e) or '(none)'} ({n} jobs)" for e, n in extras.items())
+        )
     return sweep

@@ -46,8 +46,8 @@ class Diff:
 class Row:
     label: str
     seeds: dict[Any, list[dict[str, Any]]] = field(default_factory=dict)  # seed -> per-episode records
-    cells: dict[str, Cell | None] = field(default_factory=dict)           # None: not recorded in these records
-    diffs: dict[str, Diff | None] = field(default_factory=dict)           # against the baseline row
+    cells: dict[str, Cell | None] = field(default_factory=dict)  # None: not recorded in these records
+    diffs: dict[str, Diff | None] = field(default_factory=dict)  # against the baseline row
 
 
 @dataclass
@@ -80,17 +80,22 @@ class Table:
 
 
 def axis_label(key: str, value: Any, labels: dict[str, str]) -> str:
-    """A swept value's row label: ``report.labels["key=value"]`` (values compared parsed), else ``key=value``."""
+    """A swept value's row label: ``report.labels["key=value"]`` (values compared parsed), else
+    ``key=value``."""
     for text, label in labels.items():
         if parse_override(text) == (key, value):
             return label
     return f"{key}={value}"
 
 
-def row_label(job_label: str | None, point: GridPoint, axis: Sequence[str], labels: dict[str, str], default: str) -> str:
+def row_label(
+    job_label: str | None, point: GridPoint, axis: Sequence[str], labels: dict[str, str], default: str
+) -> str:
     """The table row of a job's row at a grid point: its ``task.rows`` label and its swept values."""
     coords = point.coords
-    parts = ([job_label] if job_label is not None else []) + [axis_label(k, coords[k], labels) for k in axis if k in coords]
+    parts = ([job_label] if job_label is not None else []) + [
+        axis_label(k, coords[k], labels) for k in axis if k in coords
+    ]
     return " · ".join(parts) or default
 
 
@@ -113,8 +118,12 @@ def check_declared(sweep: Sweep, job_labels: Sequence[str | None], where: str | 
     """The report block against the rows and sections of the experiment's own sweep (command line
     aside, so a sweep the command line narrows still checks the whole experiment file)."""
     grid = sweep.own_grid or sweep.grid
-    check_spec(sweep.spec, declared_rows(sweep, job_labels, grid), declared_sections(sweep, grid),
-               where or f"{sweep.folder} (report:)")
+    check_spec(
+        sweep.spec,
+        declared_rows(sweep, job_labels, grid),
+        declared_sections(sweep, grid),
+        where or f"{sweep.folder} (report:)",
+    )
 
 
 def job_labels(sweep: Sweep) -> list[str | None]:
@@ -140,9 +149,11 @@ def gather(sweep: Sweep) -> list[Section]:
             row = section.rows.setdefault(label, Row(label))
             seed = job.result.seed
             if seed in row.seeds:
-                raise ValueError(f"{job.folder}: row {label!r} of section {section.name!r} has seed {seed} twice; "
-                                 f"the grid's swept keys {sweep.swept} do not tell its jobs apart (report.sections="
-                                 f"{sweep.spec.sections})")
+                raise ValueError(
+                    f"{job.folder}: row {label!r} of section {section.name!r} has seed {seed} twice; "
+                    f"the grid's swept keys {sweep.swept} do not tell its jobs apart (report.sections="
+                    f"{sweep.spec.sections})"
+                )
             row.seeds[seed] = job_row.records
     return list(sections.values())
 
@@ -165,7 +176,9 @@ def difference(row: Row, base: Row, metric: str) -> Diff | None:
     seeds = [s for s in base.seeds if s in row.seeds]
     if not seeds or any(metric not in r for s in seeds for r in [*row.seeds[s], *base.seeds[s]]):
         return None
-    d = paired_difference_over_seeds({s: base.seeds[s] for s in seeds}, {s: row.seeds[s] for s in seeds}, metric)
+    d = paired_difference_over_seeds(
+        {s: base.seeds[s] for s in seeds}, {s: row.seeds[s] for s in seeds}, metric
+    )
     scale = metric_info(metric, "report").scale
     return Diff(scale * d["mean"], scale * d["ci_low"], scale * d["ci_high"], len(seeds))
 
@@ -181,15 +194,19 @@ def build_table(sweep: Sweep) -> Table:
     """Cells, differences and verdicts of every finished job of ``sweep``; the report block is checked
     against the rows and sections the grid declares first."""
     if not sweep.jobs:
-        raise NothingToReport(f"sweep={sweep.folder}: no finished job (a job folder with job.json) in it; "
-                              f"{len(sweep.grid)} declared, {sum(len(v) for v in sweep.unfinished.values())} unfinished")
+        raise NothingToReport(
+            f"sweep={sweep.folder}: no finished job (a job folder with job.json) in it; "
+            f"{len(sweep.grid)} declared, {sum(len(v) for v in sweep.unfinished.values())} unfinished"
+        )
     spec = sweep.spec
     check_declared(sweep, job_labels(sweep))
     sections = gather(sweep)
     for section in sections:
         base = section.rows.get(spec.baseline) if spec.baseline is not None else None
         if spec.baseline is not None and base is None:
-            sweep.notes.append(f"{section.name}: the baseline row {spec.baseline!r} has no finished job; no differences")
+            sweep.notes.append(
+                f"{section.name}: the baseline row {spec.baseline!r} has no finished job; no differences"
+            )
         for row in section.rows.values():
             row.cells = {m: cell(row, m) for m in dict.fromkeys([*spec.metrics, *spec.paired])}
             if base is not None and row is not base:
@@ -200,11 +217,21 @@ def build_table(sweep: Sweep) -> Table:
         for name in claim.sections or [s.name for s in sections]:
             section = by_name.get(name, Section(name))
             better, worse = section.rows.get(claim.row), section.rows.get(claim.than)
-            ours = difference(better, worse, claim.metric) if better is not None and worse is not None else None
+            ours = (
+                difference(better, worse, claim.metric) if better is not None and worse is not None else None
+            )
             values = spec.paper.get(name, {})
             a, b = values.get(claim.row, {}).get(claim.metric), values.get(claim.than, {}).get(claim.metric)
             paper = a - b if a is not None and b is not None else None
-            verdicts.append(Verdict(claim, name, ours, paper, verdict(ours, metric_info(claim.metric, "claim").lower_is_better)))
+            verdicts.append(
+                Verdict(
+                    claim,
+                    name,
+                    ours,
+                    paper,
+                    verdict(ours, metric_info(claim.metric, "claim").lower_is_better),
+                )
+            )
     return Table(sweep, sections, verdicts)
 
 
@@ -222,10 +249,17 @@ class Bins:
 def length_bins(section: Section, metric: str, count: int) -> Bins:
     """``metric`` of every row in ``count`` equal-count bins of the episodes' reference path length
     (the last bin includes its upper edge); a bin's cell is over the seeds with episodes in it."""
-    lengths = [float(r[LENGTH_KEY]) for row in section.rows.values() for rs in row.seeds.values() for r in rs
-               if LENGTH_KEY in r]
+    lengths = [
+        float(r[LENGTH_KEY])
+        for row in section.rows.values()
+        for rs in row.seeds.values()
+        for r in rs
+        if LENGTH_KEY in r
+    ]
     if not lengths:
-        raise ValueError(f"section {section.name!r}: the records carry no {LENGTH_KEY!r}; evaluate again to record it")
+        raise ValueError(
+            f"section {section.name!r}: the records carry no {LENGTH_KEY!r}; evaluate again to record it"
+        )
     edges = np.unique(np.quantile(lengths, np.linspace(0, 1, count + 1)))
     if len(edges) < 2:
         edges = np.array([edges[0], edges[0]])
@@ -235,8 +269,11 @@ def length_bins(section: Section, metric: str, count: int) -> Bins:
         per_bin: list[list[float]] = [[] for _ in range(len(edges) - 1)]  # the per-seed means in each bin
         for records in row.seeds.values():
             inside = [r for r in records if LENGTH_KEY in r]
-            index = np.clip(np.searchsorted(edges, [float(r[LENGTH_KEY]) for r in inside], side="right") - 1,
-                            0, len(edges) - 2)
+            index = np.clip(
+                np.searchsorted(edges, [float(r[LENGTH_KEY]) for r in inside], side="right") - 1,
+                0,
+                len(edges) - 2,
+            )
             for b in range(len(edges) - 1):
                 values = [float(r[metric]) for r, i in zip(inside, index) if i == b]
                 if values:

@@ -31,6 +31,7 @@ from decovln.core.pipeline import episodes_for, evaluation_job, policy_key, scen
 from decovln.core.progress import print_table
 from decovln.core.rollout import EpisodeResult
 from decovln.core.tasks import TASKS, RunContext
+from decovln.core.types import Episode
 from decovln.core.visualize import plot_topdown, save_video
 
 TABLE_KEYS = ("ne", "os", "sr", "spl", "ndtw", "sdtw")
@@ -130,8 +131,8 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
     return {**summary, "records": records, "folder": folder}
 
 
-def _run_shard(cfg: DictConfig, ctx: RunContext, episodes: list, all_episodes: list, limit: int | None,
-               partial: Path, label: str | None) -> None:
+def _run_shard(cfg: DictConfig, ctx: RunContext, episodes: list[Episode], all_episodes: list[Episode],
+               limit: int | None, partial: Path, label: str | None) -> None:
     """Roll out the shard's episodes not yet in ``partial`` (resumed), appending their records."""
     with MetricsWriter(partial) as writer:
         done = set(writer.ids)
@@ -139,7 +140,8 @@ def _run_shard(cfg: DictConfig, ctx: RunContext, episodes: list, all_episodes: l
         if done:
             print(f"eval: resuming {partial}: {len(done)} of {len(episodes)} episodes already recorded")
         job = evaluation_job(cfg, ctx, keep_frames=int(cfg.eval.maps), step_limit=limit)
-        results = run_rollouts(job, todo, int(cfg.eval.num_workers), description=f"eval {label or ''}".strip(),
+        results = run_rollouts(job, todo, int(cfg.eval.num_workers),
+                               description=f"eval {label or ''}".strip(),
                                on_result=lambda r: writer.write(r.episode_id, r.record()))
     _pictures(cfg, ctx, results, all_episodes)
 

@@ -123,5 +123,5 @@ def pipeline(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     write_job(ctx.run_dir, cfg, [(label, s["records"], s["folder"]) for label, s in results])
     ctx.logger.log_table("results", ["method", *COLUMNS], [[label, *[s[k]["mean"] for k in COLUMNS]] for label, s in results])
     print(f"results table: {ctx.run_dir / 'results.md'}")
-    return {"rows": {label: {k: v for k, v in s.items() if k not in ("records", "folder")} for label, s in results},
-            "minutes": minutes}
+    rows = {label: {k: v for k, v in s.items() if k not in ("records", "folder")} for label, s in results}
+    return {"rows": rows, "minutes": minutes}

@@ -15,8 +15,10 @@ from decovln.core.tasks import TASKS, RunContext
 @TASKS.register("report")
 def report(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     if cfg.sweep is None:
-        raise ValueError("task=report needs sweep=<dir>: a directory a multirun wrote "
-                         "(runs/multirun/<experiment>/<date>/<time>), or one holding job folders")
+        raise ValueError(
+            "task=report needs sweep=<dir>: a directory a multirun wrote "
+            "(runs/multirun/<experiment>/<date>/<time>), or one holding job folders"
+        )
     made = make_report(cfg.sweep, plain(cfg.logger), strict=True)
     return {"files": [str(p) for p in made.files]}
 

@@ -1,0 +1,17 @@
+# SLURM through submitit (hydra-submitit-launcher): one SLURM job per point of the sweep, as many
+# tasks and GPUs per node as the trainer's devices (Lightning reads the ranks from SLURM), for the
+# paper scale:
+#   python -m decovln +experiment=ablation_tau -m hydra/launcher=slurm scale=paper policy=llava_video_7b \
+#       trainer=ddp trainer.devices=8 trainer.num_nodes=1 hydra.launcher.partition=<partition>
+# The jobs share runs/cache (put paths.runs on a shared file system); the multirun's callback makes
+# the table on the submitting machine when the last job has returned.
+defaults:
+  - submitit_slurm
+
+nodes: ${trainer.num_nodes}
+gpus_per_node: ${trainer.devices}
+tasks_per_node: ${trainer.devices}
+cpus_per_task: 10
+mem_gb: 480
+timeout_min: 4320        # 3 days: SFT and ECF of the 7B model at the paper's data sizes
+partition: null

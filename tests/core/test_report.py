@@ -1,0 +1,240 @@
+"""The table of a sweep directory over made-up jobs (the folders Hydra and ``decovln.core.jobs`` write):
+cells over seeds, differences paired by episode and seed, the paper's values and verdicts, rows
+of a swept axis with the experiment's labels, sections, what is missing or left out, the figure and
+the wandb summary run. ``test_sweep.py`` runs a real sweep."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from omegaconf import OmegaConf
+
+from decovln.core.jobs import write_job
+from decovln.core.metrics import mean_ci_over_seeds
+from decovln.core.report.make import IncompleteSweep, make_report, summary_logger_options
+from decovln.core.report.spec import SpecError
+from decovln.core.report.table import HOLDS, NOT_SEPARABLE, REVERSED
+
+METRICS = ("ne", "os", "sr", "spl", "ndtw", "sdtw")
+
+
+def records(sr: list[float], seed: int = 0, lengths: list[float] | None = None) -> list[dict]:
+    lengths = lengths or [10.0] * len(sr)
+    return [
+        {
+            "episode_id": f"s{seed}e{i}",
+            **{m: (5.0 if m == "ne" else v) for m in METRICS},
+            "memory_bytes": 2048 * (1 + v),
+            "reference_length": length,
+        }
+        for i, (v, length) in enumerate(zip(sr, lengths))
+    ]
+
+
+def job(folder: Path, overrides: list[str], seed: int, rows: dict, dataset: str = "r2r_style") -> None:
+    (folder / ".hydra").mkdir(parents=True)
+    OmegaConf.save(OmegaConf.create(overrides), folder / ".hydra" / "overrides.yaml")
+    OmegaConf.save(
+        OmegaConf.create({"hydra": {"runtime": {"choices": {"dataset": dataset}}}}),
+        folder / ".hydra" / "hydra.yaml",
+    )
+    OmegaConf.save(OmegaConf.create({"seed": seed}), folder / ".hydra" / "config.yaml")
+    cfg = OmegaConf.create(
+        {
+            "experiment_name": "exp",
+            "task": {"name": "table"},
+            "seed": seed,
+            "dataset": {"name": dataset},
+            "eval": {"split": "val_unseen"},
+        }
+    )
+    write_job(folder, cfg, [(label, recs, folder) for label, recs in rows.items()])
+
+
+def sweep_dir(root: Path, params: dict, overrides: list[str], report: dict) -> Path:
+    root.mkdir(parents=True, exist_ok=True)
+    OmegaConf.save(
+        OmegaConf.create(
+            {
+                "experiment_name": "exp",
+                "report": report,
+                "hydra": {"sweeper": {"params": params}, "overrides": {"task": overrides}},
+            }
+        ),
+        root / "multirun.yaml",
+    )
+    return root
+
+
+TABLE_REPORT = {
+    "baseline": "base",
+    "paper_source": "tab:test",
+    "paper": {"r2r_style": {"base": {"sr": 40.0}, "better": {"sr": 50.0}}},
+    "claims": [
+        {"claim": "better > base on SR", "row": "better", "than": "base"},
+        {"claim": "worse > base on SR", "row": "worse", "than": "base"},
+        {"claim": "noisy > base on SR", "row": "noisy", "than": "base"},
+        {"claim": "better < base on memory", "row": "better", "than": "base", "metric": "memory_bytes"},
+    ],
+}
+
+
+@pytest.fixture
+def table_sweep(tmp_path) -> Path:
+    """Three seeds of a ``task.rows`` job: base succeeds in half the episodes, better in all, worse in
+    none, noisy in a seed-dependent half."""
+    root = sweep_dir(tmp_path / "sweep", {"seed": "0,1,2"}, ["+experiment=exp"], TABLE_REPORT)
+    for seed in range(3):
+        job(
+            root / f"{seed}_seed={seed}",
+            ["+experiment=exp", f"seed={seed}"],
+            seed,
+            {
+                "base": records([0, 1, 0, 1] * 5, seed),
+                "better": records([1, 1, 1, 1] * 5, seed),
+                "worse": records([0, 0, 0, 0] * 5, seed),
+                "noisy": records([1, 0, 1, 0] * 5 if seed else [0, 1, 0, 1] * 5, seed),
+            },
+        )
+    return root
+
+
+def test_cells_differences_paper_values_and_verdicts(table_sweep):
+    report = make_report(table_sweep)
+    table = report.table
+    (section,) = table.sections
+    assert section.name == "r2r_style" and list(section.rows) == ["base", "better", "worse", "noisy"]
+    base, better, noisy = section.rows["base"], section.rows["better"], section.rows["noisy"]
+    assert base.cells["sr"].mean == pytest.approx(50.0) and base.cells["sr"].seeds == 3
+    assert (noisy.cells["sr"].mean, noisy.cells["sr"].half) == pytest.approx(mean_ci_over_seeds([50.0] * 3))
+    assert better.diffs["sr"].mean == pytest.approx(50.0) and better.diffs["sr"].low > 0
+    assert (
+        noisy.diffs["sr"].low < 0 < noisy.diffs["sr"].high
+    )  # paired by episode and seed: +/-100 per episode
+    assert [v.verdict for v in table.verdicts] == [HOLDS, REVERSED, NOT_SEPARABLE, REVERSED]
+    text = report.files[0].read_text()
+    assert (
+        "| better | 0, 1, 2 | 5.00 ± 0.00 | 100.0 ± 0.0 | 100.0 ± 0.0 | 50.0 |" in text
+    )  # NE, OS, SR, paper SR
+    assert "| better > base on SR | r2r_style | +50.0 [+" in text and "| +10.0 | holds |" in text
+    csv_lines = report.files[1].read_text().splitlines()
+    assert "r2r_style,better,sr,3,100.0,0.0,50.0,base,50.0," in "\n".join(csv_lines)
+    assert len(csv_lines) == 1 + 4 * len(METRICS)
+
+
+def test_a_swept_axis_makes_labelled_rows_and_a_section_key_splits_the_table(tmp_path):
+    report = {
+        "baseline": "tau = 3 m",
+        "labels": {"correction.tau=1.0": "tau = 1 m", "correction.tau=3.0": "tau = 3 m"},
+        "paper": {"rxr_style": {"tau = 1 m": {"sr": 52.3}}},
+    }
+    params = {"correction.tau": "1.0,3.0", "dataset": "r2r_style,rxr_style", "seed": "0,1"}
+    root = sweep_dir(tmp_path / "sweep", params, ["+experiment=exp"], report)
+    i = 0
+    for tau in ("1.0", "3.0"):
+        for dataset in ("r2r_style", "rxr_style"):
+            for seed in (0, 1):
+                sr = [1, 1, 0, 0] if tau == "3.0" else [1, 0, 0, 0]
+                job(
+                    root / str(i),
+                    ["+experiment=exp", f"correction.tau={tau}", f"dataset={dataset}", f"seed={seed}"],
+                    seed,
+                    {None: records(sr, seed)},
+                    dataset,
+                )
+                i += 1
+    table = make_report(root).table
+    assert [s.name for s in table.sections] == ["r2r_style", "rxr_style"]
+    assert all(list(s.rows) == ["tau = 1 m", "tau = 3 m"] for s in table.sections)
+    assert table.sections[0].rows["tau = 1 m"].diffs["sr"].mean == pytest.approx(-25.0)
+    assert "| tau = 1 m | 0, 1 | 5.00 ± 0.00 |" in (root / "results.md").read_text()
+    assert table.paper("rxr_style", "tau = 1 m", "sr") == 52.3
+
+
+def test_missing_unfinished_duplicate_and_foreign_jobs_are_named(table_sweep):
+    (table_sweep / "2_seed=2" / "job.json").unlink()  # started, never finished
+    job(
+        table_sweep / "again" / "0",
+        ["+experiment=exp", "seed=0"],
+        0,
+        {
+            "base": records([0] * 20),
+            "better": records([1] * 20),
+            "worse": records([0] * 20),
+            "noisy": records([1] * 20),
+        },
+    )
+    job(table_sweep / "other", ["+experiment=other", "seed=0"], 0, {"base": records([0])})
+    with pytest.raises(IncompleteSweep, match=r"1 of 3 jobs are missing \(seed=2\)"):
+        make_report(table_sweep)
+    text = (table_sweep / "results.md").read_text()
+    assert "seed=2: started but not finished (no job.json in" in text
+    assert f"seed=0: 2 finished jobs; the newest, {table_sweep / 'again' / '0'}, is used" in text
+    assert f"{table_sweep / 'other'} is not a job of the declared grid" in text
+    assert "| base | 0, 1 |" in text
+
+
+def test_a_report_block_that_names_no_row_is_refused(table_sweep):
+    spec = OmegaConf.load(table_sweep / "multirun.yaml")
+    spec.report.claims[0].than = "nope"
+    OmegaConf.save(spec, table_sweep / "multirun.yaml")
+    with pytest.raises(
+        SpecError, match=r"report.claims\[0\].than='nope' is not a row of the table; rows: base, better"
+    ):
+        make_report(table_sweep)
+
+
+def test_figure_panels_over_rows_and_over_path_length_bins(tmp_path):
+    report = {
+        "baseline": "K = 8",
+        "figure": {
+            "metric": "sr",
+            "reference": "uniform",
+            "panels": [
+                {"title": "SR against K", "xlabel": "K", "x": {"K = 2": 2, "K = 8": 8}},
+                {"title": "SR against length", "bins": 2},
+            ],
+        },
+    }
+    root = sweep_dir(tmp_path / "sweep", {"seed": "0,1"}, [], report)
+    for seed in (0, 1):
+        lengths = [10.0, 12.0, 20.0, 22.0]
+        job(
+            root / str(seed),
+            [f"seed={seed}"],
+            seed,
+            {
+                "uniform": records([0, 0, 0, 1], seed, lengths),
+                "K = 2": records([1, 0, 0, 0], seed, lengths),
+                "K = 8": records([1, 1, 0, 1], seed, lengths),
+            },
+        )
+    made = make_report(root)
+    png = root / "results.png"
+    assert png in made.files and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    text = made.files[0].read_text()
+    assert "## SR against length — r2r_style" in text and "| row | 10.0–16.0 m | 16.0–22.0 m |" in text
+    assert "| K = 8 | 100.0 ± 0.0 | 50.0 ± 0.0 |" in text
+
+
+def test_the_summary_run_is_one_offline_wandb_run_in_the_experiment_group(table_sweep, tmp_path, monkeypatch):
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    options = {
+        "name": "wandb",
+        "project": "decovln-test",
+        "save_dir": str(tmp_path / "wandb-runs"),
+        "mode": "offline",
+        "group": "default",
+        "job_type": "eval",
+        "run_name": None,
+    }
+    assert summary_logger_options(options, "exp") == {
+        **options,
+        "group": "exp",
+        "job_type": "report",
+        "run_name": "exp (table)",
+    }
+    make_report(table_sweep, options)
+    (run,) = (tmp_path / "wandb-runs" / "wandb").glob("offline-run-*")
+    assert any(run.glob("*.wandb"))
