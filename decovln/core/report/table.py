@@ -190,6 +190,10 @@ def verdict(diff: Diff | None, lower_is_better: bool) -> str:
     return HOLDS if better else REVERSED if worse else NOT_SEPARABLE
 
 
+class NothingToReport(ValueError):
+    """The sweep directory holds no finished job."""
+
+
 def build_table(sweep: Sweep) -> Table:
     """Cells, differences and verdicts of every finished job of ``sweep``; the report block is checked
     against the rows and sections the grid declares first."""
@@ -233,10 +237,6 @@ def build_table(sweep: Sweep) -> Table:
                 )
             )
     return Table(sweep, sections, verdicts)
-
-
-class NothingToReport(ValueError):
-    """The sweep directory holds no finished job."""
 
 
 # --------------------------------------------------------------------------- SR against path length
