@@ -17,6 +17,12 @@ from decovln.core.report.spec import PanelConfig, metric_info
 from decovln.core.report.table import Section, Table, length_bins
 
 
+def _errorbar(ax, points: list, **style) -> None:
+    """``(x, cell)`` points as means with their CI half-widths."""
+    ax.errorbar([x for x, _ in points], [c.mean for _, c in points], yerr=[c.half for _, c in points],
+                marker="o", capsize=3, **style)
+
+
 def _x_panel(ax, table: Table, panel: PanelConfig, metric: str, reference: str | None) -> None:
     for i, section in enumerate(table.sections):
         color = f"C{i}"
@@ -27,16 +33,7 @@ def _x_panel(ax, table: Table, panel: PanelConfig, metric: str, reference: str |
         ]
         points = [(x, c) for x, c in points if c is not None]
         if points:
-            points.sort(key=lambda p: p[0])
-            ax.errorbar(
-                [x for x, _ in points],
-                [c.mean for _, c in points],
-                yerr=[c.half for _, c in points],
-                marker="o",
-                capsize=3,
-                color=color,
-                label=section.name,
-            )
+            _errorbar(ax, sorted(points, key=lambda p: p[0]), color=color, label=section.name)
         ref = section.rows.get(reference) if reference is not None else None
         if ref is not None and ref.cells.get(metric) is not None:
             ax.axhline(
@@ -52,15 +49,7 @@ def _bins_panel(ax, section: Section, panel: PanelConfig, metric: str) -> None:
     bins = length_bins(section, metric, panel.bins)
     centres = [(a + b) / 2 for a, b in zip(bins.edges[:-1], bins.edges[1:])]
     for label, cells in bins.cells.items():
-        points = [(x, c) for x, c in zip(centres, cells) if c is not None]
-        ax.errorbar(
-            [x for x, _ in points],
-            [c.mean for _, c in points],
-            yerr=[c.half for _, c in points],
-            marker="o",
-            capsize=3,
-            label=label,
-        )
+        _errorbar(ax, [(x, c) for x, c in zip(centres, cells) if c is not None], label=label)
     ax.set_xticks(centres, [f"{a:.0f}–{b:.0f}" for a, b in zip(bins.edges[:-1], bins.edges[1:])])
 
 
