@@ -193,10 +193,15 @@ def read_pairs(folder: Path) -> list[StateActionPair]:
 
 
 class CorrectionSamples(Dataset):
-    """``TrainingSample``s of the stored pairs of one or more collections (frames memory-mapped)."""
+    """``TrainingSample``s of the stored pairs of one or more collections (frames memory-mapped).
 
-    def __init__(self, roots: Sequence[str | Path]) -> None:
+    ``features_of(store)`` (e.g. ``demos.cached_frame_features``) gives the frames' cached features,
+    which then replace the RGB frames, as the SFT samples of a frozen vision tower do."""
+
+    def __init__(self, roots: Sequence[str | Path],
+                 features_of: Callable[[EpisodeStore], FrameFeatures | None] | None = None) -> None:
         self.stores = [EpisodeStore(Path(r) / "episodes") for r in roots if (Path(r) / "episodes").is_dir()]
+        self.features = [features_of(store) if features_of is not None else None for store in self.stores]
         self.index: list[tuple[int, int, StateActionPair]] = []
         for s, store in enumerate(self.stores):
             for e, folder in enumerate(store.folders):
@@ -208,12 +213,19 @@ class CorrectionSamples(Dataset):
     def __getitem__(self, i: int) -> TrainingSample:
         s, e, pair = self.index[i]
         episode = self.stores[s].load(e)
-        recent = np.asarray(episode.rgb[pair.recent])
-        memory = np.asarray(episode.rgb[pair.memory]) if pair.memory else np.zeros((0, *recent.shape[1:]), np.uint8)
+        memory_features = recent_features = None
+        if self.features[s] is not None:
+            cached = self.features[s](e)
+            memory_features, recent_features = cached[pair.memory], cached[pair.recent]
+            memory = recent = np.zeros((0, *episode.rgb.shape[1:]), np.uint8)
+        else:
+            recent = np.asarray(episode.rgb[pair.recent])
+            memory = np.asarray(episode.rgb[pair.memory]) if pair.memory else np.zeros((0, *recent.shape[1:]), np.uint8)
         return TrainingSample(
             instruction=episode.instruction, memory_rgb=memory, recent_rgb=recent, target=list(pair.target),
             memory_token_mask=pair.token_mask, episode_id=pair.episode_id, t=pair.t,
             history=tuple(int(a) for a in episode.actions[: pair.t]),
+            memory_features=memory_features, recent_features=recent_features,
         )
 
 

@@ -75,10 +75,13 @@ def ecf_trainer(cfg: DictConfig) -> dict[str, Any]:
     return {**plain(cfg.trainer), **plain(cfg.ecf.trainer)}
 
 
+ECF_FORMAT = 2  # 2: with a frozen vision tower, correction and replay samples read cached features (as SFT)
+
+
 def ecf_key(cfg: DictConfig, iteration: int | None = None) -> dict[str, Any]:
     iteration = strategy(cfg).iterations if iteration is None else iteration
     trainer = {k: v for k, v in ecf_trainer(cfg).items() if k in TRAINING_OPTIONS}
-    return {"sft": sft_key(cfg), "data": [correction_key(cfg, j) for j in range(1, iteration + 1)],
+    return {"format": ECF_FORMAT, "sft": sft_key(cfg), "data": [correction_key(cfg, j) for j in range(1, iteration + 1)],
             "replay": demos_key(cfg), "train": {k: plain(cfg.ecf)[k] for k in TRAIN_OPTIONS},
             "trainer": trainer, "seed": int(cfg.seed)}
 
@@ -179,9 +182,10 @@ def correction_samples(cfg: DictConfig, ctx: RunContext, iteration: int, policy:
                              "cannot answer VL questions; set ecf.mix.vlqa=0")
         correction = CorrectionEpisodes(roots, lambda store: cached_frame_features(policy, store))
         return correction, {"replay": (chunk_samples(cfg, ctx, demos_artifact(cfg, ctx), policy), cfg.ecf.mix.replay)}
-    correction = CorrectionSamples(roots)
-    return correction, {"replay": (chunk_samples(cfg, ctx, demos_artifact(cfg, ctx)), cfg.ecf.mix.replay),
-                        "vlqa": (QASamples(vlqa_artifact(cfg, ctx)), cfg.ecf.mix.vlqa)}
+    frozen = bool(cfg.sft.optim.freeze_vision)  # as in SFT: the frozen tower's cached features, not pixels
+    correction = CorrectionSamples(roots, (lambda store: cached_frame_features(policy, store)) if frozen else None)
+    return correction, {"replay": (chunk_samples(cfg, ctx, demos_artifact(cfg, ctx), policy), cfg.ecf.mix.replay),
+                        "vlqa": (QASamples(vlqa_artifact(cfg, ctx), policy.frame_features if frozen else None), cfg.ecf.mix.vlqa)}
 
 
 def train_ecf(cfg: DictConfig, ctx: RunContext, iteration: int, path: Path) -> None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +25,7 @@ from torch.utils.data import Dataset
 from decovln.core.artifacts import atomic_write_json
 from decovln.core.interfaces import SceneSemantics, Simulator
 from decovln.core.progress import track
-from decovln.core.types import AgentState, TrainingSample
+from decovln.core.types import AgentState, FrameRecord, TrainingSample
 
 
 def question_answer(segmentation: np.ndarray, semantics: SceneSemantics, xy: np.ndarray, min_fraction: float,
@@ -63,20 +64,29 @@ def write_qa_set(simulator: Simulator, root: Path, frames_per_scene: int, seed: 
 
 
 class QASamples(Dataset):
-    """The QA set of ``write_qa_set`` as ``TrainingSample``s (frames memory-mapped)."""
+    """The QA set of ``write_qa_set`` as ``TrainingSample``s (frames memory-mapped).
 
-    def __init__(self, root: str | Path) -> None:
+    ``frame_features`` (a policy's, e.g. a frozen vision tower's) turns every frame into its cached
+    features once; the samples then carry those instead of pixels, like the SFT and correction samples."""
+
+    def __init__(self, root: str | Path,
+                 frame_features: Callable[[Sequence[FrameRecord]], np.ndarray | None] | None = None) -> None:
         root = Path(root)
         self.frames = np.load(root / "frames.npy", mmap_mode="r")
         self.qa: list[dict[str, Any]] = json.loads((root / "qa.json").read_text())
+        records = [FrameRecord(i, np.asarray(f)) for i, f in enumerate(self.frames)] if frame_features else []
+        self.features = frame_features(records) if frame_features else None
 
     def __len__(self) -> int:
         return len(self.qa)
 
     def __getitem__(self, i: int) -> TrainingSample:
         item = self.qa[i]
-        frame = np.array(self.frames[i: i + 1])  # a copy out of the memory map
+        empty = np.zeros((0, *self.frames.shape[1:]), np.uint8)
+        features = None if self.features is None else self.features[i: i + 1]
+        frame = empty if features is not None else np.array(self.frames[i: i + 1])  # a copy out of the memory map
         return TrainingSample(
-            instruction=item["question"], memory_rgb=np.zeros((0, *frame.shape[1:]), np.uint8), recent_rgb=frame,
-            target=[], episode_id=f"vlqa/{item['scene_id']}/{i}", answer=item["answer"],
+            instruction=item["question"], memory_rgb=empty, recent_rgb=frame, target=[],
+            episode_id=f"vlqa/{item['scene_id']}/{i}", answer=item["answer"],
+            memory_features=None if features is None else features[:0], recent_features=features,
         )

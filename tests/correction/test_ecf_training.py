@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from torch.utils.data import Subset
 
@@ -92,3 +93,41 @@ def test_correction_episodes_label_the_pairs_steps_for_a_recurrent_policy(setup,
     with torch.no_grad():
         loss, _ = policy.loss(policy.collate([data[i] for i in range(len(data))]))
     assert torch.isfinite(loss)
+
+
+def test_correction_pairs_read_a_frozen_towers_cached_features_like_their_frames(setup, tmp_path):
+    """With ``freeze_vision`` ECF trains on the frames' cached features, as SFT does: same samples,
+    same loss as from the pixels, and no pixels (so no augmentation SFT never saw)."""
+    cfg, _, episodes = setup
+    strategy = CORRECTIONS.build({"name": "trust_region", "tau": 3.0})
+    root = tmp_path / "correction"
+    job = RolloutJob(rollout_parts, dict(simulator=plain(cfg.simulator), memory=plain(cfg.memory), policy=FORWARD,
+                                         num_envs=2, expert=plain(cfg.expert), per_step=True,
+                                         hooks=[CorrectionHook(strategy, 1, root, plain(cfg.expert))]))
+    collect_corrections(job, root, episodes, 8, num_workers=1, round_episodes=2)
+    policy = VLMPolicy(corpus=[e.instruction.instruction_text for e in episodes], **TINY)
+    pixels = CorrectionSamples([root])
+    cached = CorrectionSamples([root], lambda store: cached_frame_features(policy, store))
+    assert len(cached) == len(pixels) == 8
+    for a, b in zip((pixels[i] for i in range(8)), (cached[i] for i in range(8))):
+        assert b.recent_rgb.shape[0] == b.memory_rgb.shape[0] == 0
+        assert len(b.recent_features) == len(a.recent_rgb) and len(b.memory_features) == len(a.memory_rgb)
+        assert (b.target, b.history, b.t) == (a.target, a.history, a.t)
+    with torch.no_grad():
+        from_pixels = float(policy.loss(policy.collate([pixels[i] for i in range(8)]))[0])
+        from_cache = float(policy.loss(policy.collate([cached[i] for i in range(8)]))[0])
+    assert from_cache == pytest.approx(from_pixels, rel=1e-2)  # float16 cache
+
+
+def test_vlqa_samples_read_cached_features_like_their_frames(setup, tmp_path):
+    cfg, _, episodes = setup
+    write_qa_set(SIMULATORS.build(plain(cfg.simulator)), tmp_path, frames_per_scene=1, seed=0)
+    pixels = QASamples(tmp_path)
+    policy = VLMPolicy(corpus=[e.instruction.instruction_text for e in episodes] + [q["answer"] for q in pixels.qa], **TINY)
+    cached = QASamples(tmp_path, policy.frame_features)
+    n = len(pixels)
+    assert all(cached[i].recent_rgb.shape[0] == 0 and len(cached[i].recent_features) == 1 for i in range(n))
+    with torch.no_grad():
+        from_pixels = float(policy.loss(policy.collate([pixels[i] for i in range(n)]))[0])
+        from_cache = float(policy.loss(policy.collate([cached[i] for i in range(n)]))[0])
+    assert from_cache == pytest.approx(from_pixels, rel=1e-2)  # float16 cache

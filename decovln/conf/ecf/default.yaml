@@ -10,9 +10,9 @@ max_pairs_per_episode: null  # an episode ends once it has given this many pairs
 num_envs: 4               # simulators per worker = policy batch
 num_workers: 2            # rollout processes
 forward_noise: 0.0        # action noise off during ECF collection (paper); visual augmentation stays
-turn_noise: 0.0           #   on in training (ecf.data.augment)
+turn_noise: 0.0           #   on in training (ecf.data.augment), except on a frozen tower's cached features (as in SFT)
 stats_tau: 3.0            # trust region of the statistics when the strategy has no tau (dagger)
-stats_on_path_tolerance: 0.1
+stats_on_path_tolerance: 0.0
 mix:                      # samples per correction pair in the fine-tuning set
   replay: 0.5             # replayed SFT demo chunks (ChunkSamples over the demos artifact)
   vlqa: 0.25              # visual-language QA frames (against forgetting)

@@ -4,11 +4,13 @@ At every step ``DM(s_t) = min_{s* in P_exp} d_g(s_t, s*)``; a state with
 ``on_path_tolerance < DM <= tau`` is stored with the expert's label, ``DM > tau`` aborts the
 episode, and the episode also ends at the goal (STOP) or on failure (step limit).
 
-The paper's ``0 < DM`` cannot be tested on continuous positions: an agent exactly on the reference
-polyline reads a few centimetres (the geodesic field lives on a grid and is interpolated). The
-default tolerance, 0.1 m, is two cells of the houses grid (0.05 m) and under half a forward step
-(0.125 m): states the expert's own rollout also visits are not stored, while one sideways step off
-the path already counts as a deviation.
+The default, ``on_path_tolerance = 0``, is the paper's ``0 < DM``. On continuous positions it holds
+for almost every visited state: even an agent exactly on the reference polyline reads a few
+centimetres (the geodesic field lives on a 0.05 m grid and is interpolated), so every state inside
+the region is stored, the on-path ones with their forward and STOP labels included. A tolerance
+> 0 keeps only the states that left the path; at 0.1 m (two grid cells) the small-scale VLM's
+correction set held no STOP label and 18 % forward labels, and its fine-tuned policy stopped in no
+episode (README, "Corrective fine-tuning").
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from decovln.core.interfaces import CORRECTIONS, CorrectionStrategy, StepLabel
 class TrustRegion(CorrectionStrategy):
     iterations = 1
 
-    def __init__(self, tau: float = 3.0, on_path_tolerance: float = 0.1) -> None:
+    def __init__(self, tau: float = 3.0, on_path_tolerance: float = 0.0) -> None:
         if not 0 <= on_path_tolerance < tau:
             raise ValueError(f"correction 'trust_region': need 0 <= on_path_tolerance < tau, "
                              f"got on_path_tolerance={on_path_tolerance}, tau={tau}")
