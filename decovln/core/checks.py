@@ -38,7 +38,8 @@ def check_config(cfg: DictConfig) -> None:
             registry.check(plain(cfg[group]))
             registry.build(plain(cfg[group]))
     if "eval" in cfg:
-        from decovln.core.stages.eval import parse_shard
+        from decovln.core.stages.eval import parse_shard, video_format
 
         parse_shard(cfg.eval.shard)
+        video_format(cfg.eval.get("video"))
         check_ablation(cfg.eval.get("ablate"))

@@ -31,12 +31,85 @@ def plot_topdown(semantics: SceneSemantics, out_path: str | os.PathLike, referen
     ``occupancy`` is ``(blocked, (xmin, ymin, xmax, ymax))`` with ``blocked[i, j]`` the cell at
     ``(xmin + j * res, ymin + i * res)``; it is drawn as a grey underlay.
     """
+    import matplotlib.pyplot as plt
+
+    fig, _ = _draw_topdown(semantics, reference_path, trajectory, occupancy, title)
+    out = Path(out_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.stem}.tmp{out.suffix}")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, out)
+    return out
+
+
+def topdown_video_frames(semantics: SceneSemantics, frames: Sequence[np.ndarray], trajectory: np.ndarray,
+                         reference_path: np.ndarray | None = None,
+                         occupancy: tuple[np.ndarray, tuple[float, float, float, float]] | None = None,
+                         title: str | None = None, dpi: int = 60) -> list[np.ndarray]:
+    """One uint8 ``[H, W, 3]`` picture per step: the agent's view (scaled to the map's height) beside
+    the top-down map with the trajectory so far and the agent's position at that step.
+
+    The map is drawn once; each step adds the trajectory in pixels, so a 500-step episode costs one
+    matplotlib figure, not 500."""
+    import matplotlib.pyplot as plt
+
+    if len(frames) == 0:
+        raise ValueError("topdown_video_frames: no frames")
+    fig, ax = _draw_topdown(semantics, reference_path, None, occupancy, title)
+    fig.set_dpi(dpi)
+    fig.canvas.draw()
+    base = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    xy = np.asarray(trajectory, dtype=float).reshape(-1, 2)
+    pixels = ax.transData.transform(xy) if len(xy) else np.zeros((0, 2))
+    plt.close(fig)
+    height = base.shape[0]
+    cols = np.round(pixels[:, 0]).astype(int)
+    rows = np.round(height - pixels[:, 1]).astype(int)  # display y grows upwards, image rows downwards
+    path = base.copy()
+    out = []
+    for t, frame in enumerate(frames):
+        i = min(t, len(xy) - 1)
+        if i >= 1:
+            _line(path, rows[i - 1], cols[i - 1], rows[i], cols[i], (214, 39, 40))
+        picture = path.copy()
+        if i >= 0:
+            _dot(picture, rows[i], cols[i], 4, (214, 39, 40))
+        view = np.asarray(frame, dtype=np.uint8)
+        k = max(1, height // view.shape[0])
+        view = np.repeat(np.repeat(view, k, axis=0), k, axis=1)
+        pad = np.full((height, view.shape[1], 3), 255, np.uint8)
+        top = (height - view.shape[0]) // 2
+        pad[top: top + view.shape[0]] = view
+        out.append(np.concatenate([pad, picture], axis=1))
+    return out
+
+
+def _line(image: np.ndarray, r0: int, c0: int, r1: int, c1: int, color: tuple[int, int, int]) -> None:
+    """A 2-pixel-wide segment, in place (points clipped to the image)."""
+    n = max(abs(r1 - r0), abs(c1 - c0), 1)
+    rr = np.round(np.linspace(r0, r1, n + 1)).astype(int)
+    cc = np.round(np.linspace(c0, c1, n + 1)).astype(int)
+    h, w = image.shape[:2]
+    for dr, dc in ((0, 0), (1, 0), (0, 1), (1, 1)):
+        r, c = np.clip(rr + dr, 0, h - 1), np.clip(cc + dc, 0, w - 1)
+        image[r, c] = color
+
+
+def _dot(image: np.ndarray, r: int, c: int, radius: int, color: tuple[int, int, int]) -> None:
+    h, w = image.shape[:2]
+    rr, cc = np.ogrid[:h, :w]
+    image[(rr - r) ** 2 + (cc - c) ** 2 <= radius ** 2] = color
+
+
+def _draw_topdown(semantics: SceneSemantics, reference_path: np.ndarray | None, trajectory: np.ndarray | None,
+                  occupancy: tuple[np.ndarray, tuple[float, float, float, float]] | None, title: str | None):
+    """The map's figure and axes (see ``plot_topdown``)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.patches import Rectangle
-
     rooms = semantics.rooms
     if not rooms:
         raise ValueError(f"scene {semantics.scene_id}: no rooms to draw")
@@ -84,18 +157,12 @@ def plot_topdown(semantics: SceneSemantics, out_path: str | os.PathLike, referen
     ax.set_title(f"{title or 'scene ' + semantics.scene_id}  (metres)", fontsize=10)
     ax.tick_params(labelsize=7)
     fig.tight_layout()
-    out = Path(out_path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.tmp{out.suffix}")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, out)
-    return out
+    return fig, ax
 
 
 def save_video(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: int = 10) -> Path:
-    """Write uint8 ``[H, W, 3]`` frames as ``.gif`` or ``.mp4`` (by the suffix of ``path``; mp4 needs
-    the ``imageio[ffmpeg]`` extra)."""
+    """Write uint8 ``[H, W, 3]`` frames as ``.gif`` or ``.mp4`` (by the suffix of ``path``; mp4 through
+    ``imageio[ffmpeg]``, H.264, an odd side padded by one pixel)."""
     import imageio.v2 as imageio
 
     out = Path(path)
@@ -113,8 +180,10 @@ def save_video(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: int =
         if out.suffix.lower() == ".gif":
             imageio.mimsave(tmp, arrays, duration=1.0 / fps, loop=0)
         else:
+            h, w = arrays[0].shape[:2]  # H.264 in yuv420p needs even sides: repeat the last row / column
+            even = [np.pad(a, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge") for a in arrays]
             try:
-                imageio.mimsave(tmp, arrays, fps=fps, macro_block_size=1)
+                imageio.mimsave(tmp, even, fps=fps, macro_block_size=1)
             except ValueError as exc:
                 raise RuntimeError(f"save_video: writing {out} needs an mp4 backend "
                                    "(pip install imageio[ffmpeg]); or use a .gif path") from exc

@@ -99,7 +99,15 @@ def test_eval_writes_valid_metrics(runs, policy):
     cfg, ctx = setup(runs, f"policy={policy}", "memory=recent", "eval.maps=1")
     summary = evaluate(cfg, ctx)
     assert 0.0 <= summary["sr"]["mean"] <= 1.0 and np.isfinite(summary["ne"]["mean"])
-    assert any((ctx.run_dir / "episodes").glob("*.png")) and any((ctx.run_dir / "episodes").glob("*.gif"))
+    assert any((ctx.run_dir / "episodes").glob("*.png")) and any((ctx.run_dir / "episodes").glob("*.mp4"))
+
+
+def test_eval_video_option_is_checked(runs):
+    from decovln.core.checks import check_config
+
+    with pytest.raises(ValueError, match="eval.video='avi'; valid: mp4, gif, null"):
+        cfg, _ = setup(runs, "policy=forward", "memory=recent", "eval.video=avi")
+        check_config(cfg)
 
 
 def test_sharded_eval_merges_exactly(runs):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from decovln.core import geometry
-from decovln.core.visualize import plot_topdown, save_video
+from decovln.core.visualize import plot_topdown, save_video, topdown_video_frames
 
 
 def test_topdown_png_and_gif(env, tmp_path):
@@ -24,3 +24,26 @@ def test_topdown_png_and_gif(env, tmp_path):
     assert len(imageio.mimread(gif)) == len(frames)
     with pytest.raises(ValueError, match="must end in .gif or .mp4"):
         save_video(frames, tmp_path / "ep.avi")
+
+
+def test_mp4_of_the_agent_view_beside_the_map(env, tmp_path):
+    obs, _ = env.reset(seed=1)
+    frames = [obs["rgb"]]
+    for a in (1, 1, 2, 1, 3, 1):
+        obs, *_ = env.step(a)
+        frames.append(obs["rgb"])
+    ref = np.array([geometry.position_to_xy(p) for p in env.episode.reference_path])
+    traj = np.asarray(env.trajectory)
+    pictures = topdown_video_frames(env.semantics(), frames, traj, ref, env.navigation_map(), "ep")
+    assert len(pictures) == len(frames) and len({p.shape for p in pictures}) == 1
+    height, width = pictures[0].shape[:2]
+    assert width > height >= frames[0].shape[0]
+    scaled = height // frames[0].shape[0]
+    top = (height - scaled * frames[0].shape[0]) // 2
+    assert np.array_equal(pictures[3][top, :scaled * frames[0].shape[1]: scaled], frames[3][0])  # the view, scaled
+    maps = [p[:, scaled * frames[0].shape[1]:] for p in pictures]
+    assert (maps[0] != maps[-1]).any() and np.array_equal(maps[2], maps[3])  # it moves on the map; a turn does not
+    mp4 = save_video(pictures, tmp_path / "ep.mp4", fps=5)
+    reader = imageio.get_reader(mp4)
+    assert reader.count_frames() == len(pictures)
+    assert reader.get_data(0).shape[:2] == (height + height % 2, width + width % 2)

@@ -32,7 +32,7 @@ from decovln.core.progress import print_table
 from decovln.core.rollout import EpisodeResult
 from decovln.core.tasks import TASKS, RunContext
 from decovln.core.types import Episode
-from decovln.core.visualize import plot_topdown, save_video
+from decovln.core.visualize import plot_topdown, save_video, topdown_video_frames
 
 TABLE_KEYS = ("ne", "os", "sr", "spl", "ndtw", "sdtw")
 ENDINGS = ("stop", "limit", "abort")  # how episodes end (EpisodeResult.ended_by)
@@ -146,6 +146,18 @@ def _run_shard(cfg: DictConfig, ctx: RunContext, episodes: list[Episode], all_ep
     _pictures(cfg, ctx, results, all_episodes)
 
 
+VIDEO_FORMATS = ("mp4", "gif")
+
+
+def video_format(value: Any) -> str | None:
+    """``eval.video``: ``mp4`` (default), ``gif``, or null / false for no video."""
+    if value is None or value is False:
+        return None
+    if value not in VIDEO_FORMATS:
+        raise ValueError(f"eval.video={value!r}; valid: {', '.join(VIDEO_FORMATS)}, null (no video)")
+    return str(value)
+
+
 def _pictures(cfg: DictConfig, ctx: RunContext, results: list[EpisodeResult], episodes) -> None:
     """Top-down maps and videos of the episodes whose frames were kept."""
     kept = [r for r in results if r.frames is not None]
@@ -163,8 +175,10 @@ def _pictures(cfg: DictConfig, ctx: RunContext, results: list[EpisodeResult], ep
         plot_topdown(semantics, png, reference_path=reference, trajectory=r.trajectory,
                      occupancy=occupancy, title=f"{r.episode_id}  SR={r.metrics['sr']:.0f} NE={r.metrics['ne']:.2f} m")
         ctx.logger.log_image(f"map/{name}", png)
-        if cfg.eval.video:
-            save_video(r.frames, out / f"{name}.gif")
+        video = video_format(cfg.eval.video)
+        if video is not None:
+            pictures = topdown_video_frames(semantics, r.frames, r.trajectory, reference, occupancy, title=r.episode_id)
+            save_video(pictures, out / f"{name}.{video}")
 
 
 @TASKS.register("eval")

@@ -1,7 +1,7 @@
 # SLURM through submitit (hydra-submitit-launcher): one SLURM job per point of the sweep, as many
 # tasks and GPUs per node as the trainer's devices (Lightning reads the ranks from SLURM), for the
 # paper scale:
-#   python -m decovln +experiment=ablation_tau -m hydra/launcher=slurm scale=paper policy=llava_video_7b \
+#   python -m decovln -m +experiment=ablation_tau hydra/launcher=slurm scale=paper policy=llava_video_7b \
 #       trainer=ddp trainer.devices=8 trainer.num_nodes=1 hydra.launcher.partition=<partition>
 # The jobs share runs/cache (put paths.runs on a shared file system); the multirun's callback makes
 # the table on the submitting machine when the last job has returned.
