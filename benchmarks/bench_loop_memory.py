@@ -40,7 +40,8 @@ def config(runs: str, resolution: int, memory: str = "amr_streaming", steps: int
 def prepare(runs: str, resolution: int) -> None:
     """Generate the episodes and pretrain the encoder once, outside the measured processes."""
     from decovln.core.loggers import NoLogger
-    from decovln.core.pipeline import encoder_loader, episodes_for
+    from decovln.core.graph.encoder import loader as encoder_loader
+    from decovln.core.graph.episodes import for_split as episodes_for
     from decovln.core.tasks import RunContext
 
     cfg = config(runs, resolution)
@@ -54,7 +55,8 @@ def measure(runs: str, resolution: int, memory: str, steps: int, mode: str) -> d
     import torch
 
     from decovln.core.loggers import NoLogger
-    from decovln.core.pipeline import episodes_for, evaluation_job
+    from decovln.core.graph.episodes import for_split as episodes_for
+    from decovln.core.graph.eval import rollout_job as evaluation_job
     from decovln.core.rollout import RolloutHook, rollout
     from decovln.core.tasks import RunContext
 

@@ -32,7 +32,7 @@ from decovln.core.components import memory_factory
 from decovln.core.config import plain, register_configs
 from decovln.core.interfaces import ENCODERS, EXPERTS, POLICIES, SIMULATORS
 from decovln.core.loggers import NoLogger
-from decovln.core.pipeline import episodes_for
+from decovln.core.graph.episodes import for_split as episodes_for
 from decovln.core.progress import print_table
 from decovln.core.rollout import rollout
 from decovln.core.tasks import RunContext

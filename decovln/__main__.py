@@ -16,7 +16,7 @@ from omegaconf import DictConfig  # noqa: E402
 
 from decovln.core.config import CONFIG_MODULE, register_configs, validate  # noqa: E402
 from decovln.core.registry import RegistryError  # noqa: E402
-from decovln.core.tasks import run_task  # noqa: E402
+from decovln.core.run import run_task  # noqa: E402
 
 log = logging.getLogger("decovln")
 

@@ -15,6 +15,7 @@ from decovln.core.components import memory_factory
 from decovln.core.config import plain
 from decovln.core.episodes import dataset_options, dataset_splits, invalid_policy
 from decovln.core.input_ablation import check_ablation
+from decovln.core.visualize import video_format
 from decovln.core.interfaces import CORRECTIONS, DATASETS, ENCODERS, EXPERTS, POLICIES, SIMULATORS
 
 CHECKED = {"simulator": SIMULATORS, "encoder": ENCODERS, "policy": POLICIES}
@@ -38,7 +39,7 @@ def check_config(cfg: DictConfig) -> None:
             registry.check(plain(cfg[group]))
             registry.build(plain(cfg[group]))
     if "eval" in cfg:
-        from decovln.core.stages.eval import parse_shard, video_format
+        from decovln.core.graph.eval import parse_shard
 
         parse_shard(cfg.eval.shard)
         video_format(cfg.eval.get("video"))

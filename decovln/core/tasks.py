@@ -1,4 +1,4 @@
-"""Stage dispatch: ``task=<name>`` runs the stage function registered under that name.
+"""Stages: ``task=<name>`` names a stage function registered in ``TASKS`` (run by ``core.run``).
 
 A stage is ``fn(cfg, ctx) -> dict | None``; ``ctx`` gives it the run directory, the artifact cache
 and the logger. Stages live in ``decovln/core/stages/`` and reach plugins only through registries.
@@ -14,13 +14,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hydra.core.hydra_config import HydraConfig
-from hydra.types import RunMode
 from omegaconf import DictConfig
 
-from decovln.core.artifacts import clean_cache
-from decovln.core.config import plain
-from decovln.core.loggers import LOGGERS, NoLogger, RunLogger
+from decovln.core.loggers import RunLogger
 from decovln.core.registry import Registry
 
 
@@ -33,31 +29,3 @@ class RunContext:
 
 Stage = Callable[[DictConfig, RunContext], "dict[str, Any] | None"]
 TASKS: Registry[Stage] = Registry("task")
-
-
-def build_logger(cfg: DictConfig) -> RunLogger:
-    options = plain(cfg.logger)
-    if options.get("name") == "wandb":
-        options.setdefault("config", plain(cfg))
-        multirun = HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
-        if options.get("run_name") is None and multirun:
-            options["run_name"] = HydraConfig.get().job.override_dirname or None
-    return LOGGERS.build(options)
-
-
-def run_task(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any] | None:
-    """Check every option (``decovln.core.checks``), remove temporary folders that killed runs left
-    in the cache, build the logger, run the selected stage, and always finish the logger."""
-    from decovln.core.checks import check_config
-    from decovln.core.stages import import_stages
-
-    import_stages()
-    stage = TASKS.get(cfg.task.name)
-    check_config(cfg)
-    clean_cache(cfg.paths.cache)
-    logger = NoLogger() if getattr(stage, "own_logger", False) else build_logger(cfg)
-    ctx = RunContext(Path(run_dir), Path(cfg.paths.cache), logger)
-    try:
-        return stage(cfg, ctx)
-    finally:
-        ctx.logger.finish()

@@ -160,6 +160,18 @@ def _draw_topdown(semantics: SceneSemantics, reference_path: np.ndarray | None, 
     return fig, ax
 
 
+VIDEO_FORMATS = ("mp4", "gif")
+
+
+def video_format(value: object) -> str | None:
+    """``eval.video``: ``mp4`` (default), ``gif``, or null / false for no video."""
+    if value is None or value is False:
+        return None
+    if value not in VIDEO_FORMATS:
+        raise ValueError(f"eval.video={value!r}; valid: {', '.join(VIDEO_FORMATS)}, null (no video)")
+    return str(value)
+
+
 def save_video(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: int = 10) -> Path:
     """Write uint8 ``[H, W, 3]`` frames as ``.gif`` or ``.mp4`` (by the suffix of ``path``; mp4 through
     ``imageio[ffmpeg]``, H.264, an odd side padded by one pixel)."""

@@ -15,7 +15,7 @@ from omegaconf import DictConfig
 from decovln.core.components import build_policy, memory_factory
 from decovln.core.config import plain
 from decovln.core.interfaces import EXPERTS, MEMORY, SIMULATORS
-from decovln.core.pipeline import encoder_loader, policy_checkpoint
+from decovln.core.graph import encoder as encoder_artifact, policy as policy_artifact
 from decovln.core.tasks import RunContext
 from decovln.serve.engine import PolicyEngine
 
@@ -27,9 +27,9 @@ def build_engine(cfg: DictConfig, ctx: RunContext) -> tuple[PolicyEngine, dict[s
         raise ValueError(f"memory={memory_cfg['name']} needs depth, and the robot streams RGB only; "
                          "choose an RGB memory (amr, amr_streaming, uniform, recent)")
     make_memory = memory_factory(memory_cfg)
-    checkpoint = cfg.serve.checkpoint if cfg.serve.checkpoint is not None else policy_checkpoint(cfg, ctx)
+    checkpoint = cfg.serve.checkpoint if cfg.serve.checkpoint is not None else policy_artifact.artifact(cfg, ctx)
     policy = build_policy(plain(cfg.policy), None if checkpoint is None else str(checkpoint))
-    encoder = encoder_loader(cfg, ctx)() if cfg.serve.encode_frames else None
+    encoder = encoder_artifact.loader(cfg, ctx)() if cfg.serve.encode_frames else None
     expert, make_simulator = None, None
     if policy.needs_expert:
         expert = EXPERTS.build(plain(cfg.expert))

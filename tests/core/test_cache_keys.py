@@ -15,13 +15,9 @@ from omegaconf import DictConfig, OmegaConf
 
 import decovln
 from decovln.core.artifacts import config_hash
-from decovln.core.ecf import correction_key, ecf_key, vlqa_key
 from decovln.core.encoders import STAGE as ENCODER_STAGE, encoder_key
 from decovln.core.episodes import STAGE as EPISODES_STAGE, episodes_key
-from decovln.core.loggers import NoLogger
-from decovln.core.pipeline import demos_key, sft_key
-from decovln.core.stages.eval import eval_key
-from decovln.core.tasks import RunContext
+from decovln.core.graph import demos, ecf, eval as evaluation, sft, vlqa
 from tests.conftest import compose_config
 
 # A trainable policy with a correction strategy, so every artifact of the graph has a key.
@@ -31,13 +27,12 @@ KeyFn = Callable[[DictConfig, Path], Any]
 KEYS: dict[str, KeyFn] = {
     EPISODES_STAGE: lambda cfg, tmp: episodes_key(cfg),
     ENCODER_STAGE: lambda cfg, tmp: encoder_key(cfg),
-    "demos": lambda cfg, tmp: demos_key(cfg),
-    "sft": lambda cfg, tmp: sft_key(cfg),
-    "correction": lambda cfg, tmp: correction_key(cfg, 1),
-    "ecf": lambda cfg, tmp: ecf_key(cfg),
-    "vlqa": lambda cfg, tmp: vlqa_key(cfg),
-    "eval": lambda cfg, tmp: eval_key(cfg, RunContext(tmp / "run", Path(cfg.paths.cache), NoLogger()),
-                                      ["ep0", "ep1"], 100, None),
+    "demos": lambda cfg, tmp: demos.key(cfg),
+    "sft": lambda cfg, tmp: sft.key(cfg),
+    "correction": lambda cfg, tmp: ecf.correction_key(cfg, 1),
+    "ecf": lambda cfg, tmp: ecf.key(cfg),
+    "vlqa": lambda cfg, tmp: vlqa.key(cfg),
+    "eval": lambda cfg, tmp: evaluation.key(cfg, ["ep0", "ep1"], 100, None),
 }
 ALL = tuple(KEYS)
 TRAINED = ("sft", "correction", "ecf", "eval")

@@ -10,9 +10,10 @@ from decovln.core.interfaces import MEMORY, POLICIES
 from decovln.core.loggers import NoLogger
 from decovln.core.metrics import MetricsWriter, read_metrics
 from decovln.core.parallel import run_rollouts
-from decovln.core.pipeline import demos_artifact, episodes_for, evaluation_job
+from decovln.core.graph.demos import artifact as demos_artifact
+from decovln.core.graph.episodes import for_split as episodes_for
+from decovln.core.graph.eval import evaluate, merge_shards, rollout_job as evaluation_job
 from decovln.core.rollout import RolloutHook
-from decovln.core.stages.eval import evaluate, merge_shards
 from decovln.core.tasks import RunContext
 from decovln.plugins.policies.forward import ForwardPolicy
 from tests.conftest import compose_config
@@ -200,7 +201,7 @@ def test_step_limit_ends_episodes_and_says_so(runs):
 
 
 def test_eval_step_limit_follows_the_longest_expert_path(runs):
-    from decovln.core.stages.eval import step_limit
+    from decovln.core.graph.eval import step_limit
 
     cfg, ctx = setup(runs, "policy=forward", "eval.step_limit_factor=2")
     episodes = episodes_for(cfg, ctx, "val_unseen")

@@ -9,7 +9,8 @@ import pytest
 from decovln.core.components import memory_factory
 from decovln.core.interfaces import RECENT_FRAMES
 from decovln.core.loggers import NoLogger
-from decovln.core.pipeline import episodes_for, evaluation_job
+from decovln.core.graph.episodes import for_split as episodes_for
+from decovln.core.graph.eval import rollout_job as evaluation_job
 from decovln.core.rollout import FrameHistory, RolloutHook, rollout
 from decovln.core.tasks import RunContext
 from decovln.core.types import FrameRecord

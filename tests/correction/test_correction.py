@@ -25,7 +25,7 @@ from decovln.core.correction import (
 from decovln.core.interfaces import CORRECTIONS, SIMULATORS, StepLabel
 from decovln.core.loggers import NoLogger
 from decovln.core.parallel import RolloutJob
-from decovln.core.pipeline import episodes_for
+from decovln.core.graph.episodes import for_split as episodes_for
 from decovln.core.rollout import rollout
 from decovln.core.tasks import RunContext
 from tests.conftest import compose_config

@@ -10,7 +10,7 @@ from torch.utils.data import Subset
 from decovln.core.components import rollout_parts
 from decovln.core.config import plain
 from decovln.core.correction import CorrectionEpisodes, CorrectionHook, CorrectionSamples, collect_corrections
-from decovln.core.ecf import mixture, probe_loss
+from decovln.core.graph.ecf import mixture, probe_loss
 from decovln.core.interfaces import CORRECTIONS, SIMULATORS
 from decovln.core.parallel import RolloutJob
 from decovln.core.training import fit

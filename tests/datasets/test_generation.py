@@ -9,7 +9,7 @@ from decovln.core.episodes import load_episodes, load_ground_truth, split_statis
 from decovln.core.geometry import position_to_xy, quaternion_to_heading
 from decovln.core.interfaces import DATASETS, EXPERTS, SIMULATORS
 from decovln.core.metrics import path_length
-from decovln.core.tasks import run_task
+from decovln.core.run import run_task
 from decovln.plugins.datasets.instructions import count_words
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from decovln.core.encoders import encoder_artifact, load_encoder_from
-from decovln.core.tasks import run_task
+from decovln.core.run import run_task
 
 
 def test_pretrain_then_memory_demo(make_cfg, tmp_path) -> None:

@@ -13,9 +13,9 @@ from safetensors.torch import load_file
 from decovln.core import bases
 from decovln.core.artifacts import COMPLETE_MARKER, config_hash
 from decovln.core.interfaces import POLICIES
-from decovln.core.pipeline import sft_key
+from decovln.core.graph.sft import key as sft_key
 from decovln.core.stages.pretrain_policy import recipe_config
-from decovln.core.tasks import run_task
+from decovln.core.run import run_task
 from tests.conftest import compose_config
 
 SMOKE = ["scale=smoke", "logger=none", "sft.val_fraction=0.25", "collect.num_workers=1"]

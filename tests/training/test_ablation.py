@@ -35,7 +35,7 @@ def test_no_action_samples_is_an_error(tiny_vlm, samples):
 
 
 def test_validation_holds_out_whole_houses():
-    from decovln.core.stages.sft import split_by_scene
+    from decovln.core.graph.sft import split_by_scene
 
     class Samples:  # the two attributes split_by_scene reads, as ChunkSamples has them
         scenes = [f"train_{i % 10:03d}" for i in range(40)]

@@ -2,7 +2,7 @@
 
 ``correction=trust_region`` (paper Algorithm 1) or ``correction=dagger`` picks how the data are
 collected; ``correction=none`` has no ECF (the SFT checkpoint is the result). Artifacts and the
-round structure: ``decovln.core.ecf``. Prints and logs the statistics of every collection round.
+round structure: ``decovln.core.graph.ecf``. Prints and logs the statistics of every collection round.
 """
 
 from __future__ import annotations
@@ -12,20 +12,19 @@ from typing import Any
 from omegaconf import DictConfig
 
 from decovln.core.correction import print_stats
-from decovln.core.ecf import ecf_artifact, round_reports
-from decovln.core.pipeline import sft_artifact
+from decovln.core.graph import ecf as ecf_artifacts, sft
 from decovln.core.tasks import TASKS, RunContext
 
 
 @TASKS.register("ecf")
 def ecf(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     if cfg.correction.name == "none":
-        path = sft_artifact(cfg, ctx)
+        path = sft.artifact(cfg, ctx)
         print(f"correction=none: no corrective fine-tuning; the policy is the SFT checkpoint {path}")
         return {"path": str(path), "rounds": []}
-    reports = round_reports(cfg, ctx)
+    reports = ecf_artifacts.round_reports(cfg, ctx)
     for r in reports:
         print_stats(f"{cfg.correction.name} round {r['stats']['round']}: correction data", r["stats"])
-    path = ecf_artifact(cfg, ctx)
+    path = ecf_artifacts.artifact(cfg, ctx)
     print(f"ecf checkpoint: {path}")
     return {"path": str(path), "rounds": reports}

@@ -1,189 +1,39 @@
-"""``task=eval``: batched rollouts of the configured policy + memory through the one loop.
-
-Writes per-episode JSONL, prints the metrics table (mean and 95 % bootstrap CI), saves top-down
-maps and videos of the first ``eval.maps`` episodes (of each shard), and logs everything.
-``eval.shard=i/n`` runs every n-th episode; shards of one evaluation meet in one cache folder
-(``<cache>/eval/<hash>``) and are merged, checked against the exact episode set, as soon as the last
-one finishes. A finished evaluation is not run again: its table is printed from the cache. Two jobs
-that need the same evaluation run it once (a lock; the second waits, then reads it). The job leaves
-its records in its run directory (``decovln.core.jobs``) for the table of its sweep.
-"""
+"""``task=eval``: evaluate the configured policy and memory (``decovln.core.graph.eval``), print
+the metrics table (mean and 95 % bootstrap CI) and log it; the job leaves its records in its run
+directory (``decovln.core.jobs``) for the table of its sweep."""
 
 from __future__ import annotations
 
-import math
-import os
-from pathlib import Path
 from typing import Any
 
-import numpy as np
 from omegaconf import DictConfig
 
-from decovln.core.artifacts import artifact_lock, atomic_write_json, config_hash
-from decovln.core.config import plain
-from decovln.core.episodes import episodes_key
-from decovln.core.geometry import position_to_xy
-from decovln.core.input_ablation import check_ablation, swap_instructions
+from decovln.core.graph.eval import ENDINGS, evaluate
 from decovln.core.jobs import write_job
-from decovln.core.metrics import METRIC_KEYS, MetricsWriter, aggregate, read_metrics
-from decovln.core.parallel import run_rollouts
-from decovln.core.pipeline import episodes_for, evaluation_job, policy_key, scene_semantics
 from decovln.core.progress import print_table
-from decovln.core.rollout import EpisodeResult
 from decovln.core.tasks import TASKS, RunContext
-from decovln.core.types import Episode
-from decovln.core.visualize import plot_topdown, save_video, topdown_video_frames
 
 TABLE_KEYS = ("ne", "os", "sr", "spl", "ndtw", "sdtw")
-ENDINGS = ("stop", "limit", "abort")  # how episodes end (EpisodeResult.ended_by)
-RECORD_FORMAT = 2  # 2: records carry memory_bytes, select_ms and reference_length
-
-
-def parse_shard(text: str) -> tuple[int, int]:
-    try:
-        index, count = (int(v) for v in str(text).split("/"))
-    except ValueError:
-        raise ValueError(f"eval.shard={text!r}: expected 'i/n' with 0 <= i < n, e.g. 0/4") from None
-    if not 0 <= index < count:
-        raise ValueError(f"eval.shard={text!r}: expected 'i/n' with 0 <= i < n, e.g. 0/4")
-    return index, count
-
-
-def merge_shards(folder: Path, count: int, expected_ids: list[str]) -> list[dict[str, Any]]:
-    """Union of the shard files; raises unless it is exactly ``expected_ids`` without duplicates."""
-    records: list[dict[str, Any]] = []
-    for i in range(count):
-        records.extend(read_metrics(folder / f"shard-{i}-of-{count}.jsonl"))
-    ids = [r["episode_id"] for r in records]
-    if len(ids) != len(set(ids)):
-        raise ValueError(f"{folder}: shards overlap; duplicate episode ids {sorted({i for i in ids if ids.count(i) > 1})[:5]}")
-    if set(ids) != set(expected_ids):
-        missing, extra = set(expected_ids) - set(ids), set(ids) - set(expected_ids)
-        raise ValueError(f"{folder}: merged shards miss {len(missing)} and add {len(extra)} episodes")
-    order = {e: i for i, e in enumerate(expected_ids)}
-    return sorted(records, key=lambda r: order[r["episode_id"]])
 
 
 def metrics_rows(summary: dict[str, dict[str, float]]) -> list[tuple[str, str]]:
     return [(k, f"{summary[k]['mean']:.3f} [{summary[k]['ci_low']:.3f}, {summary[k]['ci_high']:.3f}]") for k in TABLE_KEYS]
 
 
-def step_limit(cfg: DictConfig, episodes: list) -> int | None:
-    """``eval.step_limit_factor`` times the longest expert trajectory of the split (its dense
-    ``gt_locations``, one per step), so failing episodes end early; ``None``: the simulator's limit."""
-    factor = cfg.eval.get("step_limit_factor")
-    if factor is None:
-        return None
-    lengths = [len(e.info.get("gt_locations") or ()) for e in episodes]
-    if not lengths or max(lengths) == 0:
-        raise ValueError(f"eval.step_limit_factor={factor}: the split's episodes have no expert trajectories "
-                         "(gt_locations); set eval.step_limit_factor=null")
-    return int(math.ceil(float(factor) * max(lengths)))
-
-
-def eval_key(cfg: DictConfig, ctx: RunContext, episode_ids: list[str], limit: int | None, ablate: str | None) -> dict[str, Any]:
-    """Everything the numbers of an evaluation depend on, every node resolved (``${seed}`` enters
-    as its value): the policy (its trained artifact's key), memory, simulator, expert, the episodes'
-    own key (dataset and simulator that generated them), the split and its episode ids, the step
-    limit, the ablation, the seed and the format of the records."""
-    return {"policy": policy_key(cfg, ctx), "memory": plain(cfg.memory), "simulator": plain(cfg.simulator),
-            "expert": plain(cfg.expert), "episodes": episodes_key(cfg), "split": cfg.eval.split,
-            "episode_ids": episode_ids, "step_limit": limit, "ablate": ablate, "seed": int(cfg.seed),
-            "records": RECORD_FORMAT}
-
-
-def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict[str, Any]:
-    """Evaluate the configured policy and memory on ``cfg.eval.split``; returns the summary, its
-    per-episode ``records`` and the cache ``folder``."""
-    index, count = parse_shard(cfg.eval.shard)
-    all_episodes = episodes_for(cfg, ctx, cfg.eval.split)
-    if cfg.eval.num_episodes is not None:
-        all_episodes = all_episodes[: int(cfg.eval.num_episodes)]
-    ablate = check_ablation(cfg.eval.get("ablate"))
-    if ablate == "instruction":
-        all_episodes = swap_instructions(all_episodes)
-    episodes = all_episodes[index::count]
-    limit = step_limit(cfg, all_episodes)
-    key = eval_key(cfg, ctx, [e.episode_id for e in all_episodes], limit, ablate)
-    folder = ctx.cache_dir / "eval" / config_hash(key)
-    shard_path = folder / f"shard-{index}-of-{count}.jsonl"
-    partial = shard_path.with_suffix(".jsonl.partial")
-    if not shard_path.exists():
-        with artifact_lock(shard_path):
-            if not shard_path.exists():
-                _run_shard(cfg, ctx, episodes, all_episodes, limit, partial, label)
-                os.replace(partial, shard_path)
-    if not all((folder / f"shard-{i}-of-{count}.jsonl").exists() for i in range(count)):
-        print(f"shard {index}/{count} written to {shard_path}; the merge waits for the other shards")
-        return {"shard": shard_path}
-    records = merge_shards(folder, count, [e.episode_id for e in all_episodes])
-    summary = aggregate(records, METRIC_KEYS, seed=int(cfg.seed))
-    summary["parse_failures"] = {"mean": sum(r["parse_failures"] for r in records) / max(1, sum(r["decisions"] for r in records))}
-    for ending in ENDINGS:
-        summary[f"ended_by_{ending}"] = {"mean": sum(r.get("ended_by") == ending for r in records) / max(1, len(records))}
-    atomic_write_json(folder / "summary.json", summary)
-    title = f"{label or cfg.policy.name} on {cfg.eval.split} ({len(records)} episodes, 95 % bootstrap CI)"
-    if ablate is not None:
-        title += f", {ablate} ablated"
+def report(cfg: DictConfig, ctx: RunContext, summary: dict[str, Any], label: str | None = None) -> None:
+    """Print and log a finished evaluation's summary."""
+    title = f"{label or cfg.policy.name} on {cfg.eval.split} ({len(summary['records'])} episodes, 95 % bootstrap CI)"
+    if cfg.eval.get("ablate") is not None:
+        title += f", {cfg.eval.ablate} ablated"
     print_table(title, ["metric", "mean [95 % CI]"], metrics_rows(summary)
                 + [(f"ended by {e}", f"{summary[f'ended_by_{e}']['mean']:.1%}") for e in ENDINGS])
-    ctx.logger.log_metrics({f"eval/{cfg.eval.split}/{k}": v["mean"] for k, v in summary.items()})
-    return {**summary, "records": records, "folder": folder}
-
-
-def _run_shard(cfg: DictConfig, ctx: RunContext, episodes: list[Episode], all_episodes: list[Episode],
-               limit: int | None, partial: Path, label: str | None) -> None:
-    """Roll out the shard's episodes not yet in ``partial`` (resumed), appending their records."""
-    with MetricsWriter(partial) as writer:
-        done = set(writer.ids)
-        todo = [e for e in episodes if e.episode_id not in done]
-        if done:
-            print(f"eval: resuming {partial}: {len(done)} of {len(episodes)} episodes already recorded")
-        job = evaluation_job(cfg, ctx, keep_frames=int(cfg.eval.maps), step_limit=limit)
-        results = run_rollouts(job, todo, int(cfg.eval.num_workers),
-                               description=f"eval {label or ''}".strip(),
-                               on_result=lambda r: writer.write(r.episode_id, r.record()))
-    _pictures(cfg, ctx, results, all_episodes)
-
-
-VIDEO_FORMATS = ("mp4", "gif")
-
-
-def video_format(value: Any) -> str | None:
-    """``eval.video``: ``mp4`` (default), ``gif``, or null / false for no video."""
-    if value is None or value is False:
-        return None
-    if value not in VIDEO_FORMATS:
-        raise ValueError(f"eval.video={value!r}; valid: {', '.join(VIDEO_FORMATS)}, null (no video)")
-    return str(value)
-
-
-def _pictures(cfg: DictConfig, ctx: RunContext, results: list[EpisodeResult], episodes) -> None:
-    """Top-down maps and videos of the episodes whose frames were kept."""
-    kept = [r for r in results if r.frames is not None]
-    if not kept:
-        return
-    by_id = {e.episode_id: e for e in episodes}
-    out = ctx.run_dir / "episodes"
-    out.mkdir(parents=True, exist_ok=True)
-    for r in kept:
-        episode = by_id[r.episode_id]
-        semantics, occupancy = scene_semantics(cfg, episode.scene_id)
-        name = r.episode_id.replace("/", "_")
-        png = out / f"{name}.png"
-        reference = np.array([position_to_xy(p) for p in episode.reference_path])
-        plot_topdown(semantics, png, reference_path=reference, trajectory=r.trajectory,
-                     occupancy=occupancy, title=f"{r.episode_id}  SR={r.metrics['sr']:.0f} NE={r.metrics['ne']:.2f} m")
-        ctx.logger.log_image(f"map/{name}", png)
-        video = video_format(cfg.eval.video)
-        if video is not None:
-            pictures = topdown_video_frames(semantics, r.frames, r.trajectory, reference, occupancy, title=r.episode_id)
-            save_video(pictures, out / f"{name}.{video}")
+    ctx.logger.log_metrics({f"eval/{cfg.eval.split}/{k}": v["mean"] for k, v in summary.items() if isinstance(v, dict)})
 
 
 @TASKS.register("eval")
 def eval_stage(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     summary = evaluate(cfg, ctx)
     if "records" in summary:  # every shard is in: the job's results (decovln.core.jobs)
+        report(cfg, ctx, summary)
         write_job(ctx.run_dir, cfg, [(None, summary["records"], summary["folder"])])
     return summary

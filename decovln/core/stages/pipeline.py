@@ -26,10 +26,11 @@ from decovln.core.artifacts import atomic_write_text
 from decovln.core.checks import check_config
 from decovln.core.jobs import write_job
 from decovln.core.metrics import paired_difference
-from decovln.core.pipeline import demos_artifact, encoder_loader, episodes_for, is_trainable, sft_artifact
+from decovln.core.graph import demos, encoder, episodes, sft
+from decovln.core.graph.eval import evaluate
 from decovln.core.progress import print_table
 from decovln.core.registry import RegistryError
-from decovln.core.stages.eval import evaluate
+from decovln.core.stages.eval import report
 from decovln.core.tasks import TASKS, RunContext
 
 COLUMNS = ("ne", "os", "sr", "spl", "ndtw")
@@ -105,15 +106,17 @@ def pipeline(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
         except (RegistryError, ValueError) as exc:
             raise ValueError(f"task.rows[{label!r}]: {exc}") from None
     for split in ("train", "val_seen", cfg.eval.split):
-        episodes_for(cfg, ctx, split)
-    encoder_loader(cfg, ctx)
-    if any(is_trainable(row_cfg) for row_cfg in variants.values()):
-        demos_artifact(cfg, ctx)
+        episodes.for_split(cfg, ctx, split)
+    encoder.artifact(cfg, ctx)
+    if any(sft.is_trainable(row_cfg) for row_cfg in variants.values()):
+        demos.artifact(cfg, ctx)
     results: list[tuple[str, dict[str, Any]]] = []
     for label, row_cfg in variants.items():
-        if is_trainable(row_cfg):
-            sft_artifact(row_cfg, ctx)
-        results.append((label, evaluate(row_cfg, ctx, label=label)))
+        if sft.is_trainable(row_cfg):
+            sft.artifact(row_cfg, ctx)
+        summary = evaluate(row_cfg, ctx, label=label)
+        report(row_cfg, ctx, summary, label)
+        results.append((label, summary))
     minutes = (time.perf_counter() - start) / 60
     baseline = cfg.task.get("baseline")
     title = f"{cfg.eval.split}: NE (m), OS/SR/SPL/nDTW (%), mean [95 % bootstrap CI] — {minutes:.1f} min"

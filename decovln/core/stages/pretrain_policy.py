@@ -22,9 +22,8 @@ from safetensors.torch import load_file, save_file
 from decovln.core.artifacts import COMPLETE_MARKER, building
 from decovln.core.bases import BASE_INFO, BASES_DIR
 from decovln.core.config import compose_config
-from decovln.core.pipeline import sft_artifact, sft_key
+from decovln.core.graph import sft
 from decovln.core.progress import console
-from decovln.core.stages.sft import ABLATION_FILE, report_ablation
 from decovln.core.tasks import TASKS, RunContext
 
 WEIGHTS = "model.safetensors"
@@ -62,18 +61,18 @@ def pretrain_policy(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     console.print(f"pretrain_policy: base {cfg.task.base!r} = policy {base_cfg.policy.name!r} trained with "
                   f"{' '.join(map(str, cfg.task.recipe))} (scale={cfg.scale_name})")
     started = time.time()
-    artifact = sft_artifact(base_cfg, ctx)
-    ablation = artifact / ABLATION_FILE
+    artifact = sft.artifact(base_cfg, ctx)
+    ablation = artifact / sft.ABLATION_FILE
     held_out = json.loads(ablation.read_text()) if ablation.exists() else {}
     if held_out:
-        report_ablation(held_out, ctx)
+        sft.report_ablation(held_out, ctx)
     info = {
         "name": str(cfg.task.base), "policy": base_cfg.policy.name, "scale": cfg.scale_name,
         "recipe": OmegaConf.to_container(cfg.task.recipe), "command": "python -m decovln task=pretrain_policy",
         "built": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "build_seconds_this_run": round(time.time() - started, 1),
         "held_out_houses": held_out,
     }
-    export_base(artifact, out, sft_key(base_cfg), info)
+    export_base(artifact, out, sft.key(base_cfg), info)
     size = sum(f.stat().st_size for f in out.iterdir()) / 2**20
     console.print(f"pretrain_policy: wrote {out} ({size:.1f} MiB); runs start from it with "
                   f"policy.pretrained=base:{cfg.task.base}")

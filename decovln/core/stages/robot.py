@@ -19,7 +19,7 @@ from omegaconf import DictConfig
 from decovln.core.geometry import position_to_xy
 from decovln.core.interfaces import SIMULATORS, Simulator
 from decovln.core.metrics import MetricsWriter
-from decovln.core.pipeline import episodes_for
+from decovln.core.graph.episodes import for_split
 from decovln.core.progress import print_table
 from decovln.core.tasks import TASKS, RunContext
 from decovln.core.types import Episode
@@ -34,7 +34,7 @@ from decovln.serve.server import ServerOptions, ServerThread
 @TASKS.register("robot")
 def robot_stage(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     opts = cfg.robot
-    episodes = episodes_for(cfg, ctx, opts.split)
+    episodes = for_split(cfg, ctx, opts.split)
     first, count = int(opts.episode_index), int(opts.num_episodes)
     if not 0 <= first < len(episodes) or count < 1:
         raise ValueError(f"robot.episode_index={first}, robot.num_episodes={count}: split {opts.split} has "

@@ -1,0 +1,13 @@
+"""The artifact graph: every cached result of the framework, one module per artifact.
+
+    episodes ──► encoder ──► demos ──► sft ──► correction (round i) ──► ecf (round i)
+        │                               ▲          ▲                       ▲
+        └───────────────────────────────┴── vlqa ──┴───────────────────────┘
+    policy = eval.checkpoint | ecf | sft      eval = policy × memory × episodes
+
+Each module has the same two functions: ``key(cfg)``, the exact config that determines the artifact
+(its cache folder is ``<cache>/<stage>/<hash(key)>``), and ``artifact(cfg, ctx)``, which builds it
+atomically when it is missing (once, under a lock) and returns its folder. A module imports only
+the modules upstream of it; stages (``decovln.core.stages``) are thin commands over these that
+print and log. Nothing else decides what is cached.
+"""

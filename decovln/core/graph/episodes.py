@@ -1,0 +1,31 @@
+"""Episodes: the dataset's splits, each with the dense expert locations (``task=generate``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig
+
+from decovln.core.episodes import episodes_key, generate_episode_cache, load_episodes, load_ground_truth
+from decovln.core.tasks import RunContext
+from decovln.core.types import Episode
+
+
+def key(cfg: DictConfig) -> dict[str, Any]:
+    return episodes_key(cfg)
+
+
+def artifact(cfg: DictConfig, ctx: RunContext) -> Path:
+    return generate_episode_cache(cfg, ctx.cache_dir)
+
+
+def for_split(cfg: DictConfig, ctx: RunContext, split: str) -> list[Episode]:
+    """The cached episodes of a split, each with its dense expert locations in ``info["gt_locations"]``
+    (the nDTW reference, as VLN-CE uses the ``_gt.json.gz`` locations)."""
+    episodes = load_episodes(cfg, split, ctx.cache_dir)
+    ground_truth = load_ground_truth(cfg, split, ctx.cache_dir)
+    for e in episodes:
+        if e.episode_id in ground_truth:
+            e.info["gt_locations"] = ground_truth[e.episode_id]["locations"]
+    return episodes

@@ -1,0 +1,151 @@
+"""Supervised fine-tuning of a trainable policy on the demos (``task=sft``), with Lightning.
+
+Samples are taken at the chunk boundaries of the demos with the configured memory strategy (or
+whole episodes, for a policy that ``trains_on`` them); the policy is built with the train
+instructions as tokenizer corpus, trained by ``decovln.core.training.fit``, and its held-out houses
+give the input ablation (``input_ablation.json``). Lightning checkpoints live in
+``<cache>/sft-checkpoints/<hash>``, so a killed run resumes from its last one.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig
+from torch.utils.data import Subset
+
+from decovln.core.actions import Action
+from decovln.core.artifacts import artifact_path, atomic_write_json, build_once, building, config_hash
+from decovln.core.bases import base_fingerprint
+from decovln.core.components import memory_factory
+from decovln.core.config import plain
+from decovln.core.demos import ChunkSamples, EpisodeSamples, EpisodeStore, cached_frame_features
+from decovln.core.graph import demos, encoder, episodes
+from decovln.core.interfaces import POLICIES, TrainablePolicy
+from decovln.core.progress import print_table
+from decovln.core.tasks import RunContext
+from decovln.core.training import fit
+from decovln.core.training.ablation import input_ablation
+
+ABLATION_FILE = "input_ablation.json"
+TRAINING_OPTIONS = ("max_epochs", "max_steps", "precision", "accumulate_grad_batches", "gradient_clip_val")
+
+
+def is_trainable(cfg: DictConfig) -> bool:
+    return issubclass(POLICIES.get(cfg.policy.name), TrainablePolicy)
+
+
+def key(cfg: DictConfig) -> dict[str, Any]:
+    """Demos, memory, policy, the SFT options, the trainer options that change the weights, seed; and
+    the packaged base the policy starts from (``policy.pretrained=base:<name>``), by its own key."""
+    trainer = {k: v for k, v in plain(cfg.trainer).items() if k in TRAINING_OPTIONS}
+    sft = {k: v for k, v in plain(cfg.sft).items() if k != "resume"}
+    out = {"demos": demos.key(cfg), "memory": plain(cfg.memory), "policy": plain(cfg.policy),
+           "sft": sft, "trainer": trainer, "seed": int(cfg.seed)}
+    base = base_fingerprint(cfg.policy.get("pretrained"))
+    return out if base is None else {**out, "base": base}
+
+
+def path(cfg: DictConfig, ctx: RunContext) -> Path:
+    """Where the SFT artifact of ``cfg`` lives (complete or not)."""
+    return artifact_path(ctx.cache_dir, "sft", key(cfg))
+
+
+def artifact(cfg: DictConfig, ctx: RunContext) -> Path:
+    target = path(cfg, ctx)
+    return build_once(target, lambda: train(cfg, ctx, target))
+
+
+def chunk_samples(cfg: DictConfig, ctx: RunContext, store_dir: Path, policy: TrainablePolicy | None = None) -> ChunkSamples | EpisodeSamples:
+    """The SFT samples of the demos in ``store_dir``: chunk decisions, or whole episodes for a policy
+    that ``trains_on`` them. With ``sft.optim.freeze_vision`` (always, for episodes) and a policy
+    that caches frame features, every frame goes through its frame encoder once, here, instead of
+    at every step."""
+    store = EpisodeStore(store_dir)
+    if policy is not None and policy.trains_on == "episodes":
+        features = cached_frame_features(policy, store)
+        if features is None:
+            raise ValueError(f"policy {type(policy).__name__} trains on episodes but gives no frame_features")
+        return EpisodeSamples(store, features)
+    text_encoder = encoder.loader(cfg, ctx)()
+    features = None
+    if policy is not None and bool(cfg.sft.optim.freeze_vision):
+        features = cached_frame_features(policy, store)
+    return ChunkSamples(
+        store, memory_factory(plain(cfg.memory)), lambda t: text_encoder.encode_texts([t])[0],
+        inflection_weight=float(cfg.sft.inflection_weight), stride=int(cfg.sft.sample_stride),
+        features=features,
+    )
+def split_by_scene(samples: ChunkSamples | EpisodeSamples, val_fraction: float) -> tuple[Subset, Subset]:
+    """Hold out whole houses: ``val_fraction`` of the demos' scenes (at least one when there are
+    two or more), spread evenly over the sorted scene ids, so validation is on unseen houses."""
+    scenes = sorted(set(samples.scenes))
+    n_val = max(1, int(round(len(scenes) * val_fraction))) if len(scenes) > 1 and val_fraction > 0 else 0
+    held = {scenes[int(i)] for i in np.linspace(0, len(scenes) - 1, n_val).round()} if n_val else set()
+    train = [i for i, s in enumerate(samples.index) if samples.scenes[s.episode] not in held]
+    val = [i for i, s in enumerate(samples.index) if samples.scenes[s.episode] in held]
+    return Subset(samples, train), Subset(samples, val)
+
+
+def majority_baseline(samples: ChunkSamples | EpisodeSamples, train: Subset, val: Subset) -> dict[str, float]:
+    """Chunk and per-action accuracy on ``val`` of always answering the most common train decision
+    (a chunk; one action for a policy that decides every step)."""
+    targets = [d for i in train.indices for d in samples.decisions(i)]
+    if not targets or not len(val):
+        return {"chunk_accuracy": 0.0, "action_accuracy": 0.0}
+    majority = Counter(targets).most_common(1)[0][0]
+    held = [d for i in val.indices for d in samples.decisions(i)]
+    chunk = sum(t == majority for t in held) / len(held)
+    action = sum(sum(a == b for a, b in zip(t, majority)) for t in held) / max(1, sum(len(t) for t in held))
+    return {"chunk_accuracy": chunk, "action_accuracy": action}
+
+
+def vision_source(cfg: DictConfig, ctx: RunContext) -> dict[str, str]:
+    """``policy.vision_init: encoder`` -> the pipeline encoder's image-tower checkpoint (a policy
+    loaded from ``pretrained`` keeps its own tower)."""
+    if cfg.policy.get("vision_init") != "encoder" or cfg.policy.get("pretrained") is not None:
+        return {}
+    source = encoder.loader(cfg, ctx)().vision_checkpoint()
+    if source is None:
+        raise ValueError(
+            f"policy.vision_init=encoder: encoder {cfg.encoder.name!r} has no transformers image tower to start "
+            "from; valid: an encoder that has one (tiny_clip, hf), a checkpoint path or hub name, or null"
+        )
+    return {"vision_init": source}
+
+
+def train(cfg: DictConfig, ctx: RunContext, target: Path) -> None:
+    corpus = [e.instruction.instruction_text for e in episodes.for_split(cfg, ctx, "train")]
+    policy = POLICIES.build(cfg.policy, corpus=corpus, **vision_source(cfg, ctx))
+    if not isinstance(policy, TrainablePolicy):
+        raise ValueError(f"policy {cfg.policy.name!r} is not trainable; task=sft needs e.g. policy=vlm")
+    samples = chunk_samples(cfg, ctx, demos.artifact(cfg, ctx), policy)
+    train_set, val = split_by_scene(samples, float(cfg.sft.val_fraction))
+    decisions = [d for i in train_set.indices for d in samples.decisions(i)]
+    stops = sum(Action.STOP in d for d in decisions) / max(1, len(decisions))
+    print(f"sft: {len(train_set)} train / {len(val)} val samples (val: unseen houses), memory={cfg.memory.name}, "
+          f"{stops:.1%} of train decisions end with STOP")
+    ckpt_dir = ctx.cache_dir / "sft-checkpoints" / config_hash(key(cfg))
+    data = {**plain(cfg.sft.data), "seed": int(cfg.seed)}
+    common = dict(logger=ctx.logger, ckpt_dir=ckpt_dir, resume=bool(cfg.sft.resume), resume_option="sft.resume")
+    if int(os.environ.get("RANK", os.environ.get("LOCAL_RANK", 0))) != 0:  # ddp: rank 0 writes the artifact
+        fit(policy, train_set, val, cfg.trainer, cfg.sft.optim, data, **common)
+        return
+    with building(target, key(cfg)) as tmp:
+        fit(policy, train_set, val, cfg.trainer, cfg.sft.optim, data, save_dir=tmp, **common)
+        if len(val):
+            report = {**input_ablation(policy, val), "majority chunk (baseline)": majority_baseline(samples, train_set, val)}
+            atomic_write_json(tmp / ABLATION_FILE, report)
+            report_ablation(report, ctx)
+
+
+def report_ablation(report: dict[str, dict[str, float]], ctx: RunContext) -> None:
+    """Print and log the held-out input ablation (``decovln.core.training.ablation``)."""
+    columns = ["loss", "chunk_accuracy"]
+    rows = [[name, *[r.get(c, float("nan")) for c in columns]] for name, r in report.items()]
+    print_table("sft: held-out houses, inputs ablated", ["inputs", *[c.replace("_", " ") for c in columns]], rows)
+    ctx.logger.log_table("sft_input_ablation", ["inputs", *columns], rows)

@@ -1,0 +1,46 @@
+"""Running one stage: check the config, clean the cache, build the logger, dispatch ``task.name``.
+
+In a multirun, each job's wandb run is named after its overrides (``hydra.job.override_dirname``)
+and finished before the next job starts.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
+from omegaconf import DictConfig
+
+from decovln.core.artifacts import clean_cache
+from decovln.core.checks import check_config
+from decovln.core.config import plain
+from decovln.core.loggers import LOGGERS, NoLogger, RunLogger
+from decovln.core.stages import import_stages
+from decovln.core.tasks import TASKS, RunContext
+
+
+def build_logger(cfg: DictConfig) -> RunLogger:
+    options = plain(cfg.logger)
+    if options.get("name") == "wandb":
+        options.setdefault("config", plain(cfg))
+        multirun = HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+        if options.get("run_name") is None and multirun:
+            options["run_name"] = HydraConfig.get().job.override_dirname or None
+    return LOGGERS.build(options)
+
+
+def run_task(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any] | None:
+    """Check every option (``decovln.core.checks``), remove temporary folders that killed runs left
+    in the cache, build the logger, run the selected stage, and always finish the logger."""
+    import_stages()
+    stage = TASKS.get(cfg.task.name)
+    check_config(cfg)
+    clean_cache(cfg.paths.cache)
+    logger = NoLogger() if getattr(stage, "own_logger", False) else build_logger(cfg)
+    ctx = RunContext(Path(run_dir), Path(cfg.paths.cache), logger)
+    try:
+        return stage(cfg, ctx)
+    finally:
+        ctx.logger.finish()
