@@ -24,10 +24,9 @@ from hydra import compose, initialize_config_dir  # noqa: E402
 from decovln.core.config import register_configs  # noqa: E402
 from decovln.core.loggers import NoLogger  # noqa: E402
 from decovln.core.demos import EpisodeStore  # noqa: E402
-from decovln.core.pipeline import demos_artifact, sft_path  # noqa: E402
+from decovln.core.graph import demos, sft  # noqa: E402
 from decovln.core.progress import print_table  # noqa: E402
-from decovln.core.stages.eval import evaluate  # noqa: E402
-from decovln.core.stages.sft import ABLATION_FILE  # noqa: E402
+from decovln.core.graph.eval import evaluate  # noqa: E402
 from decovln.core.tasks import RunContext  # noqa: E402
 
 CONF = Path(__file__).resolve().parent.parent / "conf"
@@ -42,9 +41,9 @@ def measure(runs: Path, episodes: int, epochs: int) -> dict[str, float]:
             cfg = compose(config_name="config", overrides=[*overrides, f"collect.num_episodes={episodes}"])
     ctx = RunContext(runs / "learning_curve", Path(cfg.paths.cache), NoLogger())
     summary = evaluate(cfg, ctx, label=f"vlm + AMR, {episodes} demos")
-    ablation = json.loads((sft_path(cfg, ctx) / ABLATION_FILE).read_text())
-    demos = EpisodeStore(demos_artifact(cfg, ctx))
-    houses = len({demos.load(i).meta["scene_id"] for i in range(len(demos))})
+    ablation = json.loads((sft.path(cfg, ctx) / sft.ABLATION_FILE).read_text())
+    store = EpisodeStore(demos.artifact(cfg, ctx))
+    houses = len({store.load(i).meta["scene_id"] for i in range(len(store))})
     return {"episodes": episodes, "epochs": epochs, "sr": summary["sr"]["mean"], "sr_low": summary["sr"]["ci_low"],
             "sr_high": summary["sr"]["ci_high"], "os": summary["os"]["mean"],
             "chunk_accuracy": ablation["as recorded"]["chunk_accuracy"],
