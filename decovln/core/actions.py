@@ -70,9 +70,6 @@ class ActionChunk:
     def __iter__(self):
         return iter(self.actions)
 
-    def to_text(self, vocabulary: str = "words") -> str:
-        return render_actions(self.actions, vocabulary)
-
     def to_pose(
         self, forward_step: float = FORWARD_STEP_M, turn_angle_deg: float = TURN_ANGLE_DEG
     ) -> tuple[float, float, float]:

@@ -81,11 +81,6 @@ def read_episodes(path: str | os.PathLike) -> list[Episode]:
     return episodes
 
 
-def read_vocab(path: str | os.PathLike) -> dict[str, Any]:
-    data = _read_json_gz(path)
-    return dict(data.get("instruction_vocab") or {}) if isinstance(data, dict) else {}
-
-
 def read_ground_truth(path: str | os.PathLike) -> dict[str, dict[str, Any]]:
     """``{episode_id: {"locations", "actions", "forward_steps"}}`` of a ``{split}_gt.json.gz``."""
     data = _read_json_gz(path)

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from decovln.core.episodes import build_vocab, read_episodes, read_ground_truth, read_vocab, tokenize_episodes, write_split
+from decovln.core.episodes import build_vocab, read_episodes, read_ground_truth, tokenize_episodes, write_split
 from decovln.core.interfaces import DATASETS
 from decovln.core.types import Episode, EpisodeError, Goal, Instruction
 
@@ -50,7 +50,8 @@ def test_round_trip_with_vocab_and_ground_truth(tmp_path):
     gt = {e.episode_id: {"locations": [e.start_position, e.goal_position], "actions": [1, 0], "forward_steps": 1} for e in episodes}
     write_split(tmp_path, "train", episodes, vocab, gt)
     assert read_episodes(tmp_path / "train.json.gz") == episodes
-    assert read_vocab(tmp_path / "train.json.gz") == vocab
+    with gzip.open(tmp_path / "train.json.gz", "rt") as f:
+        assert json.load(f)["instruction_vocab"] == vocab  # VLN-CE's field
     assert read_ground_truth(tmp_path / "train_gt.json.gz") == gt
     assert not list(tmp_path.glob(".*tmp*"))  # atomic writes leave no temp files
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -11,6 +12,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from decovln.core import geometry
+from decovln.core.rollout import score_episode
 from decovln.core.types import AgentState, Episode, EpisodeError, Goal, Instruction
 from decovln.plugins.simulators.houses.env import HousesEnv
 
@@ -54,6 +56,22 @@ def test_actions_and_info(env):
     m = info["metrics"]
     assert set(m) >= {"ne", "os", "sr", "spl", "ndtw", "sdtw", "path_length", "steps"}
     assert m["ne"] == pytest.approx(info["distance_to_goal"])
+    assert m == score_episode(env.episode, env.trajectory, env, True, 4)  # the evaluation's metric
+
+
+def test_info_metrics_use_the_dense_expert_locations(make_env):
+    env = make_env()
+    env.reset(seed=0)
+    episode = env.episode
+    walked = [env.step(a)[4] for a in (1, 1, 2, 1)][-1]
+    assert walked["steps"] == 4
+    dense = dataclasses.replace(episode, info={**episode.info, "gt_locations": [
+        geometry.xy_to_position(xy, episode.start_position[1]) for xy in env.trajectory]})
+    env.reset(options={"episode": dense})
+    for a in (1, 1, 2, 1):
+        env.step(a)
+    info = env.step(0)[4]
+    assert info["metrics"]["ndtw"] == pytest.approx(1.0)  # it walked exactly its dense reference
 
 
 def test_max_steps_truncates(make_env):

@@ -25,11 +25,9 @@ def _connected(spec: HouseSpec) -> bool:
     return len(reach) == len(spec.rooms)
 
 
-def test_same_seed_same_spec_and_json_roundtrip():
+def test_same_seed_same_spec():
     a, b = generate_house("train_000", 123), generate_house("train_000", 123)
-    assert a.to_json() == b.to_json()
-    assert HouseSpec.from_json(a.to_json()).to_json() == a.to_json()
-    assert generate_house("train_000", 124).to_json() != a.to_json()
+    assert a == b and generate_house("train_000", 124) != a
 
 
 def test_houses_are_plausible():
@@ -53,7 +51,7 @@ def test_houses_are_plausible():
 def test_splits(env):
     assert env.scene_ids("train") == env.scene_ids("val_seen") == ["train_000", "train_001", "train_002"]
     assert env.scene_ids("val_unseen") == ["unseen_000", "unseen_001", "unseen_002"]
-    assert env.scene_spec("unseen_000").to_json() != env.scene_spec("train_000").to_json()
+    assert env.scene_spec("unseen_000") != env.scene_spec("train_000")
 
 
 def _frame_hashes(e: HousesEnv, scene: str) -> list[str]:
@@ -68,7 +66,7 @@ def _frame_hashes(e: HousesEnv, scene: str) -> list[str]:
 
 def test_identical_frames_from_the_same_seed(env, make_env):
     other = make_env()
-    assert env.scene_spec("train_001").to_json() == other.scene_spec("train_001").to_json()
+    assert env.scene_spec("train_001") == other.scene_spec("train_001")
     assert _frame_hashes(env, "train_001") == _frame_hashes(other, "train_001")
 
 

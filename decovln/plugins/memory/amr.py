@@ -100,10 +100,6 @@ class AMRMemory(MemoryStrategy):
         t_from = 0 if self.pool_size is None else max(0, t_to - self.pool_size)
         return t_from, t_to
 
-    def relevance(self) -> torch.Tensor:
-        """cos(e_f, e_I) of every frame of the current pool (0 without an instruction embedding)."""
-        return self.bank.rows(*self.pool_range())[1].clone()
-
     def select(self) -> MemorySelection:
         t_from, t_to = self.pool_range()
         if t_to <= t_from:

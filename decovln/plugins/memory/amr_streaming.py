@@ -137,11 +137,6 @@ class StreamingAMRMemory(MemoryStrategy):
         min_gap = np.where(eye, np.inf, self.gap[:n, :n]).min(axis=1)
         self.own[:n] = self.lambda_r * self.rel[:n] - self._penalty(max_sim, min_gap)
 
-    def relevance(self) -> torch.Tensor:
-        """cos(e_m, e_I) of the members, in the time order of ``select``."""
-        order = np.argsort(self.times[: self.size])
-        return torch.from_numpy(self.rel[: self.size][order].copy())
-
     def select(self) -> MemorySelection:
         return MemorySelection(sorted(int(t) for t in self.times[: self.size]))
 

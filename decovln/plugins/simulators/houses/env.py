@@ -292,9 +292,7 @@ class HousesEnv(Simulator):
         truncated = not terminated and self._steps >= self.max_steps
         info = self._info(d, collided)
         if terminated or truncated:
-            metrics = self._episode_metrics()
-            if metrics is not None:
-                info["metrics"] = metrics
+            info["metrics"] = self._episode_metrics()
         return self._observe(), 0.0, terminated, truncated, info
 
     def _move(self) -> bool:
@@ -397,14 +395,12 @@ class HousesEnv(Simulator):
         norm = float(np.linalg.norm(normal))
         return normal / norm if norm > 1e-9 else None
 
-    def _episode_metrics(self) -> dict[str, float] | None:
-        try:
-            from decovln.core.metrics import episode_metrics
-        except ImportError:
-            return None
-        ref = np.array([geometry.position_to_xy(p) for p in self._episode.reference_path])
-        return episode_metrics(self.trajectory, ref, self._goal_distance, self._stopped,
-                               success_distance=self.success_distance, goal=self._goal)
+    def _episode_metrics(self) -> dict[str, float]:
+        """The evaluation's own metrics (``rollout.score_episode``): against the episode's dense expert
+        locations (``info["gt_locations"]``) when it has them, else its reference path."""
+        from decovln.core.rollout import score_episode
+
+        return score_episode(self._episode, self.trajectory, self, self._stopped, self._steps)
 
     def _goal_distance(self, xy: Sequence[float]) -> float:
         """Geodesic distance to the episode goal (its field is held for the whole episode)."""

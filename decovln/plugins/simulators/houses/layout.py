@@ -9,9 +9,8 @@ the agent can walk between pieces.
 
 from __future__ import annotations
 
-import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -47,20 +46,6 @@ class HouseSpec:
     def semantics(self) -> SceneSemantics:
         return SceneSemantics(self.scene_id, list(self.rooms), list(self.doorways), list(self.objects))
 
-    def to_json(self) -> str:
-        return json.dumps(asdict(self), sort_keys=True)
-
-    @classmethod
-    def from_json(cls, text: str) -> "HouseSpec":
-        d = json.loads(text)
-        return cls(
-            scene_id=d["scene_id"], seed=d["seed"],
-            rooms=[Room(r["room_id"], r["room_type"], tuple(r["bounds"])) for r in d["rooms"]],
-            doorways=[Doorway(tuple(x["position"]), tuple(x["rooms"]), x["width"]) for x in d["doorways"]],
-            objects=[SceneObject(o["object_id"], o["category"], o["color"], o["room_id"], tuple(o["position"]),
-                                 tuple(o["size"])) for o in d["objects"]],
-            yaws=list(d["yaws"]), wall_height=d["wall_height"], wall_thickness=d["wall_thickness"],
-        )
 
 
 def _q(v: float) -> float:
