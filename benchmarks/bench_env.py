@@ -17,7 +17,6 @@ import gymnasium as gym
 import numpy as np
 
 from decovln.core.progress import print_table
-from decovln.core.types import AgentState
 from decovln.plugins.simulators.houses.env import HousesEnv
 
 

@@ -28,8 +28,8 @@ import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
 
-from decovln.core.components import memory_factory
-from decovln.core.config import plain, register_configs
+from decovln.core.builders import memory_factory
+from decovln.core.config import resolved_dict, register_configs
 from decovln.core.interfaces import ENCODERS, EXPERTS, POLICIES, SIMULATORS
 from decovln.core.loggers import NoLogger
 from decovln.core.graph.episodes import for_split as episodes_for
@@ -90,7 +90,7 @@ def main() -> None:
     encoder = ENCODERS.build(small.encoder)
     encoder.prepare(corpus)
     vlm = POLICIES.build(small.policy, corpus=corpus)
-    engine = PolicyEngine(vlm, memory_factory(plain(cfg.memory)), encoder)
+    engine = PolicyEngine(vlm, memory_factory(resolved_dict(cfg.memory)), encoder)
     meta = {"policy": "vlm (small, untrained)", "memory": cfg.memory.name}
     print(f"table 1: vlm small + {cfg.memory.name}, {args.seconds:g} s per row, real time", flush=True)
     summary, latency = robot_rows(sim, episodes[:1], engine, meta,
@@ -100,7 +100,7 @@ def main() -> None:
     print_table("vlm (small): decision latency p50 / p95 (ms)", ["mode, one-way delay", *LATENCY_COLUMNS[1:]], latency)
 
     chosen = episodes[: args.episodes]
-    expert_cfg = plain(cfg.expert)
+    expert_cfg = resolved_dict(cfg.expert)
     make_memory = memory_factory({"name": "recent", "k": 8})
     print(f"table 2: expert, {len(chosen)} episodes, time scale {args.time_scale:g}", flush=True)
     discrete = rollout([sim], chosen, POLICIES.build({"name": "expert"}), make_memory, expert=EXPERTS.build(expert_cfg))
@@ -110,7 +110,7 @@ def main() -> None:
     for execution in ("actions", "pose"):
         for mode, request_at in MODES.items():
             engine = PolicyEngine(POLICIES.build({"name": "expert"}), make_memory, expert=EXPERTS.build(expert_cfg),
-                                  make_simulator=lambda: SIMULATORS.build({**plain(cfg.simulator),
+                                  make_simulator=lambda: SIMULATORS.build({**resolved_dict(cfg.simulator),
                                                                            "render_observations": False}))
             options = RobotOptions(request_at=request_at, execution=execution, time_scale=args.time_scale)
             with ServerThread(engine, ServerOptions(port=0), {"policy": "expert", "memory": "recent"}) as server:

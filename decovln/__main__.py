@@ -14,7 +14,7 @@ import hydra  # noqa: E402
 from hydra.core.hydra_config import HydraConfig  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
-from decovln.core.config import CONFIG_MODULE, register_configs, validate  # noqa: E402
+from decovln.core.config import CONFIG_MODULE, register_configs, validate# noqa: E402
 from decovln.core.registry import RegistryError  # noqa: E402
 from decovln.core.run import run_task  # noqa: E402
 

@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from hydra import compose, initialize_config_dir  # noqa: E402
 
-from decovln.core.config import register_configs  # noqa: E402
+from decovln.core.config import register_configs# noqa: E402
 from decovln.core.loggers import NoLogger  # noqa: E402
 from decovln.core.demos import EpisodeStore  # noqa: E402
 from decovln.core.graph import demos, sft  # noqa: E402

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from omegaconf import DictConfig
 
-from decovln.core.components import memory_factory
-from decovln.core.config import plain
+from decovln.core.builders import memory_factory
+from decovln.core.config import resolved_dict
 from decovln.core.episodes import dataset_options, dataset_splits, invalid_policy
 from decovln.core.input_ablation import check_ablation
 from decovln.core.visualize import video_format
@@ -27,17 +27,17 @@ def check_config(cfg: DictConfig) -> None:
     """Raise ``ValueError`` / ``RegistryError`` naming the first invalid option of ``cfg``."""
     for group, registry in CHECKED.items():
         if group in cfg:
-            registry.check(plain(cfg[group]))
+            registry.check(resolved_dict(cfg[group]))
     if "dataset" in cfg:
         invalid_policy(cfg)
         dataset_splits(cfg)
         DATASETS.check(dataset_options(cfg))
     if "memory" in cfg:
-        memory_factory(plain(cfg.memory))
+        memory_factory(resolved_dict(cfg.memory))
     for group, registry in BUILT.items():
         if group in cfg and cfg[group].get("name") != NO_PLUGIN:
-            registry.check(plain(cfg[group]))
-            registry.build(plain(cfg[group]))
+            registry.check(resolved_dict(cfg[group]))
+            registry.build(resolved_dict(cfg[group]))
     if "eval" in cfg:
         from decovln.core.graph.eval import parse_shard
 

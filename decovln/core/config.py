@@ -66,7 +66,7 @@ def validate(cfg: Any) -> None:
         raise ValueError(f"scale_name={cfg.scale_name!r}: valid scales are {', '.join(SCALES)}")
 
 
-def plain(node: Mapping[str, Any] | DictConfig | None) -> dict[str, Any]:
+def resolved_dict(node: Mapping[str, Any] | DictConfig | None) -> dict[str, Any]:
     """A config node as a plain, resolved dict (``{}`` for ``None``), e.g. to pickle into workers."""
     if isinstance(node, DictConfig):
         return OmegaConf.to_container(node, resolve=True)

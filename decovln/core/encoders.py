@@ -38,7 +38,7 @@ from decovln.core.artifacts import (
     is_complete,
     load_error,
 )
-from decovln.core.config import plain
+from decovln.core.config import resolved_dict
 from decovln.core.episodes import dataset_key, load_episodes, simulator_key
 from decovln.core.interfaces import ENCODERS, Encoder, SceneSemantics, SIMULATORS, Simulator, TrainableEncoder
 from decovln.core.loggers import RunLogger
@@ -203,7 +203,7 @@ def train_encoder(encoder: TrainableEncoder, images: np.ndarray, captions: Seque
 def encoder_key(cfg: DictConfig) -> dict[str, Any]:
     """The config that determines a pretrained encoder."""
     return {
-        "encoder": plain(cfg.encoder),
+        "encoder": resolved_dict(cfg.encoder),
         "simulator": simulator_key(cfg),
         "dataset": dataset_key(cfg),
         "seed": cfg.seed,

@@ -33,13 +33,13 @@ from omegaconf import DictConfig
 
 from decovln.core.actions import Action
 from decovln.core.artifacts import artifact_path, atomic_write_bytes, build_once, building
-from decovln.core.config import plain
+from decovln.core.config import resolved_dict
 from decovln.core.geometry import position_to_xy, xy_to_position
 from decovln.core.expert_policy import ExpertPolicy
 from decovln.core.interfaces import DATASETS, EXPERTS, SIMULATORS, EpisodeDataset, Expert, Simulator
 from decovln.core.metrics import dedupe_locations, path_length
 from decovln.core.progress import progress_bar
-from decovln.core.text import PAD, UNK
+from decovln.core.tokenizers import PAD, UNK
 from decovln.core.types import Episode, EpisodeError
 
 STAGE = "episodes"
@@ -172,14 +172,14 @@ def dataset_splits(cfg: DictConfig) -> list[str]:
 def simulator_key(cfg: DictConfig) -> dict[str, Any]:
     """The simulator options that determine what it renders and where (its ``runtime_options`` aside)."""
     runtime = SIMULATORS.get(cfg.simulator.name).runtime_options
-    return {k: v for k, v in plain(cfg.simulator).items() if k not in runtime}
+    return {k: v for k, v in resolved_dict(cfg.simulator).items() if k not in runtime}
 
 
 def episodes_key(cfg: DictConfig, ground_truth: bool = True) -> dict[str, Any]:
     """What determines the episodes: the simulator (noise aside), the dataset, and the expert for gt."""
     key = {"simulator": simulator_key(cfg), "dataset": dataset_key(cfg)}
     if ground_truth:
-        key["expert"] = plain(cfg.expert)
+        key["expert"] = resolved_dict(cfg.expert)
     return key
 
 
@@ -190,7 +190,7 @@ def episodes_dir(cfg: DictConfig, cache_dir: str | os.PathLike, ground_truth: bo
 def build_simulator(cfg: DictConfig) -> Simulator:
     """The configured simulator with step noise off (episodes and gt are noise-free) and, where it
     can, without rendering observations (generation and ground truth need geometry only)."""
-    node = plain(cfg.simulator)
+    node = resolved_dict(cfg.simulator)
     blind = {"render_observations": False} if "render_observations" in node else {}
     simulator = SIMULATORS.build(node, **blind)
     simulator.set_step_noise(0.0, 0.0)
@@ -216,7 +216,7 @@ DATASET_CORE_KEYS = ("invalid",)  # options of the dataset node that core reads;
 
 def dataset_options(cfg: DictConfig) -> dict[str, Any]:
     """The dataset node as its plugin is built from (core's own keys, ``DATASET_CORE_KEYS``, aside)."""
-    return {k: v for k, v in plain(cfg.dataset).items() if k not in DATASET_CORE_KEYS}
+    return {k: v for k, v in resolved_dict(cfg.dataset).items() if k not in DATASET_CORE_KEYS}
 
 
 def dataset_key(cfg: DictConfig) -> dict[str, Any]:

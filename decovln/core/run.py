@@ -15,16 +15,16 @@ from omegaconf import DictConfig
 
 from decovln.core.artifacts import clean_cache
 from decovln.core.checks import check_config
-from decovln.core.config import plain
+from decovln.core.config import resolved_dict
 from decovln.core.loggers import LOGGERS, NoLogger, RunLogger
 from decovln.core.stages import import_stages
 from decovln.core.tasks import TASKS, RunContext
 
 
 def build_logger(cfg: DictConfig) -> RunLogger:
-    options = plain(cfg.logger)
+    options = resolved_dict(cfg.logger)
     if options.get("name") == "wandb":
-        options.setdefault("config", plain(cfg))
+        options.setdefault("config", resolved_dict(cfg))
         multirun = HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
         if options.get("run_name") is None and multirun:
             options["run_name"] = HydraConfig.get().job.override_dirname or None

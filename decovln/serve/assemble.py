@@ -12,8 +12,8 @@ from typing import Any
 
 from omegaconf import DictConfig
 
-from decovln.core.components import build_policy, memory_factory
-from decovln.core.config import plain
+from decovln.core.builders import build_policy, memory_factory
+from decovln.core.config import resolved_dict
 from decovln.core.interfaces import EXPERTS, MEMORY, SIMULATORS
 from decovln.core.graph import encoder as encoder_artifact, policy as policy_artifact
 from decovln.core.tasks import RunContext
@@ -22,18 +22,18 @@ from decovln.serve.engine import PolicyEngine
 
 def build_engine(cfg: DictConfig, ctx: RunContext) -> tuple[PolicyEngine, dict[str, Any]]:
     """The engine and the metadata the server announces in its welcome and health replies."""
-    memory_cfg = plain(cfg.memory)
+    memory_cfg = resolved_dict(cfg.memory)
     if MEMORY.get(memory_cfg["name"]).requires_depth:
         raise ValueError(f"memory={memory_cfg['name']} needs depth, and the robot streams RGB only; "
                          "choose an RGB memory (amr, amr_streaming, uniform, recent)")
     make_memory = memory_factory(memory_cfg)
     checkpoint = cfg.serve.checkpoint if cfg.serve.checkpoint is not None else policy_artifact.artifact(cfg, ctx)
-    policy = build_policy(plain(cfg.policy), None if checkpoint is None else str(checkpoint))
+    policy = build_policy(resolved_dict(cfg.policy), None if checkpoint is None else str(checkpoint))
     encoder = encoder_artifact.loader(cfg, ctx)() if cfg.serve.encode_frames else None
     expert, make_simulator = None, None
     if policy.needs_expert:
-        expert = EXPERTS.build(plain(cfg.expert))
-        sim_cfg = {**plain(cfg.simulator), "render_observations": False}
+        expert = EXPERTS.build(resolved_dict(cfg.expert))
+        sim_cfg = {**resolved_dict(cfg.simulator), "render_observations": False}
         make_simulator = lambda: SIMULATORS.build(sim_cfg)  # noqa: E731
     engine = PolicyEngine(policy, make_memory, encoder, expert, make_simulator)
     metadata = {"policy": cfg.policy.name, "memory": memory_cfg["name"], "encoder": cfg.encoder.name if encoder else None,

@@ -24,8 +24,8 @@ from gymnasium.utils.env_checker import check_env
 from omegaconf import DictConfig
 
 from decovln.core.actions import CHUNK_SIZE, Action, ActionChunk
-from decovln.core.components import rollout_parts
-from decovln.core.config import plain
+from decovln.core.builders import rollout_parts
+from decovln.core.config import resolved_dict
 from decovln.core.correction import CorrectionHook, collect_corrections, count_pairs
 from decovln.core.episodes import dataset_options
 from decovln.core.interfaces import (
@@ -155,14 +155,14 @@ def _same_obs(a: dict[str, Any], b: dict[str, Any]) -> bool:
 def check_correction(strategy: CorrectionStrategy, cfg: DictConfig, budget: int = 4) -> None:
     """A round collected with ``budget`` keeps exactly ``budget`` pairs (``cfg``: a smoke config;
     its memory must need no encoder, e.g. ``memory=uniform``)."""
-    sim = SIMULATORS.build(plain(cfg.simulator))
+    sim = SIMULATORS.build(resolved_dict(cfg.simulator))
     episodes = DATASETS.build(dataset_options(cfg)).episodes("train", sim)
     sim.close()
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        hook = CorrectionHook(strategy, 1, root, plain(cfg.expert))
-        job = RolloutJob(rollout_parts, dict(simulator=plain(cfg.simulator), memory=plain(cfg.memory),
-                                             policy=CORRECTION_POLICY, num_envs=1, expert=plain(cfg.expert),
+        hook = CorrectionHook(strategy, 1, root, resolved_dict(cfg.expert))
+        job = RolloutJob(rollout_parts, dict(simulator=resolved_dict(cfg.simulator), memory=resolved_dict(cfg.memory),
+                                             policy=CORRECTION_POLICY, num_envs=1, expert=resolved_dict(cfg.expert),
                                              hooks=[hook], per_step=True))
         kept = collect_corrections(job, root, episodes, budget, num_workers=1, round_episodes=2)
         if kept != budget or count_pairs(root) != budget:
@@ -182,14 +182,14 @@ def build_policy_alone(node: dict[str, Any]) -> Policy:
 
 def check_behaviour(group: str, cfg: DictConfig) -> None:
     """The behaviour contract of ``cfg[group]`` (``cfg``: composed at ``scale=smoke``)."""
-    node = plain(cfg[group])
+    node = resolved_dict(cfg[group])
     if NO_PLUGIN.get(group) == node.get("name"):
         return
     if group == "memory":
         check_memory(lambda: MEMORY.build(node))
     elif group == "policy":
-        sim = SIMULATORS.build(plain(cfg.simulator))
-        check_policy(build_policy_alone(node), contexts_for(sim, ENCODERS.build(plain(cfg.encoder)).dim))
+        sim = SIMULATORS.build(resolved_dict(cfg.simulator))
+        check_policy(build_policy_alone(node), contexts_for(sim, ENCODERS.build(resolved_dict(cfg.encoder)).dim))
         sim.close()
     elif group == "simulator":
         check_simulator(lambda: SIMULATORS.build(node))

@@ -18,7 +18,7 @@ import pytest
 from decovln.core.artifacts import (
     ArtifactError, TMP_INFIX, building, clean_cache, clean_stale, is_complete, owner_tag,
 )
-from decovln.core.components import build_policy
+from decovln.core.builders import build_policy
 from decovln.core.demos import EpisodeStore
 from decovln.core.episodes import read_episodes
 from decovln.core.training.fit import check_checkpoint

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from decovln.core.components import memory_factory
+from decovln.core.builders import memory_factory
 from decovln.core.interfaces import RECENT_FRAMES
 from decovln.core.loggers import NoLogger
 from decovln.core.graph.episodes import for_split as episodes_for

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from decovln.core.components import rollout_parts
-from decovln.core.config import plain
+from decovln.core.builders import rollout_parts
+from decovln.core.config import resolved_dict
 from decovln.core.correction import (
     CorrectionHook,
     CorrectionSamples,
@@ -42,12 +42,12 @@ def setup(tmp_path_factory):
 
 
 def parts(cfg, hook, policy=FORWARD, num_envs=2):
-    return rollout_parts(plain(cfg.simulator), plain(cfg.memory), policy, num_envs, expert=plain(cfg.expert),
+    return rollout_parts(resolved_dict(cfg.simulator), resolved_dict(cfg.memory), policy, num_envs, expert=resolved_dict(cfg.expert),
                          hooks=[hook], per_step=True)
 
 
 def make_hook(cfg, strategy, root, iteration=1):
-    return CorrectionHook(strategy, iteration, root, plain(cfg.expert))
+    return CorrectionHook(strategy, iteration, root, resolved_dict(cfg.expert))
 
 
 def run(cfg, hook, episodes, policy=FORWARD):
@@ -60,7 +60,7 @@ def test_trust_region_stores_exactly_the_deviated_steps_and_aborts_beyond_tau(se
     tau, tol = 1.0, 0.1
     strategy = CORRECTIONS.build({"name": "trust_region", "tau": tau, "on_path_tolerance": tol})
     results = run(cfg, make_hook(cfg, strategy, tmp_path), episodes)
-    sim = SIMULATORS.build(plain(cfg.simulator))
+    sim = SIMULATORS.build(resolved_dict(cfg.simulator))
     by_id = {e.episode_id: e for e in episodes}
     stored_any = aborted_any = False
     for r in results:
@@ -108,8 +108,8 @@ def test_budget_is_exact_and_pairs_round_trip(setup, tmp_path):
     cfg, _, episodes = setup
     strategy = CORRECTIONS.build({"name": "dagger", "p": 0.0, "iterations": 1})
     hook = make_hook(cfg, strategy, tmp_path)
-    job = RolloutJob(rollout_parts, dict(simulator=plain(cfg.simulator), memory=plain(cfg.memory), policy=FORWARD,
-                                         num_envs=2, expert=plain(cfg.expert), hooks=[hook], per_step=True))
+    job = RolloutJob(rollout_parts, dict(simulator=resolved_dict(cfg.simulator), memory=resolved_dict(cfg.memory), policy=FORWARD,
+                                         num_envs=2, expert=resolved_dict(cfg.expert), hooks=[hook], per_step=True))
     budget = 61  # not a multiple of anything the episodes give
     assert collect_corrections(job, tmp_path, episodes, budget, num_workers=1, round_episodes=1) == budget
     assert count_pairs(tmp_path) == budget
@@ -119,7 +119,7 @@ def test_budget_is_exact_and_pairs_round_trip(setup, tmp_path):
     assert stats["pairs"] == budget and stats["steps"] == budget and stats["stored_fraction"] == 1.0
     assert sum(stats["dm_histogram"]["counts"]) == budget
 
-    sim = SIMULATORS.build(plain(cfg.simulator))
+    sim = SIMULATORS.build(resolved_dict(cfg.simulator))
     by_id = {e.episode_id: e for e in episodes}
     for i in (0, budget // 2, budget - 1):
         _, _, pair = samples.index[i]
@@ -136,13 +136,13 @@ def test_budget_is_exact_and_pairs_round_trip(setup, tmp_path):
 def sim_expert_action(cfg, sim, pair, episode):
     from decovln.core.interfaces import EXPERTS
 
-    return EXPERTS.build(plain(cfg.expert)).next_action(sim, pair.state, episode)
+    return EXPERTS.build(resolved_dict(cfg.expert)).next_action(sim, pair.state, episode)
 
 
 def test_pairs_per_episode_are_capped_and_capped_episodes_are_not_aborts(setup, tmp_path):
     cfg, _, episodes = setup
     strategy = CORRECTIONS.build({"name": "trust_region", "tau": 50.0, "on_path_tolerance": 0.0})
-    hook = CorrectionHook(strategy, 1, tmp_path, plain(cfg.expert), max_pairs_per_episode=3)
+    hook = CorrectionHook(strategy, 1, tmp_path, resolved_dict(cfg.expert), max_pairs_per_episode=3)
     run(cfg, hook, episodes)
     stats = collection_stats(tmp_path, 50.0, 0.0)
     assert stats["pairs"] <= 3 * len(episodes) and stats["capped_rate"] > 0
@@ -150,4 +150,4 @@ def test_pairs_per_episode_are_capped_and_capped_episodes_are_not_aborts(setup, 
     for folder in (tmp_path / "episodes").iterdir():
         assert len(read_pairs(folder)) <= 3
     with pytest.raises(ValueError, match="max_pairs_per_episode"):
-        CorrectionHook(strategy, 1, tmp_path, plain(cfg.expert), max_pairs_per_episode=0)
+        CorrectionHook(strategy, 1, tmp_path, resolved_dict(cfg.expert), max_pairs_per_episode=0)

@@ -7,8 +7,8 @@ import pytest
 import torch
 from torch.utils.data import Subset
 
-from decovln.core.components import rollout_parts
-from decovln.core.config import plain
+from decovln.core.builders import rollout_parts
+from decovln.core.config import resolved_dict
 from decovln.core.correction import CorrectionEpisodes, CorrectionHook, CorrectionSamples, collect_corrections
 from decovln.core.graph.ecf import mixture, probe_loss
 from decovln.core.interfaces import CORRECTIONS, SIMULATORS
@@ -26,7 +26,7 @@ TINY = dict(image_size=32, patch_size=8, vision_hidden=32, vision_layers=1, visi
 
 def test_vlqa_answers_come_from_the_scene(setup, tmp_path):
     cfg, _, _ = setup
-    sim = SIMULATORS.build(plain(cfg.simulator))
+    sim = SIMULATORS.build(resolved_dict(cfg.simulator))
     count = write_qa_set(sim, tmp_path, frames_per_scene=3, seed=0)
     qa = QASamples(tmp_path)
     assert len(qa) == count == 3 * len(sim.scene_ids("train"))
@@ -43,12 +43,12 @@ def test_vlqa_answers_come_from_the_scene(setup, tmp_path):
 def test_ecf_mixture_fine_tuning_lowers_the_loss(setup, tmp_path):
     cfg, _, episodes = setup
     torch.manual_seed(0)
-    sim = plain(cfg.simulator)
+    sim = resolved_dict(cfg.simulator)
     strategy = CORRECTIONS.build({"name": "trust_region", "tau": 3.0})
     root = tmp_path / "correction"
-    hook = CorrectionHook(strategy, 1, root, plain(cfg.expert))
-    job = RolloutJob(rollout_parts, dict(simulator=sim, memory=plain(cfg.memory), policy=FORWARD, num_envs=2,
-                                         expert=plain(cfg.expert), hooks=[hook], per_step=True))
+    hook = CorrectionHook(strategy, 1, root, resolved_dict(cfg.expert))
+    job = RolloutJob(rollout_parts, dict(simulator=sim, memory=resolved_dict(cfg.memory), policy=FORWARD, num_envs=2,
+                                         expert=resolved_dict(cfg.expert), hooks=[hook], per_step=True))
     assert collect_corrections(job, root, episodes, 16, num_workers=1, round_episodes=2) == 16
     write_qa_set(SIMULATORS.build(sim), tmp_path, frames_per_scene=2, seed=0)
     correction, qa = CorrectionSamples([root]), QASamples(tmp_path)
@@ -68,12 +68,12 @@ def test_ecf_mixture_fine_tuning_lowers_the_loss(setup, tmp_path):
 
 def test_correction_episodes_label_the_pairs_steps_for_a_recurrent_policy(setup, tmp_path):
     cfg, _, episodes = setup
-    sim = plain(cfg.simulator)
+    sim = resolved_dict(cfg.simulator)
     strategy = CORRECTIONS.build({"name": "trust_region", "tau": 3.0})
     root = tmp_path / "correction"
-    hook = CorrectionHook(strategy, 1, root, plain(cfg.expert))
-    job = RolloutJob(rollout_parts, dict(simulator=sim, memory=plain(cfg.memory), policy=FORWARD, num_envs=2,
-                                         expert=plain(cfg.expert), hooks=[hook], per_step=True,
+    hook = CorrectionHook(strategy, 1, root, resolved_dict(cfg.expert))
+    job = RolloutJob(rollout_parts, dict(simulator=sim, memory=resolved_dict(cfg.memory), policy=FORWARD, num_envs=2,
+                                         expert=resolved_dict(cfg.expert), hooks=[hook], per_step=True,
                                          encoder_loader=None))
     collect_corrections(job, root, episodes, 12, num_workers=1, round_episodes=2)
     policy = Seq2SeqPolicy(corpus=[e.instruction.instruction_text for e in episodes], frame_dim=8, depth_grid=2,
@@ -101,9 +101,9 @@ def test_correction_pairs_read_a_frozen_towers_cached_features_like_their_frames
     cfg, _, episodes = setup
     strategy = CORRECTIONS.build({"name": "trust_region", "tau": 3.0})
     root = tmp_path / "correction"
-    job = RolloutJob(rollout_parts, dict(simulator=plain(cfg.simulator), memory=plain(cfg.memory), policy=FORWARD,
-                                         num_envs=2, expert=plain(cfg.expert), per_step=True,
-                                         hooks=[CorrectionHook(strategy, 1, root, plain(cfg.expert))]))
+    job = RolloutJob(rollout_parts, dict(simulator=resolved_dict(cfg.simulator), memory=resolved_dict(cfg.memory), policy=FORWARD,
+                                         num_envs=2, expert=resolved_dict(cfg.expert), per_step=True,
+                                         hooks=[CorrectionHook(strategy, 1, root, resolved_dict(cfg.expert))]))
     collect_corrections(job, root, episodes, 8, num_workers=1, round_episodes=2)
     policy = VLMPolicy(corpus=[e.instruction.instruction_text for e in episodes], **TINY)
     pixels = CorrectionSamples([root])
@@ -121,7 +121,7 @@ def test_correction_pairs_read_a_frozen_towers_cached_features_like_their_frames
 
 def test_vlqa_samples_read_cached_features_like_their_frames(setup, tmp_path):
     cfg, _, episodes = setup
-    write_qa_set(SIMULATORS.build(plain(cfg.simulator)), tmp_path, frames_per_scene=1, seed=0)
+    write_qa_set(SIMULATORS.build(resolved_dict(cfg.simulator)), tmp_path, frames_per_scene=1, seed=0)
     pixels = QASamples(tmp_path)
     policy = VLMPolicy(corpus=[e.instruction.instruction_text for e in episodes] + [q["answer"] for q in pixels.qa], **TINY)
     cached = QASamples(tmp_path, policy.frame_features)

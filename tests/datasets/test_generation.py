@@ -1,12 +1,11 @@
 """Episode generation on real `houses` scenes: determinism, ranges, reverse, long horizon, the stage."""
 
-import math
 
 import numpy as np
 import pytest
 
 from decovln.core.episodes import load_episodes, load_ground_truth, split_statistics
-from decovln.core.geometry import position_to_xy, quaternion_to_heading
+from decovln.core.geometry import position_to_xy
 from decovln.core.interfaces import DATASETS, EXPERTS, SIMULATORS
 from decovln.core.metrics import path_length
 from decovln.core.run import run_task

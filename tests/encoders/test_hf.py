@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from decovln.core.interfaces import ENCODERS
-from decovln.core.text import train_tokenizer
+from decovln.core.tokenizers import train_tokenizer
 
 TOWER = dict(hidden_size=32, intermediate_size=64, num_hidden_layers=1, num_attention_heads=2)
 

@@ -198,7 +198,7 @@ def test_backprojection_convention() -> None:
 
 
 def test_a_recent_window_other_than_the_loops_is_refused_by_name() -> None:
-    from decovln.core.components import memory_factory
+    from decovln.core.builders import memory_factory
     from decovln.core.interfaces import RECENT_FRAMES
 
     for name in ("uniform", "recent", "amr", "amr_streaming", "voxel"):

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from websockets.sync.client import ClientConnection, connect
 
-from decovln.core.components import memory_factory
+from decovln.core.builders import memory_factory
 from decovln.core.interfaces import POLICIES
 from decovln.serve import protocol
 from decovln.serve.engine import PolicyEngine

@@ -16,8 +16,8 @@ import numpy as np
 from omegaconf import DictConfig
 
 from decovln.core.artifacts import artifact_path, atomic_write_json, build_once, building
-from decovln.core.components import rollout_parts
-from decovln.core.config import plain
+from decovln.core.builders import rollout_parts
+from decovln.core.config import resolved_dict
 from decovln.core.correction import CorrectionHook, collect_corrections, collection_stats
 from decovln.core.graph import encoder, episodes
 from decovln.core.interfaces import CORRECTIONS, CorrectionStrategy
@@ -41,8 +41,8 @@ def round_budget(cfg: DictConfig, iteration: int) -> int:
 
 def key(cfg: DictConfig, iteration: int, policy: dict[str, Any]) -> dict[str, Any]:
     """Round ``iteration`` collected by the policy whose artifact key is ``policy``."""
-    collect = {k: plain(cfg.ecf)[k] for k in COLLECT_OPTIONS}
-    return {"policy": policy, "correction": plain(cfg.correction), "collect": collect, "round": iteration}
+    collect = {k: resolved_dict(cfg.ecf)[k] for k in COLLECT_OPTIONS}
+    return {"policy": policy, "correction": resolved_dict(cfg.correction), "collect": collect, "round": iteration}
 
 
 def artifact(cfg: DictConfig, ctx: RunContext, iteration: int, policy: dict[str, Any],
@@ -59,10 +59,10 @@ def _collect(cfg: DictConfig, ctx: RunContext, iteration: int, checkpoint: Path,
     split = episodes.for_split(cfg, ctx, cfg.ecf.split)
     order = np.random.default_rng([int(cfg.seed), iteration]).permutation(len(split))
     with building(path, round_key) as tmp:
-        hook = CorrectionHook(strategy(cfg), iteration, tmp, plain(cfg.expert),
+        hook = CorrectionHook(strategy(cfg), iteration, tmp, resolved_dict(cfg.expert),
                               max_pairs_per_episode=cfg.ecf.get("max_pairs_per_episode"))
         job = RolloutJob(rollout_parts, dict(
-            simulator=plain(cfg.simulator), memory=plain(cfg.memory), policy=plain(cfg.policy), expert=plain(cfg.expert),
+            simulator=resolved_dict(cfg.simulator), memory=resolved_dict(cfg.memory), policy=resolved_dict(cfg.policy), expert=resolved_dict(cfg.expert),
             num_envs=int(cfg.ecf.num_envs), checkpoint=str(checkpoint), encoder_loader=encoder.loader(cfg, ctx),
             hooks=[hook], per_step=True,
             step_noise=(float(cfg.ecf.forward_noise), float(cfg.ecf.turn_noise)),

@@ -8,8 +8,8 @@ from typing import Any
 from omegaconf import DictConfig
 
 from decovln.core.artifacts import artifact_path, build_once, building
-from decovln.core.components import rollout_parts
-from decovln.core.config import plain
+from decovln.core.builders import rollout_parts
+from decovln.core.config import resolved_dict
 from decovln.core.demos import EpisodeWriter
 from decovln.core.expert_policy import ExpertPolicy
 from decovln.core.graph import encoder, episodes
@@ -24,8 +24,8 @@ def key(cfg: DictConfig) -> dict[str, Any]:
         "format": FORMAT,
         "episodes": episodes.key(cfg),
         "encoder": encoder.key(cfg),
-        "expert": plain(cfg.expert),
-        "collect": {k: v for k, v in plain(cfg.collect).items() if k not in ("num_workers", "num_envs")},
+        "expert": resolved_dict(cfg.expert),
+        "collect": {k: v for k, v in resolved_dict(cfg.collect).items() if k not in ("num_workers", "num_envs")},
     }
 
 
@@ -42,10 +42,10 @@ def _collect(cfg: DictConfig, ctx: RunContext, path: Path) -> None:
         job = RolloutJob(
             rollout_parts,
             dict(
-                simulator=plain(cfg.simulator),
-                memory=plain(cfg.memory),
+                simulator=resolved_dict(cfg.simulator),
+                memory=resolved_dict(cfg.memory),
                 policy=ExpertPolicy(float(cfg.collect.noise), int(cfg.collect.noise_length), int(cfg.seed)),
-                expert=plain(cfg.expert),
+                expert=resolved_dict(cfg.expert),
                 num_envs=int(cfg.collect.num_envs),
                 encoder_loader=encoder.loader(cfg, ctx),
                 hooks=[EpisodeWriter(tmp, only_successful=bool(cfg.collect.only_successful))],

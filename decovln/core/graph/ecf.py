@@ -21,8 +21,8 @@ from omegaconf import DictConfig
 from torch.utils.data import ConcatDataset, Dataset, Subset
 
 from decovln.core.artifacts import artifact_path, atomic_write_json, build_once, building, config_hash
-from decovln.core.components import build_policy
-from decovln.core.config import plain
+from decovln.core.builders import build_policy
+from decovln.core.config import resolved_dict
 from decovln.core.correction import CorrectionEpisodes, CorrectionSamples
 from decovln.core.demos import cached_frame_features
 from decovln.core.graph import correction, demos, sft, vlqa
@@ -38,14 +38,14 @@ TRAIN_OPTIONS = ("mix", "optim", "data", "vlqa_frames_per_scene")
 
 def trainer(cfg: DictConfig) -> dict[str, Any]:
     """The ``trainer`` group with ``ecf.trainer``'s overrides (e.g. fewer epochs for fine-tuning)."""
-    return {**plain(cfg.trainer), **plain(cfg.ecf.trainer)}
+    return {**resolved_dict(cfg.trainer), **resolved_dict(cfg.ecf.trainer)}
 
 
 def key(cfg: DictConfig, iteration: int | None = None) -> dict[str, Any]:
     iteration = correction.strategy(cfg).iterations if iteration is None else iteration
     weights = {k: v for k, v in trainer(cfg).items() if k in sft.TRAINING_OPTIONS}
     return {"format": FORMAT, "sft": sft.key(cfg), "data": [correction_key(cfg, j) for j in range(1, iteration + 1)],
-            "replay": demos.key(cfg), "train": {k: plain(cfg.ecf)[k] for k in TRAIN_OPTIONS},
+            "replay": demos.key(cfg), "train": {k: resolved_dict(cfg.ecf)[k] for k in TRAIN_OPTIONS},
             "trainer": weights, "seed": int(cfg.seed)}
 
 
@@ -105,7 +105,7 @@ def samples(cfg: DictConfig, ctx: RunContext, iteration: int, policy: TrainableP
 
 
 def train(cfg: DictConfig, ctx: RunContext, iteration: int, path: Path) -> None:
-    policy = build_policy(plain(cfg.policy), str(sft.artifact(cfg, ctx)))
+    policy = build_policy(resolved_dict(cfg.policy), str(sft.artifact(cfg, ctx)))
     pairs, extras = samples(cfg, ctx, iteration, policy)
     if not len(pairs):
         raise ValueError(f"{cfg.correction.name}: no correction pairs were collected; nothing to fine-tune on")
@@ -114,7 +114,7 @@ def train(cfg: DictConfig, ctx: RunContext, iteration: int, path: Path) -> None:
     before = probe_loss(policy, probe)
     round_key = key(cfg, iteration)
     with building(path, round_key) as tmp:
-        fit(policy, train_set, None, trainer(cfg), cfg.ecf.optim, {**plain(cfg.ecf.data), "seed": int(cfg.seed)},
+        fit(policy, train_set, None, trainer(cfg), cfg.ecf.optim, {**resolved_dict(cfg.ecf.data), "seed": int(cfg.seed)},
             logger=ctx.logger, ckpt_dir=ctx.cache_dir / "ecf-checkpoints" / config_hash(round_key),
             resume=bool(cfg.ecf.resume), resume_option="ecf.resume", save_dir=tmp)
         after = probe_loss(policy, probe)

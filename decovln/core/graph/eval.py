@@ -20,8 +20,8 @@ import numpy as np
 from omegaconf import DictConfig
 
 from decovln.core.artifacts import artifact_lock, atomic_write_json, config_hash
-from decovln.core.components import rollout_parts
-from decovln.core.config import plain
+from decovln.core.builders import rollout_parts
+from decovln.core.config import resolved_dict
 from decovln.core.geometry import position_to_xy
 from decovln.core.graph import encoder, episodes, policy
 from decovln.core.input_ablation import check_ablation, swap_instructions
@@ -80,8 +80,8 @@ def key(cfg: DictConfig, episode_ids: list[str], limit: int | None, ablate: str 
     as its value): the policy (its trained artifact's key), memory, simulator, expert, the episodes'
     own key (dataset and simulator that generated them), the split and its episode ids, the step
     limit, the ablation, the seed and the format of the records."""
-    return {"policy": policy.key(cfg), "memory": plain(cfg.memory), "simulator": plain(cfg.simulator),
-            "expert": plain(cfg.expert), "episodes": episodes.key(cfg), "split": cfg.eval.split,
+    return {"policy": policy.key(cfg), "memory": resolved_dict(cfg.memory), "simulator": resolved_dict(cfg.simulator),
+            "expert": resolved_dict(cfg.expert), "episodes": episodes.key(cfg), "split": cfg.eval.split,
             "episode_ids": episode_ids, "step_limit": limit, "ablate": ablate, "seed": int(cfg.seed),
             "records": RECORD_FORMAT}
 
@@ -140,10 +140,10 @@ def rollout_job(cfg: DictConfig, ctx: RunContext, keep_frames: int = 0, step_lim
     return RolloutJob(
         rollout_parts,
         dict(
-            simulator=plain(cfg.simulator),
-            memory=plain(cfg.memory),
-            policy=plain(cfg.policy),
-            expert=plain(cfg.expert),
+            simulator=resolved_dict(cfg.simulator),
+            memory=resolved_dict(cfg.memory),
+            policy=resolved_dict(cfg.policy),
+            expert=resolved_dict(cfg.expert),
             num_envs=int(cfg.eval.num_envs),
             checkpoint=policy.artifact(cfg, ctx),
             encoder_loader=encoder.loader(cfg, ctx),
@@ -161,7 +161,7 @@ def _scene_simulator(sim_cfg: tuple) -> Any:
 
 def scene_semantics(cfg: DictConfig, scene_id: str) -> tuple[SceneSemantics, Any]:
     """Semantics (and the occupancy grid, when the simulator has one) of a scene, for pictures."""
-    sim = _scene_simulator(tuple(sorted(plain(cfg.simulator).items())))
+    sim = _scene_simulator(tuple(sorted(resolved_dict(cfg.simulator).items())))
     semantics = sim.load_scene(scene_id)
     return semantics, sim.navigation_map()
 

@@ -8,7 +8,7 @@ from typing import Any
 
 from omegaconf import DictConfig
 
-from decovln.core.config import plain
+from decovln.core.config import resolved_dict
 from decovln.core.graph import ecf, sft
 from decovln.core.tasks import RunContext
 
@@ -17,7 +17,7 @@ def key(cfg: DictConfig) -> Any:
     if cfg.eval.checkpoint is not None:
         return {"checkpoint": str(Path(cfg.eval.checkpoint).resolve())}
     if not sft.is_trainable(cfg):
-        return plain(cfg.policy)
+        return resolved_dict(cfg.policy)
     return ecf.key(cfg) if cfg.correction.name != "none" else sft.key(cfg)
 
 

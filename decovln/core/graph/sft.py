@@ -21,8 +21,8 @@ from torch.utils.data import Subset
 from decovln.core.actions import Action
 from decovln.core.artifacts import artifact_path, atomic_write_json, build_once, building, config_hash
 from decovln.core.bases import base_fingerprint
-from decovln.core.components import memory_factory
-from decovln.core.config import plain
+from decovln.core.builders import memory_factory
+from decovln.core.config import resolved_dict
 from decovln.core.demos import ChunkSamples, EpisodeSamples, EpisodeStore, cached_frame_features
 from decovln.core.graph import demos, encoder, episodes
 from decovln.core.interfaces import POLICIES, TrainablePolicy
@@ -42,9 +42,9 @@ def is_trainable(cfg: DictConfig) -> bool:
 def key(cfg: DictConfig) -> dict[str, Any]:
     """Demos, memory, policy, the SFT options, the trainer options that change the weights, seed; and
     the packaged base the policy starts from (``policy.pretrained=base:<name>``), by its own key."""
-    trainer = {k: v for k, v in plain(cfg.trainer).items() if k in TRAINING_OPTIONS}
-    sft = {k: v for k, v in plain(cfg.sft).items() if k != "resume"}
-    out = {"demos": demos.key(cfg), "memory": plain(cfg.memory), "policy": plain(cfg.policy),
+    trainer = {k: v for k, v in resolved_dict(cfg.trainer).items() if k in TRAINING_OPTIONS}
+    sft = {k: v for k, v in resolved_dict(cfg.sft).items() if k != "resume"}
+    out = {"demos": demos.key(cfg), "memory": resolved_dict(cfg.memory), "policy": resolved_dict(cfg.policy),
            "sft": sft, "trainer": trainer, "seed": int(cfg.seed)}
     base = base_fingerprint(cfg.policy.get("pretrained"))
     return out if base is None else {**out, "base": base}
@@ -76,7 +76,7 @@ def chunk_samples(cfg: DictConfig, ctx: RunContext, store_dir: Path, policy: Tra
     if policy is not None and bool(cfg.sft.optim.freeze_vision):
         features = cached_frame_features(policy, store)
     return ChunkSamples(
-        store, memory_factory(plain(cfg.memory)), lambda t: text_encoder.encode_texts([t])[0],
+        store, memory_factory(resolved_dict(cfg.memory)), lambda t: text_encoder.encode_texts([t])[0],
         inflection_weight=float(cfg.sft.inflection_weight), stride=int(cfg.sft.sample_stride),
         features=features,
     )
@@ -130,7 +130,7 @@ def train(cfg: DictConfig, ctx: RunContext, target: Path) -> None:
     print(f"sft: {len(train_set)} train / {len(val)} val samples (val: unseen houses), memory={cfg.memory.name}, "
           f"{stops:.1%} of train decisions end with STOP")
     ckpt_dir = ctx.cache_dir / "sft-checkpoints" / config_hash(key(cfg))
-    data = {**plain(cfg.sft.data), "seed": int(cfg.seed)}
+    data = {**resolved_dict(cfg.sft.data), "seed": int(cfg.seed)}
     common = dict(logger=ctx.logger, ckpt_dir=ckpt_dir, resume=bool(cfg.sft.resume), resume_option="sft.resume")
     if int(os.environ.get("RANK", os.environ.get("LOCAL_RANK", 0))) != 0:  # ddp: rank 0 writes the artifact
         fit(policy, train_set, val, cfg.trainer, cfg.sft.optim, data, **common)

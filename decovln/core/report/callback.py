@@ -43,13 +43,13 @@ class SweepReport(Callback):
             raise SystemExit(2) from None  # Hydra turns a callback's exceptions into warnings
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        from decovln.core.config import plain
+        from decovln.core.config import resolved_dict
         from decovln.core.report.make import make_report
         from decovln.core.report.table import NothingToReport
 
         sweep_dir = str(config.hydra.sweep.dir)
         try:
-            make_report(sweep_dir, plain(config.logger), strict=False)
+            make_report(sweep_dir, resolved_dict(config.logger), strict=False)
         except NothingToReport as exc:
             log.info("no sweep table: %s", exc)
         except (OSError, ValueError) as exc:

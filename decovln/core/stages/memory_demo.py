@@ -8,11 +8,11 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig
 
-from decovln.core.config import compose_option, plain
+from decovln.core.config import compose_option, resolved_dict
 from decovln.core.encoders import load_encoder
 from decovln.core.episodes import dataset_options
 from decovln.core.interfaces import DATASETS, MEMORY, SIMULATORS
-from decovln.core.memory_demo import expert_walk, run_strategy, selection_stats, strip_figure
+from decovln.core.memory_strip import expert_walk, run_strategy, selection_stats, strip_figure
 from decovln.core.progress import print_table
 from decovln.core.tasks import TASKS, RunContext
 
@@ -33,7 +33,7 @@ def memory_demo(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     embeddings = encoder.encode_images(np.stack([f["rgb"] for f in frames]))
     instruction = encoder.encode_texts([episode.instruction.instruction_text])[0]
     relevance = (embeddings @ instruction).numpy()
-    baseline = {**plain(compose_option(cfg, "memory", opts.baseline)), "k": cfg.memory.k}
+    baseline = {**resolved_dict(compose_option(cfg, "memory", opts.baseline)), "k": cfg.memory.k}
     strategies = {opts.baseline: MEMORY.build(baseline), cfg.memory.name: MEMORY.build(cfg.memory)}
     selections = {name: run_strategy(memory, frames, embeddings, instruction) for name, memory in strategies.items()}
     path = ctx.run_dir / "memory_strip.png"

@@ -7,7 +7,7 @@ from typing import Any
 
 from omegaconf import DictConfig
 
-from decovln.core.config import plain
+from decovln.core.config import resolved_dict
 from decovln.core.report.make import make_report
 from decovln.core.tasks import TASKS, RunContext
 
@@ -19,7 +19,7 @@ def report(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
             "task=report needs sweep=<dir>: a directory a multirun wrote "
             "(runs/multirun/<experiment>/<date>/<time>), or one holding job folders"
         )
-    made = make_report(cfg.sweep, plain(cfg.logger), strict=True)
+    made = make_report(cfg.sweep, resolved_dict(cfg.logger), strict=True)
     return {"files": [str(p) for p in made.files]}
 
 

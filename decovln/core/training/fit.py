@@ -14,7 +14,7 @@ from omegaconf import DictConfig
 from torch.utils.data import Dataset
 
 from decovln.core.artifacts import load_error
-from decovln.core.config import plain
+from decovln.core.config import resolved_dict
 from decovln.core.interfaces import TrainablePolicy
 from decovln.core.loggers import RunLogger
 from decovln.core.training.data import PolicyDataModule
@@ -44,16 +44,16 @@ def fit(
     exists (``resume_option`` names the option in the error of an unreadable one). ``save_dir``:
     global rank 0 writes ``policy.save(save_dir)`` after training.
     """
-    data = plain(cfg_data)
+    data = resolved_dict(cfg_data)
     unknown = sorted(set(data) - set(DATA_OPTIONS))
     if unknown:
         raise ValueError(f"data: unknown option(s) {', '.join(unknown)}; valid: {', '.join(DATA_OPTIONS)}")
     datamodule = PolicyDataModule(train_dataset, val_dataset, policy.collate, **data)
-    module = PolicyModule(policy, OptimConfig.from_mapping(plain(cfg_optim)))
+    module = PolicyModule(policy, OptimConfig.from_mapping(resolved_dict(cfg_optim)))
     ckpt_dir = Path(ckpt_dir)
     checkpoint = ModelCheckpoint(dirpath=ckpt_dir, filename="{epoch}-{step}", save_last=True)
     trainer = L.Trainer(
-        **plain(cfg_trainer),
+        **resolved_dict(cfg_trainer),
         logger=logger.lightning() if isinstance(logger, RunLogger) else logger,
         callbacks=[checkpoint],
         default_root_dir=str(ckpt_dir),

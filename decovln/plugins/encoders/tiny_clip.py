@@ -22,7 +22,7 @@ import torch.nn.functional as F
 
 from decovln.core.encoders import cell_log_depth
 from decovln.core.interfaces import ENCODERS, TrainableEncoder
-from decovln.core.text import train_tokenizer
+from decovln.core.tokenizers import train_tokenizer
 
 PRETRAIN_DEFAULTS: dict[str, Any] = {
     "frames_per_scene": 100,

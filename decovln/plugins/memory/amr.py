@@ -16,7 +16,7 @@ import torch
 
 from decovln.core.interfaces import MEMORY, MemoryStrategy
 from decovln.core.types import FrameRecord, MemorySelection
-from decovln.plugins.memory.history import (
+from decovln.plugins.memory.bank import (
     EmbeddingBank,
     FrameClock,
     as_unit_vector,

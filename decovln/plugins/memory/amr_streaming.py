@@ -19,7 +19,7 @@ import torch
 from decovln.core.interfaces import MEMORY, MemoryStrategy
 from decovln.core.types import FrameRecord, MemorySelection
 from decovln.plugins.memory.amr import check_amr_options
-from decovln.plugins.memory.history import FrameClock
+from decovln.plugins.memory.bank import FrameClock
 
 
 def _leave_one_out(values: np.ndarray, largest: bool) -> np.ndarray:

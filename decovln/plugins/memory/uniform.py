@@ -6,7 +6,7 @@ import torch
 
 from decovln.core.interfaces import MEMORY, MemoryStrategy
 from decovln.core.types import FrameRecord, MemorySelection
-from decovln.plugins.memory.history import FrameClock, check_positive_int
+from decovln.plugins.memory.bank import FrameClock, check_positive_int
 
 
 def uniform_indices(n: int, k: int) -> list[int]:

@@ -18,7 +18,7 @@ import torch
 
 from decovln.core.interfaces import MEMORY, MemoryStrategy
 from decovln.core.types import FrameRecord, MemorySelection
-from decovln.plugins.memory.history import FrameClock, check_positive_int
+from decovln.plugins.memory.bank import FrameClock, check_positive_int
 from decovln.plugins.memory.uniform import uniform_indices
 
 INVALID = torch.iinfo(torch.int64).min

@@ -134,7 +134,7 @@ class Seq2SeqPolicy(TrainablePolicy):
             if corpus is None:
                 raise ValueError("policy 'seq2seq': give `corpus` (instruction texts to train the tokenizer on) "
                                  "for a new model, or load a saved one with Seq2SeqPolicy.load(dir)")
-            from decovln.core.text import train_tokenizer
+            from decovln.core.tokenizers import train_tokenizer
 
             tokenizer = train_tokenizer(corpus, tokenizer_vocab_size, lowercase=True)
         self.tokenizer = tokenizer

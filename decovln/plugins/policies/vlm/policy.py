@@ -110,7 +110,7 @@ class VLMPolicy(TrainablePolicy):
                 "or `pretrained` (a checkpoint name or a directory written by VLMPolicy.save)"
             )
         else:
-            from decovln.core.text import train_tokenizer
+            from decovln.core.tokenizers import train_tokenizer
 
             tokenizer = train_tokenizer([*corpus, *template_texts(vocabulary, instruction_position)], tokenizer_vocab_size, SPECIAL_TOKENS,
                                         added_tokens=action_tokens(vocabulary))

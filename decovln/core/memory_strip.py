@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from decovln.core.geometry import position_to_xy, quaternion_to_heading, wrap_angle
-from decovln.core.interfaces import Encoder, MemoryStrategy, Simulator
+from decovln.core.interfaces import MemoryStrategy, Simulator
 from decovln.core.types import AgentState, Episode, FrameRecord, MemorySelection
 
 
