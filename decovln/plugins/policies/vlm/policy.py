@@ -21,7 +21,6 @@ memory strategy stays flat in episode length.
 from __future__ import annotations
 
 import json
-import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -32,9 +31,10 @@ import torch.nn.functional as F
 
 from decovln.core.actions import ActionChunk, parse_actions
 from decovln.core.artifacts import atomic_write_json
-from decovln.core.bases import base_key, base_name, resolve_pretrained
+from decovln.core.bases import resolve_pretrained
 from decovln.core.interfaces import POLICIES, PolicyContext, TrainablePolicy
 from decovln.core.types import FrameRecord, TrainingSample
+import decovln.plugins.policies.vlm.model as vlm_model
 from decovln.plugins.policies.vlm.prompt import (
     SPECIAL_TOKENS,
     AnswerTrie,
@@ -53,10 +53,6 @@ from decovln.plugins.policies.vlm.vision import (
 DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
 OPTIONS_FILE = "decovln_policy.json"
 IGNORE = -100
-# vision tower families vision_init accepts -> LLaVA feature select strategy ("full" keeps CLIP's CLS
-# token, the one its contrastive loss trains, as the frame's first token; SigLIP has none)
-VISION_TOWERS = {"clip_vision_model": "full", "siglip_vision_model": "full"}
-CLS_TOWERS = ("clip_vision_model",)
 
 
 @POLICIES.register("vlm")
@@ -97,13 +93,13 @@ class VLMPolicy(TrainablePolicy):
         if pretrained is not None and vision_init not in (None, "encoder"):
             raise ValueError(f"policy 'vlm': give pretrained={pretrained!r} or vision_init={vision_init!r}, not both")
         if pretrained is not None:
-            _check_base(pretrained, {
+            vlm_model.check_base(pretrained, {
                 "vocabulary": vocabulary, "pool": pool, "history": history, "max_instruction_tokens": max_instruction_tokens,
                 "instruction_position": instruction_position, "text_hidden": text_hidden, "text_layers": text_layers,
                 "text_heads": text_heads, "text_kv_heads": text_kv_heads, "tokenizer_vocab_size": tokenizer_vocab_size,
                 "image_mean": list(image_mean), "image_std": list(image_std),
             })
-            model, tokenizer = _load_pretrained(resolve_pretrained(pretrained), DTYPES[dtype])
+            model, tokenizer = vlm_model.load_pretrained(resolve_pretrained(pretrained), DTYPES[dtype])
         elif corpus is None:
             raise ValueError(
                 "policy 'vlm': give `corpus` (instruction texts to train the tokenizer on) for a new model, "
@@ -115,22 +111,22 @@ class VLMPolicy(TrainablePolicy):
             tokenizer = train_tokenizer([*corpus, *template_texts(vocabulary, instruction_position)], tokenizer_vocab_size, SPECIAL_TOKENS,
                                         added_tokens=action_tokens(vocabulary))
             vision = (
-                _pretrained_vision(vision_init) if vision_init is not None
-                else _vision_config(image_size, patch_size, vision_hidden, vision_layers, vision_heads)
+                vlm_model.pretrained_vision(vision_init) if vision_init is not None
+                else vlm_model.vision_config(image_size, patch_size, vision_hidden, vision_layers, vision_heads)
             )
-            model = _build_model(tokenizer, vision, text_hidden, text_layers, text_heads, text_kv_heads, seed)
+            model = vlm_model.build_model(tokenizer, vision, text_hidden, text_layers, text_heads, text_kv_heads, seed)
             model.to(DTYPES[dtype])
         self.tokenizer = tokenizer
         self.prompt = NavigationPrompt(tokenizer, vocabulary, history, max_instruction_tokens, instruction_position)
         self.trie = AnswerTrie(self.prompt)
         self.pad_id = tokenizer.pad_token_id if tokenizer.pad_token_id is not None else self.prompt.end_id
-        _freeze_unused_vision(model)
+        vlm_model.freeze_unused_vision(model)
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self._model = model.to(device).eval()
         vision = model.config.vision_config
         self.image_size, self.grid, self.pool = vision.image_size, vision.image_size // vision.patch_size, pool
-        keeps_cls = model.config.vision_feature_select_strategy == "full" and vision.model_type in CLS_TOWERS
+        keeps_cls = model.config.vision_feature_select_strategy == "full" and vision.model_type in vlm_model.CLS_TOWERS
         self.prefix = 1 if keeps_cls else 0  # global tokens before each frame's patch grid
         self.frame_tokens = self.prefix + self.grid**2
         self.options: dict[str, Any] = {
@@ -416,108 +412,3 @@ class VLMPolicy(TrainablePolicy):
         if trainable_vision:
             groups.append({"name": "vision", "params": trainable_vision, "lr": lr_vision})
         return groups
-
-
-def _vision_config(image_size: int, patch_size: int, hidden: int, layers: int, heads: int):
-    """A fresh SigLIP vision tower config (no head: LLaVA reads the patch tokens)."""
-    from transformers import SiglipVisionConfig
-
-    if image_size % patch_size:
-        raise ValueError(f"policy 'vlm': image_size={image_size} must be a multiple of patch_size={patch_size}")
-    return SiglipVisionConfig(
-        image_size=image_size, patch_size=patch_size, hidden_size=hidden, num_hidden_layers=layers,
-        num_attention_heads=heads, intermediate_size=4 * hidden, vision_use_head=False,
-    )
-
-
-def _pretrained_vision(name: str):
-    """The vision tower of a transformers image-text checkpoint (CLIP or SigLIP family: a dual
-    encoder or its vision model alone) as ``(config, state_dict)``; sizes come from it."""
-    from transformers import AutoModel
-
-    if name == "encoder":
-        raise ValueError(
-            "policy 'vlm': vision_init='encoder' names the pipeline's encoder, which task=sft resolves; "
-            "building the policy directly needs a checkpoint folder or hub name"
-        )
-    try:
-        source = AutoModel.from_pretrained(name)
-    except (OSError, ValueError) as e:
-        raise ValueError(f"policy 'vlm': vision_init={name!r} is not a loadable transformers checkpoint: {e}") from e
-    standalone = source.config.model_type in VISION_TOWERS
-    tower = source if standalone else getattr(source, "vision_model", None)
-    config = source.config if standalone else getattr(source.config, "vision_config", None)
-    if tower is None or config is None or config.model_type not in VISION_TOWERS:
-        raise ValueError(
-            f"policy 'vlm': vision_init={name!r} holds a {type(source).__name__}; "
-            f"valid: a checkpoint of a {' or '.join(VISION_TOWERS)} vision tower (a dual encoder or its vision model)"
-        )
-    return config, tower.state_dict()
-
-
-def _build_model(tokenizer, vision, text_hidden: int, text_layers: int, text_heads: int, text_kv_heads: int, seed: int):
-    """A fresh LLaVA with a Qwen2 language model and ``vision`` (a SigLIP config, or ``(config,
-    weights)`` of a pretrained tower), seeded init."""
-    from transformers import LlavaConfig, LlavaForConditionalGeneration, Qwen2Config
-
-    vision_config, vision_weights = vision if isinstance(vision, tuple) else (vision, None)
-    text = Qwen2Config(
-        vocab_size=len(tokenizer), hidden_size=text_hidden, num_hidden_layers=text_layers,
-        num_attention_heads=text_heads, num_key_value_heads=text_kv_heads, intermediate_size=4 * text_hidden,
-        max_position_embeddings=32768, tie_word_embeddings=True, pad_token_id=tokenizer.pad_token_id,
-        bos_token_id=tokenizer.bos_token_id, eos_token_id=tokenizer.eos_token_id,
-    )
-    grid = vision_config.image_size // vision_config.patch_size
-    config = LlavaConfig(
-        vision_config=vision_config, text_config=text, image_token_id=tokenizer.convert_tokens_to_ids(SPECIAL_TOKENS[0]),
-        vision_feature_select_strategy=VISION_TOWERS[vision_config.model_type], vision_feature_layer=-1,
-        image_seq_length=grid * grid + (vision_config.model_type in CLS_TOWERS),
-    )
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        model = LlavaForConditionalGeneration(config)
-    if vision_weights is not None:
-        model.model.vision_tower.load_state_dict(vision_weights)
-    return model
-
-
-def _load_pretrained(name: str, dtype: torch.dtype):
-    from transformers import AutoModelForImageTextToText, AutoTokenizer
-
-    model = AutoModelForImageTextToText.from_pretrained(name, dtype=dtype)
-    tokenizer = AutoTokenizer.from_pretrained(name)
-    image_id = tokenizer.convert_tokens_to_ids(SPECIAL_TOKENS[0])
-    if image_id != model.config.image_token_id:
-        raise ValueError(
-            f"policy 'vlm': pretrained {name!r}: tokenizer id of {SPECIAL_TOKENS[0]} ({image_id}) "
-            f"differs from the model's image_token_id ({model.config.image_token_id})"
-        )
-    return model, tokenizer
-
-
-def _check_base(pretrained: str, options: dict[str, Any]) -> None:
-    """A packaged base (``base:<name>``) was trained with fixed prompt and sizes: options that
-    differ from its recorded ones are an error, not silently ignored."""
-    name = base_name(pretrained)
-    if name is None:
-        return
-    recorded = base_key(name)["policy"]
-    for option, value in options.items():
-        if option in recorded and recorded[option] != value:
-            raise ValueError(
-                f"policy.{option}={value!r}: the base {pretrained!r} was trained with {option}={recorded[option]!r}; "
-                f"keep its value, or train from scratch with policy.pretrained=null"
-            )
-
-
-def _freeze_unused_vision(model) -> None:
-    """Vision parameters after the selected feature layer never reach the loss: freeze them (DDP
-    would otherwise wait for their gradients)."""
-    cfg = model.config
-    if not isinstance(cfg.vision_feature_layer, int):
-        raise ValueError(f"policy 'vlm': vision_feature_layer must be one int, got {cfg.vision_feature_layer!r}")
-    used = cfg.vision_feature_layer % (cfg.vision_config.num_hidden_layers + 1)
-    for name, p in model.model.vision_tower.named_parameters():
-        layer = re.search(r"encoder\.layers\.(\d+)\.", name)
-        if "post_layernorm" in name or re.search(r"(^|\.)head\.", name) or (layer and int(layer.group(1)) >= used):
-            p.requires_grad_(False)
