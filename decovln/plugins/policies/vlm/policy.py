@@ -35,6 +35,7 @@ from decovln.core.bases import resolve_pretrained
 from decovln.core.interfaces import POLICIES, PolicyContext, TrainablePolicy
 from decovln.core.types import FrameRecord, TrainingSample
 import decovln.plugins.policies.vlm.model as vlm_model
+from decovln.plugins.policies.vlm.decoding import greedy_answers, positions
 from decovln.plugins.policies.vlm.prompt import (
     SPECIAL_TOKENS,
     AnswerTrie,
@@ -236,10 +237,6 @@ class VLMPolicy(TrainablePolicy):
         width = max(len(r) for r in rows)
         return torch.tensor([[value] * (width - len(r)) + list(r) for r in rows], dtype=dtype)
 
-    @staticmethod
-    def _positions(attention_mask: torch.Tensor) -> torch.Tensor:
-        return (attention_mask.cumsum(-1) - 1).clamp(min=0)
-
     # ------------------------------------------------------------------ acting
     def reset(self, batch_size: int) -> None:
         self._cache.clear()
@@ -276,49 +273,8 @@ class VLMPolicy(TrainablePolicy):
         ids = self._left_pad(prompts, self.pad_id).to(self.device)
         mask = self._left_pad([[1] * len(p) for p in prompts], 0).to(self.device)
         embeds = self._inputs(ids, torch.cat([t for frame_tokens in tokens for t in frame_tokens]))
-        answers = self._greedy(embeds, mask)
+        answers = greedy_answers(self._model, self.trie, self.prompt.end_id, embeds, mask)
         return [parse_actions(self.prompt.decode(a), self.prompt.vocabulary) for a in answers]
-
-    def _greedy(self, embeds: torch.Tensor, mask: torch.Tensor) -> list[list[int]]:
-        """Greedy decoding constrained to the answer trie, with a KV cache.
-
-        The model is consulted only where the trie branches: a token the trie forces (the rest of
-        an action phrase, a separator) is appended without a decision, and consecutive forced
-        tokens are fed in one forward pass; tokens after which nothing is left to decide are never
-        fed. The answers equal those of token-by-token greedy decoding.
-        """
-        positions = self._positions(mask)
-        out = self._model(inputs_embeds=embeds, attention_mask=mask, position_ids=positions, use_cache=True, logits_to_keep=1)
-        nodes, answers = [0] * len(embeds), [[] for _ in embeds]
-        queued: list[list[int]] = [[] for _ in embeds]  # decided tokens the model has not read yet
-        last = positions[:, -1:]
-        while True:
-            logits = out.logits[:, -1].float().cpu()
-            for b in range(len(nodes)):
-                if queued[b] or self.trie.is_leaf(nodes[b]):
-                    continue
-                allowed = self.trie.allowed(nodes[b])
-                token = allowed[int(logits[b, allowed].argmax())]
-                chain = [token]
-                nodes[b] = self.trie.step(nodes[b], token)
-                while len(self.trie.allowed(nodes[b])) == 1:
-                    chain.append(self.trie.allowed(nodes[b])[0])
-                    nodes[b] = self.trie.step(nodes[b], chain[-1])
-                answers[b].extend(chain)
-                if not self.trie.is_leaf(nodes[b]):
-                    queued[b] = chain
-            pending = [len(q) for q in queued if q]
-            if not pending:
-                return answers
-            width = min(pending)
-            step = [q[:width] if q else [self.prompt.end_id] * width for q in queued]
-            queued = [q[width:] for q in queued]
-            mask = torch.cat([mask, mask.new_ones(len(mask), width)], dim=1)
-            offsets = torch.arange(1, width + 1, device=last.device)[None]
-            next_embeds = self._model.get_input_embeddings()(torch.tensor(step, device=self.device))
-            out = self._model(inputs_embeds=next_embeds, attention_mask=mask, position_ids=last + offsets,
-                              cache=out.cache, use_cache=True, logits_to_keep=1)
-            last = last + width
 
     # ------------------------------------------------------------------ training
     def collate(self, samples: Sequence[TrainingSample]) -> dict[str, torch.Tensor]:
@@ -391,7 +347,7 @@ class VLMPolicy(TrainablePolicy):
         embeds = self._inputs(ids, self._batch_tokens(batch))
         labelled = labels != IGNORE
         keep = ids.shape[1] - int(labelled.float().argmax(1).min()) + 1
-        out = self._model(inputs_embeds=embeds, attention_mask=mask, position_ids=self._positions(mask), logits_to_keep=keep)
+        out = self._model(inputs_embeds=embeds, attention_mask=mask, position_ids=positions(mask), logits_to_keep=keep)
         logits, target = out.logits[:, :-1].float(), labels[:, -(keep - 1):]
         loss = F.cross_entropy(logits.flatten(0, 1), target.flatten(), ignore_index=IGNORE, reduction="none")
         weights = batch["loss_weights"][:, -(keep - 1):].flatten() * (target.flatten() != IGNORE)
