@@ -10,13 +10,18 @@ from decovln.core import geometry
 from decovln.core.visualize import plot_topdown, save_video, topdown_video_frames
 
 
-def test_topdown_png_and_gif(env, tmp_path):
+def walk(env) -> tuple[list[np.ndarray], np.ndarray]:
+    """Six steps of one episode: its frames and its reference path."""
     obs, _ = env.reset(seed=1)
     frames = [obs["rgb"]]
     for a in (1, 1, 2, 1, 3, 1):
         obs, *_ = env.step(a)
         frames.append(obs["rgb"])
-    ref = np.array([geometry.position_to_xy(p) for p in env.episode.reference_path])
+    return frames, np.array([geometry.position_to_xy(p) for p in env.episode.reference_path])
+
+
+def test_topdown_png_and_gif(env, tmp_path):
+    frames, ref = walk(env)
     png = plot_topdown(env.semantics(), tmp_path / "map.png", ref, env.trajectory, env.navigation_map(), "ep")
     image = imageio.imread(png)
     assert image.ndim == 3 and image.shape[0] > 200 and image.shape[1] > 200
@@ -27,12 +32,7 @@ def test_topdown_png_and_gif(env, tmp_path):
 
 
 def test_mp4_of_the_agent_view_beside_the_map(env, tmp_path):
-    obs, _ = env.reset(seed=1)
-    frames = [obs["rgb"]]
-    for a in (1, 1, 2, 1, 3, 1):
-        obs, *_ = env.step(a)
-        frames.append(obs["rgb"])
-    ref = np.array([geometry.position_to_xy(p) for p in env.episode.reference_path])
+    frames, ref = walk(env)
     traj = np.asarray(env.trajectory)
     pictures = topdown_video_frames(env.semantics(), frames, traj, ref, env.navigation_map(), "ep")
     assert len(pictures) == len(frames) and len({p.shape for p in pictures}) == 1
