@@ -29,16 +29,21 @@ def key(cfg: DictConfig) -> dict[str, Any]:
     }
 
 
+def path(cfg: DictConfig, ctx: RunContext) -> Path:
+    """Where the demos of ``cfg`` live (complete or not)."""
+    return artifact_path(ctx.cache_dir, "demos", key(cfg))
+
+
 def artifact(cfg: DictConfig, ctx: RunContext) -> Path:
-    path = artifact_path(ctx.cache_dir, "demos", key(cfg))
-    return build_once(path, lambda: _collect(cfg, ctx, path))
+    target = path(cfg, ctx)
+    return build_once(target, lambda: _collect(cfg, ctx, target))
 
 
-def _collect(cfg: DictConfig, ctx: RunContext, path: Path) -> None:
+def _collect(cfg: DictConfig, ctx: RunContext, target: Path) -> None:
     split = episodes.for_split(cfg, ctx, cfg.collect.split)
     if cfg.collect.num_episodes is not None:
         split = split[: int(cfg.collect.num_episodes)]
-    with building(path, key(cfg)) as tmp:
+    with building(target, key(cfg)) as tmp:
         job = RolloutJob(
             rollout_parts,
             dict(
