@@ -6,9 +6,10 @@ drawn. Paths and trajectories are ground-plane ``[N, 2]`` arrays (see ``core.geo
 
 from __future__ import annotations
 
+import itertools
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -46,12 +47,12 @@ def plot_topdown(semantics: SceneSemantics, out_path: str | os.PathLike, referen
 def topdown_video_frames(semantics: SceneSemantics, frames: Sequence[np.ndarray], trajectory: np.ndarray,
                          reference_path: np.ndarray | None = None,
                          occupancy: tuple[np.ndarray, tuple[float, float, float, float]] | None = None,
-                         title: str | None = None, dpi: int = 60) -> list[np.ndarray]:
+                         title: str | None = None, dpi: int = 45) -> Iterator[np.ndarray]:
     """One uint8 ``[H, W, 3]`` picture per step: the agent's view (scaled to the map's height) beside
     the top-down map with the trajectory so far and the agent's position at that step.
 
-    The map is drawn once; each step adds the trajectory in pixels, so a 500-step episode costs one
-    matplotlib figure, not 500."""
+    A generator: the map is drawn once and each step adds the trajectory in pixels, so a 500-step
+    episode costs one matplotlib figure, not 500, and one picture in memory at a time."""
     import matplotlib.pyplot as plt
 
     if len(frames) == 0:
@@ -67,22 +68,20 @@ def topdown_video_frames(semantics: SceneSemantics, frames: Sequence[np.ndarray]
     cols = np.round(pixels[:, 0]).astype(int)
     rows = np.round(height - pixels[:, 1]).astype(int)  # display y grows upwards, image rows downwards
     path = base.copy()
-    out = []
     for t, frame in enumerate(frames):
         i = min(t, len(xy) - 1)
         if i >= 1:
             _line(path, rows[i - 1], cols[i - 1], rows[i], cols[i], (214, 39, 40))
-        picture = path.copy()
-        if i >= 0:
-            _dot(picture, rows[i], cols[i], 4, (214, 39, 40))
         view = np.asarray(frame, dtype=np.uint8)
         k = max(1, height // view.shape[0])
         view = np.repeat(np.repeat(view, k, axis=0), k, axis=1)
-        pad = np.full((height, view.shape[1], 3), 255, np.uint8)
+        picture = np.full((height, view.shape[1] + path.shape[1], 3), 255, np.uint8)
         top = (height - view.shape[0]) // 2
-        pad[top: top + view.shape[0]] = view
-        out.append(np.concatenate([pad, picture], axis=1))
-    return out
+        picture[top: top + view.shape[0], : view.shape[1]] = view
+        picture[:, view.shape[1]:] = path
+        if i >= 0:
+            _dot(picture[:, view.shape[1]:], rows[i], cols[i], 3, (214, 39, 40))
+        yield picture
 
 
 def _line(image: np.ndarray, r0: int, c0: int, r1: int, c1: int, color: tuple[int, int, int]) -> None:
@@ -97,9 +96,11 @@ def _line(image: np.ndarray, r0: int, c0: int, r1: int, c1: int, color: tuple[in
 
 
 def _dot(image: np.ndarray, r: int, c: int, radius: int, color: tuple[int, int, int]) -> None:
-    h, w = image.shape[:2]
-    rr, cc = np.ogrid[:h, :w]
-    image[(rr - r) ** 2 + (cc - c) ** 2 <= radius ** 2] = color
+    """A filled disc, in place, drawn in its own bounding box."""
+    r0, c0 = max(0, r - radius), max(0, c - radius)
+    box = image[r0: r + radius + 1, c0: c + radius + 1]
+    rr, cc = np.ogrid[r0: r0 + box.shape[0], c0: c0 + box.shape[1]]
+    box[(rr - r) ** 2 + (cc - c) ** 2 <= radius ** 2] = color
 
 
 def _draw_topdown(semantics: SceneSemantics, reference_path: np.ndarray | None, trajectory: np.ndarray | None,
@@ -172,39 +173,54 @@ def video_format(value: object) -> str | None:
     return str(value)
 
 
-def save_video(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: int = 10) -> Path:
-    """Write uint8 ``[H, W, 3]`` frames as ``.gif`` or ``.mp4`` (by the suffix of ``path``; mp4 through
-    ``imageio[ffmpeg]``, H.264, an odd side padded by one pixel)."""
+def save_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: int = 10) -> Path:
+    """Write uint8 ``[H, W, 3]`` frames as ``.gif`` or ``.mp4`` (by the suffix of ``path``). An mp4 goes
+    through ``imageio[ffmpeg]`` (H.264, an odd side padded by one pixel) and is streamed: the frames
+    may come from a generator and are never all in memory."""
     import imageio.v2 as imageio
 
     out = Path(path)
     if out.suffix.lower() not in (".gif", ".mp4"):
         raise ValueError(f"save_video: {out} must end in .gif or .mp4")
-    if len(frames) == 0:
+    arrays = (_checked_frame(f, i) for i, f in enumerate(frames))
+    first = next(arrays, None)
+    if first is None:
         raise ValueError("save_video: no frames")
-    arrays = [np.asarray(f, dtype=np.uint8) for f in frames]
-    if any(a.ndim != 3 or a.shape[2] != 3 or a.shape != arrays[0].shape for a in arrays):
-        raise ValueError(f"save_video: frames must all be uint8 [H, W, 3] of one size, first is {arrays[0].shape}")
+    shape = first.shape
+    same = (a if a.shape == shape else _size_error(a, shape) for a in itertools.chain([first], arrays))
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=out.suffix)
     os.close(fd)
     try:
         if out.suffix.lower() == ".gif":
-            imageio.mimsave(tmp, arrays, duration=1.0 / fps, loop=0)
+            imageio.mimsave(tmp, list(same), duration=1.0 / fps, loop=0)
         else:
-            h, w = arrays[0].shape[:2]  # H.264 in yuv420p needs even sides: repeat the last row / column
-            even = [np.pad(a, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge") for a in arrays]
             try:
-                imageio.mimsave(tmp, even, fps=fps, macro_block_size=1)
+                writer = imageio.get_writer(tmp, format="FFMPEG", fps=fps, macro_block_size=1)
             except ValueError as exc:
                 raise RuntimeError(f"save_video: writing {out} needs an mp4 backend "
                                    "(pip install imageio[ffmpeg]); or use a .gif path") from exc
+            with writer:
+                pad = ((0, shape[0] % 2), (0, shape[1] % 2), (0, 0))  # yuv420p needs even sides
+                for a in same:
+                    writer.append_data(np.pad(a, pad, mode="edge") if any(p[1] for p in pad) else a)
         os.chmod(tmp, 0o644)
         os.replace(tmp, out)
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
     return out
+
+
+def _checked_frame(frame: np.ndarray, i: int) -> np.ndarray:
+    a = np.asarray(frame, dtype=np.uint8)
+    if a.ndim != 3 or a.shape[2] != 3:
+        raise ValueError(f"save_video: frames must be uint8 [H, W, 3]; frame {i} is {a.shape}")
+    return a
+
+
+def _size_error(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    raise ValueError(f"save_video: frames must all be one size; the first is {shape}, a later one {a.shape}")
 
 
 def _mpl_color(name: str) -> str:

@@ -34,7 +34,7 @@ def test_topdown_png_and_gif(env, tmp_path):
 def test_mp4_of_the_agent_view_beside_the_map(env, tmp_path):
     frames, ref = walk(env)
     traj = np.asarray(env.trajectory)
-    pictures = topdown_video_frames(env.semantics(), frames, traj, ref, env.navigation_map(), "ep")
+    pictures = list(topdown_video_frames(env.semantics(), frames, traj, ref, env.navigation_map(), "ep"))
     assert len(pictures) == len(frames) and len({p.shape for p in pictures}) == 1
     height, width = pictures[0].shape[:2]
     assert width > height >= frames[0].shape[0]

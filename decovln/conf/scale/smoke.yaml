@@ -4,3 +4,5 @@
 scale_name: smoke
 trainer:
   max_epochs: 1
+eval:
+  maps: 1       # one top-down map and mp4 per evaluation (each costs a second or two)
