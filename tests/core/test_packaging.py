@@ -42,3 +42,23 @@ def test_plugin_conf_found_through_entry_point(tmp_path: Path) -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().endswith("3")
+
+
+def test_a_wheel_without_the_source_tree_runs_task_info(tmp_path: Path) -> None:
+    """The built wheel alone (installed into a folder, run from elsewhere) has its configs, its
+    packaged base and every plugin: ``task=info`` lists them."""
+    dist, site = tmp_path / "dist", tmp_path / "site"
+    pip = [sys.executable, "-m", "pip", "-q", "--disable-pip-version-check"]
+    subprocess.run([*pip, "wheel", "--no-deps", "-w", str(dist), str(REPO)], check=True,
+                   capture_output=True)
+    wheel = next(dist.glob("decovln-*.whl"))
+    subprocess.run([*pip, "install", "--no-deps", "--target", str(site), str(wheel)], check=True, capture_output=True)
+    assert (site / "decovln" / "bases" / "vlm_small" / "_complete.json").is_file()
+    env = {**os.environ, "PYTHONPATH": str(site), "WANDB_MODE": "disabled"}
+    out = subprocess.run([sys.executable, "-c", "import decovln; print(decovln.__file__)"], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, check=True).stdout
+    assert out.strip() == str(site / "decovln" / "__init__.py")
+    info = subprocess.run([sys.executable, "-m", "decovln", "task=info", "logger=none", f"paths.runs={tmp_path / 'runs'}"],
+                          cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert info.returncode == 0, info.stderr[-2000:]
+    assert "trust_region" in info.stdout and "pretrain_policy" in info.stdout
