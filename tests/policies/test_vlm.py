@@ -76,11 +76,11 @@ def test_each_frame_is_encoded_once_per_episode(policy):
 def test_cache_keeps_episodes_that_sit_out_and_evicts_finished_ones(policy):
     policy.reset(2)
     policy.act(batch([2, 2]))
-    assert {k[0] for k in policy._cache} == {"ep0", "ep1"}
+    assert {k[0] for k in policy.frame_cache.tokens} == {"ep0", "ep1"}
     policy.act([batch([2, 2])[1]])  # ep0 is mid-chunk: not asked, still running
-    assert {k[0] for k in policy._cache} == {"ep0", "ep1"}
+    assert {k[0] for k in policy.frame_cache.tokens} == {"ep0", "ep1"}
     policy.end_episode("ep0")
-    assert {k[0] for k in policy._cache} == {"ep1"}
+    assert {k[0] for k in policy.frame_cache.tokens} == {"ep1"}
 
 
 def test_token_masks_drop_tokens_and_change_the_input(policy):
@@ -328,7 +328,7 @@ def test_cache_forgets_frames_the_loop_no_longer_holds(policy):
         held = frozenset({t - 8, *range(t - 3, t + 1)})
         ctx = dataclasses.replace(context(ep, history[: t + 1], [t - 8]), held_frames=held)
         policy.act([ctx])
-        assert {k[1] for k in policy._cache if k[0] == "held"} <= held
+        assert {k[1] for k in policy.frame_cache.tokens if k[0] == "held"} <= held
     policy.end_episode("held")
 
 

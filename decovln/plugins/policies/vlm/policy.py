@@ -10,12 +10,8 @@ Two ways to build it:
   the prompt options saved there).
 
 Memory token masks drop the masked tokens from the sequence (shorter prompts, as pruning intends).
-Visual tokens are cached per ``(episode_id, frame t)`` until the episode ends, so no frame is
-encoded twice, also when an episode sits out a call (the loop asks only the slots whose chunk is
-used up); a frame older than the recent window is kept pooled only. ``end_episode`` and ``reset``
-evict, and so does ``act`` for an episode whose ``t`` went back (a new run of the same episode),
-and for frames the loop no longer holds (``PolicyContext.held_frames``), so the cache of a bounded
-memory strategy stays flat in episode length.
+Visual tokens are cached per episode and frame (``vlm/frame_cache.py``); the model is built in
+``vlm/model.py``, the answer decoded in ``vlm/decoding.py``, the prompt laid out in ``vlm/prompt.py``.
 """
 
 from __future__ import annotations
@@ -36,6 +32,7 @@ from decovln.core.interfaces import POLICIES, PolicyContext, TrainablePolicy
 from decovln.core.types import FrameRecord, TrainingSample
 import decovln.plugins.policies.vlm.model as vlm_model
 from decovln.plugins.policies.vlm.decoding import greedy_answers, positions
+from decovln.plugins.policies.vlm.frame_cache import FrameTokenCache
 from decovln.plugins.policies.vlm.prompt import (
     SPECIAL_TOKENS,
     AnswerTrie,
@@ -136,9 +133,7 @@ class VLMPolicy(TrainablePolicy):
             "instruction_loss": float(instruction_loss), "image_mean": list(image_mean),
             "image_std": list(image_std), "dtype": dtype,
         }
-        self._cache: dict[tuple[str, int], torch.Tensor] = {}
-        self._pooled: set[tuple[str, int]] = set()
-        self._last_t: dict[str, int] = {}
+        self.frame_cache = FrameTokenCache(self._features, self._pool_frame, self._memory_keep)
         self.frames_encoded = 0
 
     # ------------------------------------------------------------------ persistence
@@ -180,50 +175,16 @@ class VLMPolicy(TrainablePolicy):
                for i in range(0, len(frames), 256)]
         return np.concatenate(out).astype(np.float16) if out else np.zeros((0, self.frame_tokens, 0), np.float16)
 
+    def _pool_frame(self, tokens: torch.Tensor) -> torch.Tensor:
+        """One frame's tokens ``[T, D]`` as a memory frame keeps them (pooled patches)."""
+        return pool_tokens(tokens[None], self.pool, self.prefix)[0]
+
     def _memory_keep(self, mask_row: np.ndarray | None) -> torch.Tensor:
         return resize_mask(mask_row, pooled_grid(self.grid, self.pool), self.prefix)
 
-    def _cached_tokens(self, contexts: Sequence[PolicyContext]) -> list[torch.Tensor]:
+    def _cached_tokens(self, contexts: Sequence[PolicyContext]) -> list[list[torch.Tensor]]:
         """Per context: memory frames' kept tokens, then recent frames' tokens (prompt order)."""
-        for c in contexts:
-            if c.t < self._last_t.get(c.episode.episode_id, -1):
-                self.end_episode(c.episode.episode_id)
-            self._last_t[c.episode.episode_id] = c.t
-            if c.held_frames is not None:
-                self._forget(c.episode.episode_id, c.held_frames)
-        missing: dict[tuple[str, int], np.ndarray] = {}
-        for c in contexts:
-            if not c.recent:
-                raise ValueError(f"policy 'vlm': episode {c.episode.episode_id} t={c.t}: context.recent is empty")
-            if c.memory_token_mask is not None and len(c.memory_token_mask) != len(c.memory):
-                raise ValueError(
-                    f"policy 'vlm': memory_token_mask has {len(c.memory_token_mask)} rows for {len(c.memory)} frames"
-                )
-            for rec in (*c.memory, *c.recent):
-                key = (c.episode.episode_id, rec.t)
-                if key not in self._cache and key not in missing:
-                    missing[key] = rec.rgb
-        if missing:
-            feats = self._features(torch.from_numpy(np.stack(list(missing.values()))))
-            self._cache.update(zip(missing, feats))
-        out = []
-        for c in contexts:
-            eid, oldest_recent = c.episode.episode_id, min(r.t for r in c.recent)
-            tokens = []
-            for i, rec in enumerate(c.memory):
-                key = (eid, rec.t)
-                pooled = self._cache[key] if key in self._pooled else pool_tokens(self._cache[key][None], self.pool, self.prefix)[0]
-                if rec.t < oldest_recent and key not in self._pooled:
-                    self._cache[key] = pooled
-                    self._pooled.add(key)
-                mask = None if c.memory_token_mask is None else c.memory_token_mask[i]
-                tokens.append(pooled[self._memory_keep(mask).to(pooled.device)])
-            for rec in c.recent:
-                if (eid, rec.t) in self._pooled:
-                    raise ValueError(f"policy 'vlm': episode {eid}: frame t={rec.t} came back into the recent window")
-                tokens.append(self._cache[(eid, rec.t)])
-            out.append(tokens)
-        return out
+        return self.frame_cache.tokens_for(contexts)
 
     # ------------------------------------------------------------------ sequences
     def _inputs(self, input_ids: torch.Tensor, visual: torch.Tensor) -> torch.Tensor:
@@ -239,21 +200,10 @@ class VLMPolicy(TrainablePolicy):
 
     # ------------------------------------------------------------------ acting
     def reset(self, batch_size: int) -> None:
-        self._cache.clear()
-        self._pooled.clear()
-        self._last_t.clear()
-
-    def _forget(self, episode_id: str, held: frozenset[int]) -> None:
-        """Drop the cached tokens of the episode's frames outside ``held``."""
-        for key in [k for k in self._cache if k[0] == episode_id and k[1] not in held]:
-            del self._cache[key]
-            self._pooled.discard(key)
+        self.frame_cache.clear()
 
     def end_episode(self, episode_id: str) -> None:
-        for key in [k for k in self._cache if k[0] == episode_id]:
-            del self._cache[key]
-            self._pooled.discard(key)
-        self._last_t.pop(episode_id, None)
+        self.frame_cache.end_episode(episode_id)
 
     @torch.no_grad()
     def act(self, contexts: Sequence[PolicyContext]) -> list[ActionChunk]:
