@@ -149,7 +149,7 @@ def test_vlm_encodes_each_frame_once_across_desynchronised_slots(runs):
     results = rollout(parts.sims[:2], episodes, policy, parts.make_memory, parts.encoder, hooks=[EndFirstEarly()])
     assert len({len(r.actions) for r in results}) > 1  # the slots did fall out of step
     assert policy.frames_encoded <= sum(len(r.actions) + 1 for r in results)
-    assert policy._cache == {}  # every finished episode was evicted
+    assert policy.frame_cache.tokens == {}  # every finished episode was evicted
 
 
 def test_perturbed_demos_record_labels_and_train_only_on_expert_steps(runs):
