@@ -182,12 +182,12 @@ def save_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: int =
     out = Path(path)
     if out.suffix.lower() not in (".gif", ".mp4"):
         raise ValueError(f"save_video: {out} must end in .gif or .mp4")
-    arrays = (_checked_frame(f, i) for i, f in enumerate(frames))
+    arrays = _checked_frames(frames)
     first = next(arrays, None)
     if first is None:
         raise ValueError("save_video: no frames")
     shape = first.shape
-    same = (a if a.shape == shape else _size_error(a, shape) for a in itertools.chain([first], arrays))
+    same = itertools.chain([first], arrays)
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=out.suffix)
     os.close(fd)
@@ -212,15 +212,17 @@ def save_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: int =
     return out
 
 
-def _checked_frame(frame: np.ndarray, i: int) -> np.ndarray:
-    a = np.asarray(frame, dtype=np.uint8)
-    if a.ndim != 3 or a.shape[2] != 3:
-        raise ValueError(f"save_video: frames must be uint8 [H, W, 3]; frame {i} is {a.shape}")
-    return a
-
-
-def _size_error(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
-    raise ValueError(f"save_video: frames must all be one size; the first is {shape}, a later one {a.shape}")
+def _checked_frames(frames: Iterable[np.ndarray]) -> Iterator[np.ndarray]:
+    """The frames as uint8 ``[H, W, 3]`` arrays, all of the first one's size (checked as they come)."""
+    shape = None
+    for i, frame in enumerate(frames):
+        a = np.asarray(frame, dtype=np.uint8)
+        if a.ndim != 3 or a.shape[2] != 3:
+            raise ValueError(f"save_video: frames must be uint8 [H, W, 3]; frame {i} is {a.shape}")
+        if shape is not None and a.shape != shape:
+            raise ValueError(f"save_video: frames must all be one size; the first is {shape}, frame {i} {a.shape}")
+        shape = a.shape
+        yield a
 
 
 def _mpl_color(name: str) -> str:

@@ -41,7 +41,8 @@ def round_budget(cfg: DictConfig, iteration: int) -> int:
 
 def key(cfg: DictConfig, iteration: int, policy: dict[str, Any]) -> dict[str, Any]:
     """Round ``iteration`` collected by the policy whose artifact key is ``policy``."""
-    collect = {k: resolved_dict(cfg.ecf)[k] for k in COLLECT_OPTIONS}
+    options = resolved_dict(cfg.ecf)
+    collect = {k: options[k] for k in COLLECT_OPTIONS}
     return {"policy": policy, "correction": resolved_dict(cfg.correction), "collect": collect, "round": iteration}
 
 

@@ -44,8 +44,9 @@ def trainer(cfg: DictConfig) -> dict[str, Any]:
 def key(cfg: DictConfig, iteration: int | None = None) -> dict[str, Any]:
     iteration = correction.strategy(cfg).iterations if iteration is None else iteration
     weights = {k: v for k, v in trainer(cfg).items() if k in sft.TRAINING_OPTIONS}
+    options = resolved_dict(cfg.ecf)
     return {"format": FORMAT, "sft": sft.key(cfg), "data": [correction_key(cfg, j) for j in range(1, iteration + 1)],
-            "replay": demos.key(cfg), "train": {k: resolved_dict(cfg.ecf)[k] for k in TRAIN_OPTIONS},
+            "replay": demos.key(cfg), "train": {k: options[k] for k in TRAIN_OPTIONS},
             "trainer": weights, "seed": int(cfg.seed)}
 
 
@@ -56,15 +57,18 @@ def artifact(cfg: DictConfig, ctx: RunContext, iteration: int | None = None) -> 
     return build_once(path, lambda: train(cfg, ctx, iteration, path))
 
 
+def collector_key(cfg: DictConfig, iteration: int) -> dict[str, Any]:
+    """The key of the policy that collects round ``iteration``: SFT, then round ``i - 1``."""
+    return sft.key(cfg) if iteration == 1 else key(cfg, iteration - 1)
+
+
 def correction_key(cfg: DictConfig, iteration: int) -> dict[str, Any]:
-    """The key of round ``iteration``'s correction data: collected by SFT, then by round ``i - 1``."""
-    return correction.key(cfg, iteration, sft.key(cfg) if iteration == 1 else key(cfg, iteration - 1))
+    return correction.key(cfg, iteration, collector_key(cfg, iteration))
 
 
 def correction_artifact(cfg: DictConfig, ctx: RunContext, iteration: int) -> Path:
-    policy = sft.key(cfg) if iteration == 1 else key(cfg, iteration - 1)
     collector = (lambda: sft.artifact(cfg, ctx)) if iteration == 1 else (lambda: artifact(cfg, ctx, iteration - 1))
-    return correction.artifact(cfg, ctx, iteration, policy, collector)
+    return correction.artifact(cfg, ctx, iteration, collector_key(cfg, iteration), collector)
 
 
 def mixture(pairs: Dataset, extras: dict[str, tuple[Dataset, float]], seed: int) -> tuple[Dataset, dict[str, int]]:
