@@ -25,14 +25,18 @@ console = Console(stderr=True)
 
 
 class RateColumn(TextColumn):
-    """Items per second of a task."""
+    """Items per second of a task: rich's recent-window speed while it runs, the mean over the whole
+    task once it has finished (a window that saw only a final burst of items would overstate it)."""
 
     def __init__(self, unit: str = "it") -> None:
         super().__init__("")
         self.unit = unit
 
     def render(self, task):  # type: ignore[override]
-        speed = task.finished_speed or task.speed
+        if task.finished and task.elapsed:
+            speed = task.completed / task.elapsed
+        else:
+            speed = task.speed
         return f"{speed:.1f} {self.unit}/s" if speed else f"? {self.unit}/s"
 
 
