@@ -40,7 +40,6 @@ def quiet_native_output() -> Iterator[None]:
 with quiet_native_output():
     import pybullet as pb
 
-HIDDEN_OFFSET = 1000.0  # bodies outside the view are lifted this far (out of the frustum)
 CEILING_RGB = (0.93, 0.93, 0.90)
 
 
@@ -49,8 +48,8 @@ class HouseRenderer:
 
     Rooms are single-sided quads (floor, inner wall faces, door jambs, ceiling); before every frame
     only the rooms visible from the camera through doorways (2-D portal culling) and their
-    furniture are in place, the rest is lifted out of the view. The tiny renderer's cost grows with
-    every triangle in front of the camera, hidden or not, so this keeps a frame near a millisecond.
+    furniture are drawn. The others get alpha 0, which the tiny renderer skips before any vertex
+    work (a body moved out of the view would still be transformed and clipped every frame).
     """
 
     def __init__(self, resolution: int, hfov: float, camera_height: float, max_depth: float = 10.0,
@@ -66,7 +65,7 @@ class HouseRenderer:
         self.scene_id: str | None = None
         self._spec: HouseSpec | None = None
         self._seg_lookup = np.full(1, -1, dtype=np.int32)
-        self._room_bodies: dict[int, list[tuple[int, list[float]]]] = {}
+        self._room_links: dict[int, list[tuple[int, int, list[float]]]] = {}  # room: (body, link, rgba)
         self._shown: set[int] = set()
         self.shape_count = 0
 
@@ -75,7 +74,7 @@ class HouseRenderer:
         with quiet_native_output():
             pb.resetSimulation(physicsClientId=self.client)
         self.shape_count = 0
-        self._room_bodies = {room.room_id: [] for room in spec.rooms}
+        self._room_links = {room.room_id: [] for room in spec.rooms}
         body_to_object: dict[int, int] = {}
         walls_by_room: dict[int, list] = {}
         for room_id, box in wall_boxes(spec):
@@ -98,13 +97,14 @@ class HouseRenderer:
         for body, oid in body_to_object.items():
             lookup[body] = oid
         self._seg_lookup = lookup
-        self._shown = set(self._room_bodies)
+        self._shown = set(self._room_links)
         self._spec = spec
+        self._portals = RoomPortals(spec)
         self.scene_id = spec.scene_id
 
     def _add(self, room_id: int, body: int) -> None:
-        pos, _ = pb.getBasePositionAndOrientation(body, physicsClientId=self.client)
-        self._room_bodies[room_id].append((body, list(pos)))
+        for shape in pb.getVisualShapeData(body, physicsClientId=self.client):
+            self._room_links[room_id].append((body, shape[1], list(shape[7])))
 
     def _mesh_body(self, quads: list[np.ndarray], rgb) -> int:
         vertices, normals, indices = [], [], []
@@ -147,9 +147,10 @@ class HouseRenderer:
 
     def _show(self, rooms: set[int]) -> None:
         for room_id in rooms ^ self._shown:
-            lift = 0.0 if room_id in rooms else HIDDEN_OFFSET
-            for body, (x, y, z) in self._room_bodies[room_id]:
-                pb.resetBasePositionAndOrientation(body, [x, y, z + lift], [0, 0, 0, 1], physicsClientId=self.client)
+            shown = room_id in rooms
+            for body, link, rgba in self._room_links[room_id]:
+                pb.changeVisualShape(body, link, rgbaColor=rgba if shown else [*rgba[:3], 0.0],
+                                     physicsClientId=self.client)
         self._shown = set(rooms)
 
     # ------------------------------------------------------------------ rendering
@@ -158,7 +159,7 @@ class HouseRenderer:
         nothing is hit) and, if asked, ``segmentation`` int32 [H, W] (object id, -1 elsewhere)."""
         if self._spec is None:
             raise RuntimeError("HouseRenderer.render before build(): load a scene first")
-        self._show(visible_rooms(self._spec, position, heading, self.half_fov))
+        self._show(self._portals.visible(position, heading, self.half_fov))
         eye = [float(position[0]), float(position[1]), self.camera_height]
         target = [eye[0] + math.cos(heading), eye[1] + math.sin(heading), self.camera_height]
         view = pb.computeViewMatrix(eye, target, [0.0, 0.0, 1.0])
@@ -213,54 +214,62 @@ def _wall_faces(box: tuple, room_bounds: tuple, height: float) -> list[np.ndarra
     return faces
 
 
-def _door_segment(spec: HouseSpec, door) -> tuple[np.ndarray, np.ndarray]:
+def _door_segment(spec: HouseSpec, door) -> tuple[tuple[float, float], tuple[float, float]]:
     px, py = door.position
     x0, _, x1, _ = spec.rooms[door.rooms[0]].bounds
     half = door.width / 2
     if math.isclose(px, x0) or math.isclose(px, x1):
-        return np.array([px, py - half]), np.array([px, py + half])
-    return np.array([px - half, py]), np.array([px + half, py])
+        return (px, py - half), (px, py + half)
+    return (px - half, py), (px + half, py)
 
 
-def visible_rooms(spec: HouseSpec, position, heading: float, half_fov: float,
-                  margin: float = math.radians(4.0), max_depth: int = 8) -> set[int]:
-    """Rooms seen from ``position`` (2-D portal culling through doorways; conservative)."""
-    p = np.asarray(position, dtype=np.float64)[:2]
-    here = next((r.room_id for r in spec.rooms if r.bounds[0] <= p[0] <= r.bounds[2]
-                 and r.bounds[1] <= p[1] <= r.bounds[3]), None)
-    if here is None:
-        return {r.room_id for r in spec.rooms}
-    doors_of: dict[int, list] = {r.room_id: [] for r in spec.rooms}
-    for d in spec.doorways:
-        a, b = _door_segment(spec, d)
-        doors_of[d.rooms[0]].append((d.rooms[1], a, b))
-        doors_of[d.rooms[1]].append((d.rooms[0], a, b))
-    seen = {here}
+class RoomPortals:
+    """A house's rooms and the doorways between them, for 2-D portal culling (``visible``)."""
 
-    def rel(q: np.ndarray) -> float:
-        return math.pi - (math.pi - (math.atan2(q[1] - p[1], q[0] - p[0]) - heading)) % (2 * math.pi)
+    def __init__(self, spec: HouseSpec) -> None:
+        self.bounds = [(r.room_id, *r.bounds) for r in spec.rooms]
+        self.doors: dict[int, list[tuple[int, tuple[float, float], tuple[float, float]]]] = {
+            r.room_id: [] for r in spec.rooms}
+        for d in spec.doorways:
+            a, b = _door_segment(spec, d)
+            self.doors[d.rooms[0]].append((d.rooms[1], a, b))
+            self.doors[d.rooms[1]].append((d.rooms[0], a, b))
 
-    def visit(room: int, lo: float, hi: float, chain: tuple[int, ...]) -> None:
-        if len(chain) > max_depth:
-            return
-        for other, a, b in doors_of[room]:
-            if other in chain:
-                continue
-            ab = b - a
-            t = float(np.clip((p - a) @ ab / (ab @ ab), 0.0, 1.0))
-            if np.linalg.norm(p - (a + t * ab)) < 0.4:  # standing in (or at) the doorway
-                nlo, nhi = lo, hi
-            else:
-                r1, r2 = rel(a), rel(b)
-                if abs(r1 - r2) > math.pi:  # the doorway is behind the camera
+    def visible(self, position, heading: float, half_fov: float, margin: float = math.radians(4.0),
+                max_depth: int = 8) -> set[int]:
+        """Rooms seen from ``position`` through doorways (conservative: a doorway's angular interval,
+        widened by ``margin``, narrows the view into the room behind it); every room when the
+        position is in none."""
+        px, py = float(position[0]), float(position[1])
+        here = next((rid for rid, x0, y0, x1, y1 in self.bounds if x0 <= px <= x1 and y0 <= py <= y1), None)
+        if here is None:
+            return set(self.doors)
+        seen = {here}
+
+        def rel(q: tuple[float, float]) -> float:  # bearing of q from the camera axis, in [-pi, pi)
+            return math.pi - (math.pi - (math.atan2(q[1] - py, q[0] - px) - heading)) % (2 * math.pi)
+
+        def visit(room: int, lo: float, hi: float, chain: tuple[int, ...]) -> None:
+            if len(chain) > max_depth:
+                return
+            for other, a, b in self.doors[room]:
+                if other in chain:
                     continue
-                nlo, nhi = max(lo, min(r1, r2) - margin), min(hi, max(r1, r2) + margin)
-            if nhi > nlo:
-                seen.add(other)
-                visit(other, nlo, nhi, (*chain, other))
+                abx, aby = b[0] - a[0], b[1] - a[1]
+                t = min(1.0, max(0.0, ((px - a[0]) * abx + (py - a[1]) * aby) / (abx * abx + aby * aby)))
+                if math.hypot(px - a[0] - t * abx, py - a[1] - t * aby) < 0.4:  # standing in (or at) the doorway
+                    nlo, nhi = lo, hi
+                else:
+                    r1, r2 = rel(a), rel(b)
+                    if abs(r1 - r2) > math.pi:  # the doorway is behind the camera
+                        continue
+                    nlo, nhi = max(lo, min(r1, r2) - margin), min(hi, max(r1, r2) + margin)
+                if nhi > nlo:
+                    seen.add(other)
+                    visit(other, nlo, nhi, (*chain, other))
 
-    visit(here, -half_fov - margin, half_fov + margin, (here,))
-    return seen
+        visit(here, -half_fov - margin, half_fov + margin, (here,))
+        return seen
 
 
 def _object_parts(category: str, color: str, position: tuple[float, float], yaw: float):
