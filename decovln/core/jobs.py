@@ -37,12 +37,15 @@ class JobResult:
     seed: int
     finished: float
     rows: list[JobRow]
+    wall_s: float | None = None  # the job's wall time (None in a job.json written before it was kept)
 
 
 def write_job(
-    run_dir: str | Path, cfg: DictConfig, rows: Sequence[tuple[str | None, Sequence[dict[str, Any]], Path]]
+    run_dir: str | Path, cfg: DictConfig, rows: Sequence[tuple[str | None, Sequence[dict[str, Any]], Path]],
+    started: float | None = None,
 ) -> Path:
-    """Write ``records/<i>.jsonl`` for each ``(label, records, eval cache folder)``, then ``job.json``."""
+    """Write ``records/<i>.jsonl`` for each ``(label, records, eval cache folder)``, then ``job.json``
+    (with the job's wall time when ``started``, a ``time.time()``, is given)."""
     run_dir = Path(run_dir)
     entries = []
     for i, (label, records, cache) in enumerate(rows):
@@ -57,6 +60,7 @@ def write_job(
         "dataset": cfg.dataset.name,
         "split": cfg.eval.split,
         "finished": time.time(),
+        "wall_s": None if started is None else time.time() - started,
         "rows": entries,
     }
     atomic_write_json(run_dir / JOB_FILE, job)
@@ -72,7 +76,8 @@ def read_job(folder: str | Path) -> JobResult | None:
     try:
         job = json.loads(path.read_text())
         rows = [JobRow(entry["label"], read_metrics(folder / entry["records"])) for entry in job["rows"]]
-        return JobResult(folder, int(job["seed"]), float(job["finished"]), rows)
+        wall = job.get("wall_s")
+        return JobResult(folder, int(job["seed"]), float(job["finished"]), rows, None if wall is None else float(wall))
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ValueError(
             f"{path}: not a readable job record ({type(exc).__name__}: {exc}); "

@@ -9,8 +9,9 @@ its overrides (``hydra.job.override_dirname``) and finished before the next job 
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,7 @@ class RunContext:
     run_dir: Path
     cache_dir: Path
     logger: RunLogger
+    started: float = field(default_factory=time.time)  # when the stage began (a job's wall time)
 
 
 Stage = Callable[[DictConfig, RunContext], "dict[str, Any] | None"]

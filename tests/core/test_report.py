@@ -5,6 +5,7 @@ the wandb summary run. ``test_sweep.py`` runs a real sweep."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import pytest
@@ -32,7 +33,8 @@ def records(sr: list[float], seed: int = 0, lengths: list[float] | None = None) 
     ]
 
 
-def job(folder: Path, overrides: list[str], seed: int, rows: dict, dataset: str = "r2r_style") -> None:
+def job(folder: Path, overrides: list[str], seed: int, rows: dict, dataset: str = "r2r_style",
+        started: float | None = None) -> None:
     (folder / ".hydra").mkdir(parents=True)
     OmegaConf.save(OmegaConf.create(overrides), folder / ".hydra" / "overrides.yaml")
     OmegaConf.save(
@@ -49,7 +51,7 @@ def job(folder: Path, overrides: list[str], seed: int, rows: dict, dataset: str 
             "eval": {"split": "val_unseen"},
         }
     )
-    write_job(folder, cfg, [(label, recs, folder) for label, recs in rows.items()])
+    write_job(folder, cfg, [(label, recs, folder) for label, recs in rows.items()], started)
 
 
 def sweep_dir(root: Path, params: dict, overrides: list[str], report: dict) -> Path:
@@ -96,6 +98,7 @@ def table_sweep(tmp_path) -> Path:
                 "worse": records([0, 0, 0, 0] * 5, seed),
                 "noisy": records([1, 0, 1, 0] * 5 if seed else [0, 1, 0, 1] * 5, seed),
             },
+            started=time.time() - 60 * (seed + 1),  # seed s took s + 1 minutes
         )
     return root
 
@@ -121,6 +124,7 @@ def test_cells_differences_paper_values_and_verdicts(table_sweep):
     csv_lines = report.files[1].read_text().splitlines()
     assert "r2r_style,better,sr,3,100.0,0.0,50.0,base,50.0," in "\n".join(csv_lines)
     assert len(csv_lines) == 1 + 4 * len(METRICS)
+    assert "wall time: 0.10 h over 3 job(s), 1.0 to 3.0 min each" in text
 
 
 def test_a_swept_axis_makes_labelled_rows_and_a_section_key_splits_the_table(tmp_path):

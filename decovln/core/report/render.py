@@ -153,6 +153,17 @@ def missing_lines(table: Table) -> list[str]:
     return lines
 
 
+def wall_time_line(table: Table) -> str | None:
+    """The finished jobs' wall time, summed and per job (None when no job.json records it)."""
+    walls = sorted(j.result.wall_s for j in table.sweep.jobs.values() if j.result.wall_s is not None)
+    if not walls:
+        return None
+    unknown = len(table.sweep.jobs) - len(walls)
+    note = f" ({unknown} job(s) without a recorded wall time)" if unknown else ""
+    return (f"wall time: {sum(walls) / 3600:.2f} h over {len(walls)} job(s), "
+            f"{walls[0] / 60:.1f} to {walls[-1] / 60:.1f} min each{note}")
+
+
 def markdown_table(header: Sequence[str], body: Sequence[Sequence[str]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in body]
@@ -170,6 +181,9 @@ def markdown(table: Table) -> str:
         f"sweep: `{sweep.folder}` · jobs: {done} of {total} declared (swept: {swept}) · "
         f"seeds: {', '.join(map(str, seeds))}{source}\n",
     ]
+    wall = wall_time_line(table)
+    if wall:
+        out.append(wall + "\n")
     if sweep.missing:
         out.append(
             f"**Incomplete: {len(sweep.missing)} of {total} jobs are missing; the table below is partial** "
@@ -244,6 +258,9 @@ def print_report(table: Table) -> None:
         print_table(f"{sweep.experiment}: claims of the paper", VERDICT_HEADER, verdict_rows(table))
     for note in sweep.notes:
         print(f"note: {note}")
+    wall = wall_time_line(table)
+    if wall:
+        print(wall)
     if sweep.missing:
         print(
             f"INCOMPLETE: {len(sweep.missing)} of {len(sweep.grid)} jobs of {sweep.folder} are missing; "

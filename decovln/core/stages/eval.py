@@ -35,5 +35,5 @@ def eval_stage(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     summary = evaluate(cfg, ctx)
     if "records" in summary:  # every shard is in: the job's results (decovln.core.jobs)
         report(cfg, ctx, summary)
-        write_job(ctx.run_dir, cfg, [(None, summary["records"], summary["folder"])])
+        write_job(ctx.run_dir, cfg, [(None, summary["records"], summary["folder"])], ctx.started)
     return summary

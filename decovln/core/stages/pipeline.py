@@ -123,7 +123,7 @@ def pipeline(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     print_table(title, header(baseline), table_rows(results, baseline))
     atomic_write_text(ctx.run_dir / "results.md", f"# {title}\n\n" + table_text(results, True, baseline))
     atomic_write_text(ctx.run_dir / "results.csv", table_text(results, False, baseline))
-    write_job(ctx.run_dir, cfg, [(label, s["records"], s["folder"]) for label, s in results])
+    write_job(ctx.run_dir, cfg, [(label, s["records"], s["folder"]) for label, s in results], ctx.started)
     ctx.logger.log_table("results", ["method", *COLUMNS], [[label, *[s[k]["mean"] for k in COLUMNS]] for label, s in results])
     print(f"results table: {ctx.run_dir / 'results.md'}")
     rows = {label: {k: v for k, v in s.items() if k not in ("records", "folder")} for label, s in results}
