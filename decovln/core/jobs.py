@@ -9,6 +9,7 @@ tabulated by copying its folder into the sweep directory.
 from __future__ import annotations
 
 import json
+import subprocess
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -38,6 +39,23 @@ class JobResult:
     finished: float
     rows: list[JobRow]
     wall_s: float | None = None  # the job's wall time (None in a job.json written before it was kept)
+    code: str | None = None  # the code_version() that ran it
+
+
+def code_version() -> str:
+    """The git commit of the running code (``+dirty`` with uncommitted changes), else the package
+    version: jobs of one table should come from the same code."""
+    here = Path(__file__).resolve().parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here, capture_output=True,
+                                text=True, check=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", str(here.parent)],
+                               cwd=here, capture_output=True, text=True, check=True, timeout=10).stdout.strip()
+        return commit + ("+dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        from decovln import __version__
+
+        return f"decovln {__version__}"
 
 
 def write_job(
@@ -61,6 +79,7 @@ def write_job(
         "split": cfg.eval.split,
         "finished": time.time(),
         "wall_s": None if started is None else time.time() - started,
+        "code": code_version(),
         "rows": entries,
     }
     atomic_write_json(run_dir / JOB_FILE, job)
@@ -77,7 +96,8 @@ def read_job(folder: str | Path) -> JobResult | None:
         job = json.loads(path.read_text())
         rows = [JobRow(entry["label"], read_metrics(folder / entry["records"])) for entry in job["rows"]]
         wall = job.get("wall_s")
-        return JobResult(folder, int(job["seed"]), float(job["finished"]), rows, None if wall is None else float(wall))
+        return JobResult(folder, int(job["seed"]), float(job["finished"]), rows,
+                         None if wall is None else float(wall), job.get("code"))
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ValueError(
             f"{path}: not a readable job record ({type(exc).__name__}: {exc}); "

@@ -179,6 +179,15 @@ def test_missing_unfinished_duplicate_and_foreign_jobs_are_named(table_sweep):
     assert "| base | 0, 1 |" in text
 
 
+def test_jobs_of_different_code_are_noted(table_sweep):
+    text = make_report(table_sweep).files[0].read_text()
+    assert "ran different code" not in text  # one commit for all three
+    path = table_sweep / "2_seed=2" / "job.json"
+    path.write_text(path.read_text().replace('"code": "', '"code": "0ld', 1))
+    text = make_report(table_sweep).files[0].read_text()
+    assert "jobs ran different code (job.json's code): 0ld" in text and "(2 jobs)" in text
+
+
 def test_a_report_block_that_names_no_row_is_refused(table_sweep):
     spec = OmegaConf.load(table_sweep / "multirun.yaml")
     spec.report.claims[0].than = "nope"

@@ -208,6 +208,15 @@ def open_sweep(folder: str | Path) -> Sweep:
                 f"{point.describe(sweep.swept)}: {len(candidates)} finished jobs; the newest, "
                 f"{newest.folder}, is used (not {others})"
             )
+    codes: dict[str, int] = {}
+    for job in sweep.jobs.values():
+        codes[job.result.code or "unrecorded"] = codes.get(job.result.code or "unrecorded", 0) + 1
+    if len(codes) > 1:
+        sweep.notes.append(
+            "jobs ran different code (job.json's code): "
+            + "; ".join(f"{c} ({n} jobs)" for c, n in sorted(codes.items()))
+            + ": compare their rows only if the changes between them cannot move the metrics"
+        )
     if len(extras) > 1:
         sweep.notes.append(
             "jobs differ in overrides outside the grid: "
