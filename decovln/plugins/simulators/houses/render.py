@@ -64,6 +64,7 @@ class HouseRenderer:
         self._projection = pb.computeProjectionMatrixFOV(float(hfov), 1.0, self.near, self.far)
         self.scene_id: str | None = None
         self._spec: HouseSpec | None = None
+        self._portals: RoomPortals | None = None
         self._seg_lookup = np.full(1, -1, dtype=np.int32)
         self._room_links: dict[int, list[tuple[int, int, list[float]]]] = {}  # room: (body, link, rgba)
         self._shown: set[int] = set()
