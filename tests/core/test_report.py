@@ -179,6 +179,27 @@ def test_missing_unfinished_duplicate_and_foreign_jobs_are_named(table_sweep):
     assert "| base | 0, 1 |" in text
 
 
+def test_jobs_run_one_by_one_without_a_multirun_file(tmp_path):
+    """No multirun.yaml: the grid is the first job's declared sweep, every job's own overrides less
+    the swept ones make the missing job's command, and paths do not count when matching."""
+    root = tmp_path / "by_hand"
+    for seed, runs in ((0, "/here"), (1, "/elsewhere")):
+        folder = root / f"seed{seed}"
+        job(folder, ["+experiment=exp", f"seed={seed}", f"paths.runs={runs}"], seed,
+            {"base": records([0, 1] * 10, seed), "better": records([1, 1] * 10, seed)})
+        config = OmegaConf.load(folder / ".hydra" / "config.yaml")
+        OmegaConf.save(OmegaConf.merge(config, {"experiment_name": "exp", "report": {"baseline": "base"}}),
+                       folder / ".hydra" / "config.yaml")
+        hydra = OmegaConf.load(folder / ".hydra" / "hydra.yaml")
+        OmegaConf.save(OmegaConf.merge(hydra, {"hydra": {"sweeper": {"params": {"seed": "0,1,2"}}}}),
+                       folder / ".hydra" / "hydra.yaml")
+    with pytest.raises(IncompleteSweep, match=r"1 of 3 jobs are missing \(seed=2\)"):
+        make_report(root)
+    text = (root / "results.md").read_text()
+    assert "| base | 0, 1 |" in text  # both jobs matched, whatever their paths.runs
+    assert f"run it: `python -m decovln seed=2 +experiment=exp hydra.run.dir={root}/missing_0`" in text
+
+
 def test_jobs_of_different_code_are_noted(table_sweep):
     text = make_report(table_sweep).files[0].read_text()
     assert "ran different code" not in text  # one commit for all three

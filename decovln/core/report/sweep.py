@@ -37,6 +37,9 @@ def parse_override(text: str) -> tuple[str, Any]:
     return key.lstrip("+~"), parsed
 
 
+NOT_RESULTS = ("paths.", "logger.", "hydra.")  # override keys that move no metric: never matched on
+
+
 @dataclass(frozen=True)
 class GridPoint:
     overrides: tuple[str, ...]
@@ -154,7 +157,11 @@ def _declaration(folder: Path, jobs: Sequence[Job]) -> tuple[DictConfig, list[st
     first = jobs[0]
     hydra_cfg = OmegaConf.load(first.folder / ".hydra" / "hydra.yaml")
     cfg = OmegaConf.merge(first.config, {"hydra": {"sweeper": hydra_cfg.hydra.sweeper}})
-    return cfg, [], str(first.folder / ".hydra" / "hydra.yaml")
+    # the first job's own overrides, less the swept ones, are every job's (+experiment=<name>, ...)
+    swept = set((hydra_cfg.hydra.sweeper.get("params") or {}).keys())
+    own = OmegaConf.to_container(OmegaConf.load(first.folder / ".hydra" / "overrides.yaml")) or []
+    base = [o for o in own if parse_override(o)[0] not in swept and not parse_override(o)[0].startswith(NOT_RESULTS)]
+    return cfg, base, str(first.folder / ".hydra" / "hydra.yaml")
 
 
 def read_spec(cfg: DictConfig, where: str) -> ReportConfig:
@@ -189,7 +196,8 @@ def open_sweep(folder: str | Path) -> Sweep:
     extras: dict[tuple[str, ...], int] = {}
     finished: dict[GridPoint, list[Job]] = {}
     for job in jobs:
-        point = next((p for p in grid if all(job.value(k) == v for k, v in p.coords.items())), None)
+        point = next((p for p in grid if all(job.value(k) == v for k, v in p.coords.items()
+                                             if not k.startswith(NOT_RESULTS))), None)
         if point is None:
             sweep.notes.append(f"{job.folder} is not a job of the declared grid ({where}); it is left out")
             continue
