@@ -1,0 +1,3 @@
+- +experiment=ablation_modules
+- paths.runs=/work/sweeps
+- seed=0

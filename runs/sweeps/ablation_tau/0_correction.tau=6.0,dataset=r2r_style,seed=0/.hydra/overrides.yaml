@@ -1,0 +1,5 @@
+- +experiment=ablation_tau
+- paths.runs=/work/sweeps
+- correction.tau=6.0
+- dataset=r2r_style
+- seed=0

@@ -1,0 +1,3 @@
+- +experiment=compare_dagger
+- paths.runs=/work/sweeps
+- seed=0

@@ -1,0 +1,4 @@
+- +experiment=main_results
+- paths.runs=/work/sweeps
+- dataset=r2r_style
+- seed=0
