@@ -10,7 +10,8 @@ loaded from ``git show``; the column is left out where git or the revision is mi
 - steps/s summed over two independent processes, the way ``run_rollouts`` workers collect demos and
   evaluate (each takes whole episodes), and through ``gymnasium``'s ``AsyncVectorEnv`` with two
   workers, which steps both in lockstep;
-- ms per rendered frame at random poses (RGB-D, no segmentation) and with segmentation.
+- ms per rendered frame at random poses (RGB-D, no segmentation) and with segmentation;
+- and once, since no renderer takes part: a goal field's build time and a geodesic lookup's.
 
 Every figure is the median of ``--repeats`` runs, the renderers interleaved. Goals (issue #15):
 >= 1000 steps/s in one process, about x1.9 with two processes.
@@ -123,6 +124,26 @@ def frame_ms(factory, frames: int, segmentation: bool) -> float:
     return ms
 
 
+def geodesic_costs(resolution: int) -> tuple[float, float, int]:
+    """``(ms per goal-field build, us per geodesic lookup, grid cells)`` in the first house."""
+    env = make_env(resolution)
+    env.reset(seed=0)
+    rng = np.random.default_rng(1)
+    grid, start = env.grid, env.sample_navigable_point(rng)
+    goals = [env.sample_navigable_point(rng) + 1e-3 * k for k in range(20)]
+    t = time.perf_counter()
+    for g in goals:
+        grid.goal_field(g)
+    field_ms = (time.perf_counter() - t) / len(goals) * 1e3
+    t = time.perf_counter()
+    for _ in range(2000):
+        env.geodesic_distance(start, goals[0])
+    lookup_us = (time.perf_counter() - t) / 2000 * 1e6
+    cells = grid.shape[0] * grid.shape[1]
+    env.close()
+    return field_ms, lookup_us, cells
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--resolution", type=int, default=64)
@@ -159,6 +180,9 @@ def main() -> None:
                      round(value[("steps/s, 1 process", names[1])] / value[("steps/s, 1 process", names[0])], 2)])
     print_table(f"houses env, {args.resolution}x{args.resolution}, median of {args.repeats} "
                 f"({sys.platform}, goals: >= 1000 steps/s, x1.9 with 2 processes)", ["measure", *names], rows)
+    field_ms, lookup_us, cells = geodesic_costs(args.resolution)
+    print_table("geodesic queries (no rendering)", ["measure", "value"],
+                [[f"goal field build ms ({cells} cells)", round(field_ms, 2)], ["geodesic lookup us", round(lookup_us, 2)]])
 
 
 if __name__ == "__main__":

@@ -70,6 +70,7 @@ def write_job(
         name = f"{RECORDS_DIR}/{i}.jsonl"
         atomic_write_text(run_dir / name, "".join(json.dumps(r, default=float) + "\n" for r in records))
         entries.append({"label": label, "records": name, "episodes": len(records), "eval_cache": str(cache)})
+    now = time.time()
     job = {
         "format": JOB_FORMAT,
         "experiment": cfg.experiment_name,
@@ -77,8 +78,8 @@ def write_job(
         "seed": int(cfg.seed),
         "dataset": cfg.dataset.name,
         "split": cfg.eval.split,
-        "finished": time.time(),
-        "wall_s": None if started is None else time.time() - started,
+        "finished": now,
+        "wall_s": None if started is None else now - started,
         "code": code_version(),
         "rows": entries,
     }

@@ -10,6 +10,7 @@ every ``key=value`` it has: from its own overrides, else its config choices and 
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -160,7 +161,8 @@ def _declaration(folder: Path, jobs: Sequence[Job]) -> tuple[DictConfig, list[st
     # the first job's own overrides, less the swept ones, are every job's (+experiment=<name>, ...)
     swept = set((hydra_cfg.hydra.sweeper.get("params") or {}).keys())
     own = OmegaConf.to_container(OmegaConf.load(first.folder / ".hydra" / "overrides.yaml")) or []
-    base = [o for o in own if parse_override(o)[0] not in swept and not parse_override(o)[0].startswith(NOT_RESULTS)]
+    keys = [parse_override(o)[0] for o in own]
+    base = [o for o, k in zip(own, keys) if k not in swept and not k.startswith(NOT_RESULTS)]
     return cfg, base, str(first.folder / ".hydra" / "hydra.yaml")
 
 
@@ -216,9 +218,7 @@ def open_sweep(folder: str | Path) -> Sweep:
                 f"{point.describe(sweep.swept)}: {len(candidates)} finished jobs; the newest, "
                 f"{newest.folder}, is used (not {others})"
             )
-    codes: dict[str, int] = {}
-    for job in sweep.jobs.values():
-        codes[job.result.code or "unrecorded"] = codes.get(job.result.code or "unrecorded", 0) + 1
+    codes = Counter(job.result.code or "unrecorded" for job in sweep.jobs.values())
     if len(codes) > 1:
         sweep.notes.append(
             "jobs ran different code (job.json's code): "
