@@ -1,0 +1,3 @@
+- +experiment=ablation_modules
+- seed=1
+- paths.runs=/work/sweeps
