@@ -1,0 +1,3 @@
+- +experiment=ablation_modules
+- seed=2
+- paths.runs=/work/sweeps
