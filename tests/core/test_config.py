@@ -38,10 +38,20 @@ def test_option_composes_at_every_scale(group, option, scale, tmp_path):
     cfg = compose_config([f"{group}={option}", f"scale={scale}"], runs_dir=tmp_path)
     if group in ("policy", "memory", "simulator", "expert", "encoder", "correction", "dataset"):
         own = set(OmegaConf.load(CONF_DIR / group / f"{option}.yaml")) - {"defaults"}
-        sized = CONF_DIR / "sizes" / option / f"{scale}.yaml"
-        if sized.exists():
-            own |= set(OmegaConf.load(sized))
-        assert set(cfg[group]) == own
+        assert set(cfg[group]) == own | sized_keys(option, scale)
+
+
+def sized_keys(plugin: str, scale: str) -> set[str]:
+    """The keys conf/sizes/<plugin>/<scale>.yaml sets, with those of the sizes it extends."""
+    path = CONF_DIR / "sizes" / plugin / f"{scale}.yaml"
+    if not path.exists():
+        return set()
+    node = OmegaConf.load(path)
+    keys = set(node) - {"defaults"}
+    for parent in node.get("defaults", []):
+        if parent != "_self_":
+            keys |= sized_keys(plugin, parent)
+    return keys
 
 
 def test_defaults(tmp_path):

@@ -1,0 +1,4 @@
+# The same sizes as scale=small (medium adds data and passes, not parameters).
+defaults:
+  - small
+  - _self_
