@@ -19,7 +19,7 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 
 from decovln.core.report.spec import ReportConfig
 
-SCALES = ("smoke", "small", "paper")
+SCALES = ("smoke", "small", "medium", "paper")
 CONFIG_MODULE = "decovln.conf"
 """The package holding ``config.yaml`` and the groups (``pkg://decovln.conf``)."""
 
