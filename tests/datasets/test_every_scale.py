@@ -33,3 +33,20 @@ def test_every_dataset_composes_at_every_scale_with_a_path_range(scale, dataset)
     assert dataset_splits(cfg) and DATASETS.get(cfg.dataset.name)
     if "min_length" in cfg.dataset and "max_length" in cfg.dataset:
         assert 0 < cfg.dataset.min_length < cfg.dataset.max_length
+
+
+def test_val_unseen_does_not_depend_on_the_train_split(tmp_path):
+    """scale=medium adds train houses and episodes, and its table pairs with small's by episode:
+    the held-out episodes of a seed must not move with the train split's size."""
+    def val_unseen(*overrides: str) -> list[dict]:
+        cfg = compose_config(["scale=smoke", "logger=none", *overrides], runs_dir=tmp_path)
+        simulator = build_simulator(cfg)
+        try:
+            return [e.to_dict() for e in DATASETS.build(dataset_options(cfg)).episodes("val_unseen", simulator)]
+        finally:
+            simulator.close()
+
+    base = compose_config(["scale=smoke"], runs_dir=tmp_path)
+    more = (f"simulator.num_train_scenes={2 * base.simulator.num_train_scenes}",
+            f"dataset.num_episodes.train={2 * base.dataset.num_episodes.train}")
+    assert val_unseen() == val_unseen(*more)
