@@ -71,10 +71,12 @@ def rollout_parts(
     per_step: bool = False,
     step_limit: int | None = None,
     ablate: str | None = None,
+    action_steps: int | None = None,
 ) -> RolloutParts:
     """Everything one rollout worker needs (module-level, so a spawned worker can call it);
     ``policy``: its config node, or a policy instance (picklable); ``step_noise``: see ``build_simulators``;
-    ``ablate``: the policy is denied one input (``decovln.core.input_ablation``)."""
+    ``ablate``: the policy is denied one input (``decovln.core.input_ablation``); ``action_steps``:
+    the actions of each chunk executed before the policy decides again (``None``: all)."""
     return RolloutParts(
         sims=build_simulators(simulator, num_envs, step_noise),
         policy=ablated_policy(build_policy(policy, checkpoint), ablate),
@@ -84,4 +86,5 @@ def rollout_parts(
         hooks=list(hooks),
         per_step=per_step,
         step_limit=step_limit,
+        action_steps=action_steps,
     )

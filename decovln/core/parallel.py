@@ -40,6 +40,7 @@ class RolloutParts:
     hooks: Sequence[RolloutHook] = ()
     per_step: bool = False
     step_limit: int | None = None
+    action_steps: int | None = None
 
 
 @dataclass
@@ -103,6 +104,7 @@ def _run_batch(batch: list[tuple[int, Episode]],
         on_result=on_result,
         per_step=parts.per_step,
         step_limit=parts.step_limit,
+        action_steps=parts.action_steps,
     )
 
 

@@ -192,6 +192,7 @@ def rollout(
     per_step: bool = False,
     step_limit: int | None = None,
     keep_all_frames: bool = False,
+    action_steps: int | None = None,
 ) -> list[EpisodeResult]:
     """Run every episode to its end and return the results in completion order.
 
@@ -200,7 +201,11 @@ def rollout(
     algorithm needs), not only chunk boundaries; the policy still decides at chunk boundaries.
     ``step_limit``: an episode ends after this many actions (besides the simulator's own limit).
     ``keep_all_frames``: hold every frame of every episode (for comparison; see the module docstring).
+    ``action_steps``: execute at most this many actions of each chunk, then decide again (receding
+    horizon, LeRobot's ``n_action_steps``); ``None``: the whole chunk.
     """
+    if action_steps is not None and int(action_steps) < 1:
+        raise ValueError(f"action_steps={action_steps}: must be >= 1 (or None for the whole chunk)")
     hooks_need_frames = keep_all_frames or any(h.needs_all_frames for h in hooks)
     queue = deque(episodes)
     slots: list[SlotState | None] = [None] * len(sims)
@@ -243,7 +248,7 @@ def rollout(
                 state.aborted = state.done = True
         deciding = [i for i in active if not slots[i].done and _asks_policy(slots[i], policy)]
         if deciding:
-            _decide([slots[i] for i in deciding], [sims[i] for i in deciding], policy, expert)
+            _decide([slots[i] for i in deciding], [sims[i] for i in deciding], policy, expert, action_steps)
         for i in active:
             state = slots[i]
             if state.override is not None:
@@ -363,7 +368,8 @@ def _select(state: SlotState) -> MemorySelection:
     return selection
 
 
-def _decide(states: list[SlotState], sims: list[Simulator], policy: Policy, expert: Expert | None) -> None:
+def _decide(states: list[SlotState], sims: list[Simulator], policy: Policy, expert: Expert | None,
+            action_steps: int | None = None) -> None:
     expert_actions: list[Action | None] = [None] * len(states)
     if policy.needs_expert:
         if expert is None:
@@ -373,7 +379,7 @@ def _decide(states: list[SlotState], sims: list[Simulator], policy: Policy, expe
             state.label = int(expert_actions[i])
     chunks = decide(states, [sim.agent_state for sim in sims], policy, expert_actions)
     for state, chunk in zip(states, chunks):
-        state.pending.extend(chunk.actions)
+        state.pending.extend(chunk.actions if action_steps is None else chunk.actions[: int(action_steps)])
 
 
 def score_episode(episode: Episode, trajectory: np.ndarray, sim: Simulator, stopped: bool,

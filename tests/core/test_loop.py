@@ -246,6 +246,35 @@ def test_an_overridden_step_asks_the_policy_only_if_it_sees_every_frame(runs, ev
     assert policy.asked == (list(range(12)) if every_frame else list(range(1, 12, 2)))
 
 
+@pytest.mark.parametrize(("action_steps", "asked"), [(None, [0, 4, 8]), (1, list(range(12))), (3, [0, 3, 6, 9])])
+def test_action_steps_execute_a_prefix_of_each_chunk_then_decide_again(runs, action_steps, asked):
+    from decovln.core.actions import ActionChunk
+    from decovln.core.interfaces import Policy
+    from decovln.core.rollout import rollout
+
+    class Counting(Policy):
+        def __init__(self):
+            self.asked = []
+
+        def act(self, contexts):
+            self.asked.extend(c.t for c in contexts)
+            return [ActionChunk((2, 1, 1, 3)) for _ in contexts]
+
+    cfg, ctx = setup(runs, "policy=forward", "memory=recent")
+    parts = evaluation_job(cfg, ctx).build()
+    policy = Counting()
+    (result,) = rollout(parts.sims[:1], episodes_for(cfg, ctx, "val_unseen")[:1], policy, parts.make_memory,
+                        step_limit=12, action_steps=action_steps)
+    assert policy.asked == asked and result.decisions == len(asked)
+    assert result.actions == ([2, 1, 1, 3] * 3 if action_steps is None else ([2] * 12 if action_steps == 1 else [2, 1, 1] * 4))
+
+
+def test_bad_action_steps_are_named(runs):
+    cfg, ctx = setup(runs, "policy=forward", "eval.action_steps=0")
+    with pytest.raises(ValueError, match="eval.action_steps=0"):
+        evaluate(cfg, ctx)
+
+
 class Killed(Exception):
     pass
 

@@ -79,11 +79,26 @@ def key(cfg: DictConfig, episode_ids: list[str], limit: int | None, ablate: str 
     """Everything the numbers of an evaluation depend on, every node resolved (``${seed}`` enters
     as its value): the policy (its trained artifact's key), memory, simulator, expert, the episodes'
     own key (dataset and simulator that generated them), the split and its episode ids, the step
-    limit, the ablation, the seed and the format of the records."""
-    return {"policy": policy.key(cfg), "memory": resolved_dict(cfg.memory), "simulator": resolved_dict(cfg.simulator),
-            "expert": resolved_dict(cfg.expert), "episodes": episodes.key(cfg), "split": cfg.eval.split,
-            "episode_ids": episode_ids, "step_limit": limit, "ablate": ablate, "seed": int(cfg.seed),
-            "records": RECORD_FORMAT}
+    limit, the ablation, the seed, the format of the records and, when set, ``eval.action_steps``
+    (absent at its default, so the keys of whole-chunk evaluations stay what they were)."""
+    out = {"policy": policy.key(cfg), "memory": resolved_dict(cfg.memory), "simulator": resolved_dict(cfg.simulator),
+           "expert": resolved_dict(cfg.expert), "episodes": episodes.key(cfg), "split": cfg.eval.split,
+           "episode_ids": episode_ids, "step_limit": limit, "ablate": ablate, "seed": int(cfg.seed),
+           "records": RECORD_FORMAT}
+    if action_steps(cfg) is not None:
+        out["action_steps"] = action_steps(cfg)
+    return out
+
+
+def action_steps(cfg: DictConfig) -> int | None:
+    """``eval.action_steps``: the actions of each chunk executed before the policy decides again."""
+    n = cfg.eval.get("action_steps")
+    if n is None:
+        return None
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"eval.action_steps={n!r}: must be a whole number >= 1, or null to execute "
+                         "every action of each chunk")
+    return n
 
 
 def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict[str, Any]:
@@ -149,6 +164,7 @@ def rollout_job(cfg: DictConfig, ctx: RunContext, keep_frames: int = 0, step_lim
             encoder_loader=encoder.loader(cfg, ctx),
             step_limit=step_limit,
             ablate=cfg.eval.get("ablate"),
+            action_steps=action_steps(cfg),
         ),
         keep_frames=keep_frames,
     )
