@@ -1,0 +1,2 @@
+- scale=medium
+- paths.runs=/work/medium

@@ -1,0 +1,5 @@
+- task=eval
+- scale=medium
+- memory=amr
+- eval.action_steps=1
+- paths.runs=/work/medium
