@@ -6,14 +6,15 @@ import numpy as np
 import pytest
 
 from decovln.core.demos import ChunkSamples, EpisodeSamples, EpisodeStore, inflection_weights
-from decovln.core.interfaces import MEMORY, POLICIES
+from decovln.core.interfaces import MEMORY, POLICIES, Policy
 from decovln.core.loggers import NoLogger
 from decovln.core.metrics import MetricsWriter, read_metrics
 from decovln.core.parallel import run_rollouts
 from decovln.core.graph.demos import artifact as demos_artifact
 from decovln.core.graph.episodes import for_split as episodes_for
 from decovln.core.graph.eval import evaluate, merge_shards, rollout_job as evaluation_job
-from decovln.core.rollout import RolloutHook
+from decovln.core.actions import ActionChunk
+from decovln.core.rollout import RolloutHook, rollout
 from decovln.core.tasks import RunContext
 from decovln.plugins.policies.forward import ForwardPolicy
 from tests.conftest import compose_config
@@ -55,7 +56,6 @@ def test_expert_rollout_succeeds_and_hooks_abort(runs):
 
     parts = evaluation_job(cfg, ctx).build()
     hook = Abort()
-    from decovln.core.rollout import rollout
 
     aborted = rollout(parts.sims, episodes, parts.policy, parts.make_memory, parts.encoder, parts.expert,
                       hooks=[hook], per_step=True)
@@ -135,7 +135,6 @@ def test_bad_shard_is_named(runs):
 
 def test_vlm_encodes_each_frame_once_across_desynchronised_slots(runs):
     """Episodes end at different times, so slots decide at different steps; no frame is re-encoded."""
-    from decovln.core.rollout import rollout
 
     cfg, ctx = setup(runs, "policy=random", "memory=uniform", "simulator.max_steps=24")
     episodes = episodes_for(cfg, ctx, "val_unseen") + episodes_for(cfg, ctx, "val_seen")
@@ -187,7 +186,6 @@ def test_episode_samples_label_every_expert_step(runs):
 
 
 def test_step_limit_ends_episodes_and_says_so(runs):
-    from decovln.core.rollout import rollout
 
     cfg, ctx = setup(runs, "policy=forward", "memory=uniform")
     episodes = episodes_for(cfg, ctx, "val_unseen")
@@ -221,52 +219,40 @@ class Override(RolloutHook):
         return True
 
 
-@pytest.mark.parametrize("every_frame", [False, True])
-def test_an_overridden_step_asks_the_policy_only_if_it_sees_every_frame(runs, every_frame):
-    from decovln.core.actions import ActionChunk
-    from decovln.core.interfaces import Policy
-    from decovln.core.rollout import rollout
+class Recording(Policy):
+    """Answers every decision with ``chunk`` and records the step ``t`` it was asked at."""
 
-    class Forward(Policy):
-        sees_every_frame = every_frame
+    def __init__(self, chunk: tuple[int, ...], every_frame: bool = False):
+        self.chunk, self.sees_every_frame, self.asked = ActionChunk(chunk), every_frame, []
 
-        def __init__(self):
-            self.asked = []
+    def act(self, contexts):
+        self.asked.extend(c.t for c in contexts)
+        return [self.chunk for _ in contexts]
 
-        def act(self, contexts):
-            self.asked.extend(c.t for c in contexts)
-            return [ActionChunk((1, 1, 1, 1)) for _ in contexts]
 
+def one_rollout(runs: Path, policy: Policy, **options):
+    """The first val_unseen episode rolled out with ``policy`` and recent-frame memory."""
     cfg, ctx = setup(runs, "policy=forward", "memory=recent")
     parts = evaluation_job(cfg, ctx).build()
-    policy = Forward()
     (result,) = rollout(parts.sims[:1], episodes_for(cfg, ctx, "val_unseen")[:1], policy, parts.make_memory,
-                        hooks=[Override()], per_step=True, step_limit=12)
+                        **options)
+    return result
+
+
+@pytest.mark.parametrize("every_frame", [False, True])
+def test_an_overridden_step_asks_the_policy_only_if_it_sees_every_frame(runs, every_frame):
+    policy = Recording((1, 1, 1, 1), every_frame)
+    result = one_rollout(runs, policy, hooks=[Override()], per_step=True, step_limit=12)
     assert result.actions == [2, 1] * 6  # each override drops the rest of the policy's chunk
     assert policy.asked == (list(range(12)) if every_frame else list(range(1, 12, 2)))
 
 
-@pytest.mark.parametrize(("action_steps", "asked"), [(None, [0, 4, 8]), (1, list(range(12))), (3, [0, 3, 6, 9])])
-def test_action_steps_execute_a_prefix_of_each_chunk_then_decide_again(runs, action_steps, asked):
-    from decovln.core.actions import ActionChunk
-    from decovln.core.interfaces import Policy
-    from decovln.core.rollout import rollout
-
-    class Counting(Policy):
-        def __init__(self):
-            self.asked = []
-
-        def act(self, contexts):
-            self.asked.extend(c.t for c in contexts)
-            return [ActionChunk((2, 1, 1, 3)) for _ in contexts]
-
-    cfg, ctx = setup(runs, "policy=forward", "memory=recent")
-    parts = evaluation_job(cfg, ctx).build()
-    policy = Counting()
-    (result,) = rollout(parts.sims[:1], episodes_for(cfg, ctx, "val_unseen")[:1], policy, parts.make_memory,
-                        step_limit=12, action_steps=action_steps)
-    assert policy.asked == asked and result.decisions == len(asked)
-    assert result.actions == ([2, 1, 1, 3] * 3 if action_steps is None else ([2] * 12 if action_steps == 1 else [2, 1, 1] * 4))
+@pytest.mark.parametrize(("action_steps", "asked", "actions"), [
+    (None, [0, 4, 8], [2, 1, 1, 3] * 3), (1, list(range(12)), [2] * 12), (3, [0, 3, 6, 9], [2, 1, 1] * 4)])
+def test_action_steps_execute_a_prefix_of_each_chunk_then_decide_again(runs, action_steps, asked, actions):
+    policy = Recording((2, 1, 1, 3))
+    result = one_rollout(runs, policy, step_limit=12, action_steps=action_steps)
+    assert policy.asked == asked and result.decisions == len(asked) and result.actions == actions
 
 
 def test_bad_action_steps_are_named(runs):
