@@ -379,7 +379,7 @@ def _decide(states: list[SlotState], sims: list[Simulator], policy: Policy, expe
             state.label = int(expert_actions[i])
     chunks = decide(states, [sim.agent_state for sim in sims], policy, expert_actions)
     for state, chunk in zip(states, chunks):
-        state.pending.extend(chunk.actions if action_steps is None else chunk.actions[: int(action_steps)])
+        state.pending.extend(chunk.actions if action_steps is None else chunk.actions[:action_steps])
 
 
 def score_episode(episode: Episode, trajectory: np.ndarray, sim: Simulator, stopped: bool,

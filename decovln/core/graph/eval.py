@@ -85,8 +85,9 @@ def key(cfg: DictConfig, episode_ids: list[str], limit: int | None, ablate: str 
            "expert": resolved_dict(cfg.expert), "episodes": episodes.key(cfg), "split": cfg.eval.split,
            "episode_ids": episode_ids, "step_limit": limit, "ablate": ablate, "seed": int(cfg.seed),
            "records": RECORD_FORMAT}
-    if action_steps(cfg) is not None:
-        out["action_steps"] = action_steps(cfg)
+    steps = action_steps(cfg)
+    if steps is not None:
+        out["action_steps"] = steps
     return out
 
 

@@ -1,5 +1,6 @@
 # Twice small's train episodes; val splits as small.
+defaults:
+  - small
+  - _self_
 num_episodes:
   train: 800
-  val_seen: 50
-  val_unseen: 100
