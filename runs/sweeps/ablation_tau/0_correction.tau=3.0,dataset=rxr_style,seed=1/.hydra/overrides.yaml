@@ -1,0 +1,5 @@
+- +experiment=ablation_tau
+- correction.tau=3.0
+- dataset=rxr_style
+- seed=1
+- paths.runs=/work/sweeps
