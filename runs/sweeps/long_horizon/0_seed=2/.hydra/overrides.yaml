@@ -1,0 +1,3 @@
+- +experiment=long_horizon
+- seed=2
+- paths.runs=/work/sweeps
