@@ -79,6 +79,11 @@ def test_long_horizon_stitching(sim):
     assert len(sources) == len(set(sources))  # each pool episode used once
     for ep in eps:
         assert path_length(xy_path(ep)) > 18.0
+    for e in stitched:  # goal_clearance (3 m): stopping anywhere on the first path never succeeds
+        first = ds.pool.episodes("val_unseen", sim)[int(e.info["sources"][0].rsplit("/", 1)[1])]
+        assert first.episode_id == e.info["sources"][0]
+        goal = position_to_xy(e.goal_position)
+        assert min(sim.geodesic_distance(position_to_xy(p), goal) for p in first.reference_path) > 3.0
     ep = stitched[0]
     assert count_words(ep.instruction.instruction_text) > 40
     assert ep.info["geodesic_distance"] == pytest.approx(

@@ -24,3 +24,6 @@ join_radius: 1.5
 pool_size: 500
 pool_min_length: 5.0
 pool_max_length: 25.0
+# a stitched pair is kept only if its goal is farther than this (geodesic, m) from every point of the
+# first path: the success distance, so that stopping early never succeeds
+goal_clearance: 3.0
