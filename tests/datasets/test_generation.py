@@ -79,15 +79,34 @@ def test_long_horizon_stitching(sim):
     assert len(sources) == len(set(sources))  # each pool episode used once
     for ep in eps:
         assert path_length(xy_path(ep)) > 18.0
+    pool = {e.episode_id: e for e in ds.pool.episodes("val_unseen", sim)}
     for e in stitched:  # goal_clearance (3 m): stopping anywhere on the first path never succeeds
-        first = ds.pool.episodes("val_unseen", sim)[int(e.info["sources"][0].rsplit("/", 1)[1])]
-        assert first.episode_id == e.info["sources"][0]
+        sim.load_scene(e.scene_id)
         goal = position_to_xy(e.goal_position)
+        first = pool[e.info["sources"][0]]
         assert min(sim.geodesic_distance(position_to_xy(p), goal) for p in first.reference_path) > 3.0
     ep = stitched[0]
     assert count_words(ep.instruction.instruction_text) > 40
     assert ep.info["geodesic_distance"] == pytest.approx(
         sim.geodesic_distance(position_to_xy(ep.start_position), position_to_xy(ep.goal_position)), rel=0.02)
+
+
+def test_long_horizon_goal_clearance_holds_in_every_scene():
+    """The clearance is a geodesic on the pair's own scene, not on whichever scene was loaded last."""
+    sim = SIMULATORS.build({"name": "houses", "seed": 0, "num_train_scenes": 2, "num_val_unseen_scenes": 3,
+                            "min_rooms": 6, "resolution": 16})
+    ds = DATASETS.build({"name": "long_horizon", "seed": 0, "base": {"name": "r2r_style", "seed": 0},
+                         "num_episodes": {"val_unseen": 2, "long_horizon": 60}, "join_radius": 2.0, "pool_size": 150})
+    eps = ds.episodes("long_horizon", sim)
+    pool = {e.episode_id: e for e in ds.pool.episodes("val_unseen", sim)}
+    stitched = [e for e in eps if e.info["long_horizon"] == "stitched"]
+    assert len({e.scene_id for e in stitched}) == 3
+    for e in stitched:
+        sim.load_scene(e.scene_id)
+        goal = position_to_xy(e.goal_position)
+        first = pool[e.info["sources"][0]]
+        assert min(sim.geodesic_distance(position_to_xy(p), goal) for p in first.reference_path) > 3.0
+    sim.close()
 
 
 def test_generate_stage_writes_cache_and_skips_when_cached(make_cfg, tmp_path, capsys):

@@ -107,17 +107,24 @@ class LongHorizonEpisodes(EpisodeDataset):
         return out
 
     def _pairs(self, pool: list[Episode], sim: Simulator) -> list[tuple[Episode, Episode]]:
+        """Every ordered pair of one scene that can be stitched, scene by scene (the goal clearance is
+        a geodesic on the current scene)."""
         paths = {e.episode_id: path_xy(e) for e in pool}
+        by_scene: dict[str, list[Episode]] = {}
+        for e in pool:
+            by_scene.setdefault(e.scene_id, []).append(e)
         pairs = []
-        for a in pool:
-            for b in pool:
-                if b is a or b.scene_id != a.scene_id:
-                    continue
-                pa, pb = paths[a.episode_id], paths[b.episode_id]
-                gap = float(np.linalg.norm(pb[0] - pa[-1]))
-                if (gap <= self.join_radius and polyline_length(pa) + gap + polyline_length(pb) > self.min_length
-                        and self._clear_of_goal(pa, b, sim)):
-                    pairs.append((a, b))
+        for scene_id, episodes in by_scene.items():
+            sim.load_scene(scene_id)
+            for a in episodes:
+                for b in episodes:
+                    if b is a:
+                        continue
+                    pa, pb = paths[a.episode_id], paths[b.episode_id]
+                    gap = float(np.linalg.norm(pb[0] - pa[-1]))
+                    if (gap <= self.join_radius and polyline_length(pa) + gap + polyline_length(pb) > self.min_length
+                            and self._clear_of_goal(pa, b, sim)):
+                        pairs.append((a, b))
         return pairs
 
     def _clear_of_goal(self, first: np.ndarray, b: Episode, sim: Simulator) -> bool:
