@@ -55,7 +55,7 @@ from decovln.core.interfaces import EXPERTS, RECENT_FRAMES, CorrectionStrategy, 
 from decovln.core.parallel import RolloutJob, run_rollouts
 from decovln.core.progress import print_table
 from decovln.core.rollout import EpisodeResult, RolloutHook, SlotState
-from decovln.core.types import AgentState, Episode, StateActionPair, TrainingSample
+from decovln.core.types import AgentState, Decision, Episode, EpisodeSequence, StateActionPair, TrainingSample
 
 DEFAULT_DM_BINS = (0.0, 0.1, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0)
 
@@ -252,6 +252,35 @@ class CorrectionEpisodes(Dataset):
         for p in pairs:
             target[p.t], weights[p.t] = int(p.expert_action), 1.0
         return episode_sample(episode, target, weights, self.features[s](e))
+
+
+class CorrectionSequences(Dataset):
+    """The stored correction episodes as stream-packed ``EpisodeSequence``s, for policies that
+    ``trains_on`` sequences: the trajectory as executed (cut after its last pair), each stored pair a
+    decision at its step with the expert's target chunk and the memory selection the loop gave then.
+    ``features_of(store)`` gives cached frame features (``None``: the RGB frames)."""
+
+    def __init__(self, roots: Sequence[str | Path],
+                 features_of: Callable[[EpisodeStore], FrameFeatures | None] | None = None) -> None:
+        self.stores = [EpisodeStore(Path(r) / "episodes") for r in roots if (Path(r) / "episodes").is_dir()]
+        self.features = [features_of(store) if features_of is not None else None for store in self.stores]
+        self.index = [(s, e, read_pairs(folder)) for s, store in enumerate(self.stores)
+                      for e, folder in enumerate(store.folders)]
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, i: int) -> EpisodeSequence:
+        s, e, pairs = self.index[i]
+        episode = self.stores[s].load(e)
+        last = max(p.t for p in pairs) + 1
+        decisions = [Decision(p.t, list(p.target), list(p.memory), p.token_mask) for p in sorted(pairs, key=lambda p: p.t)]
+        features = None if self.features[s] is None else np.asarray(self.features[s](e)[:last])
+        return EpisodeSequence(
+            instruction=episode.instruction, history=tuple(int(a) for a in episode.actions[: last - 1]),
+            decisions=decisions, rgb=None if features is not None else np.array(episode.rgb[:last]),
+            features=features, episode_id=episode.episode_id,
+        )
 
 
 def count_pairs(root: str | Path) -> int:

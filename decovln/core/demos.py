@@ -17,7 +17,9 @@ stored frames exactly as the rollout loop feeds them. With labels, only steps wh
 are all the expert's own are targets; perturbed steps stay in the history and the frames.
 
 Recurrent policies (``trains_on = "episodes"``) train on ``EpisodeSamples`` instead: one sample per
-episode, a target at every step.
+episode, a target at every step. Stream-packed policies (``trains_on = "sequences"``) train on
+``SequenceSamples``: one ``EpisodeSequence`` per episode holding every decision of ``ChunkSamples``
+at stride 1 (same targets, same memory selections), so one pass over an episode supervises all of them.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ from decovln.core.artifacts import TMP_INFIX, load_error, owner_tag
 from decovln.core.interfaces import RECENT_FRAMES, MemoryStrategy, TrainablePolicy
 from decovln.core.progress import track
 from decovln.core.rollout import EpisodeResult, RolloutHook, SlotState
-from decovln.core.types import FrameRecord, TrainingSample
+from decovln.core.types import Decision, EpisodeSequence, FrameRecord, TrainingSample
 
 
 @dataclass
@@ -364,3 +366,86 @@ def episode_sample(episode: RecordedEpisode, target: np.ndarray, weights: np.nda
         history=tuple(int(a) for a in episode.actions[:steps]),
         recent_features=features[: steps + 1],
     )
+
+
+class SequenceSamples(Dataset):
+    """One stream-packed ``EpisodeSequence`` per recorded episode: a decision at every step whose
+    next ``chunk`` actions are the expert's own (exactly the samples of ``ChunkSamples(stride=1)``:
+    same targets, weights and memory selections), the episode's executed actions and its frames
+    (``features``: cached per-frame features instead of RGB). Attributes shared with
+    ``ChunkSamples``: ``index`` (one ``SampleIndex`` per sample), ``scenes``, ``decisions(i)``."""
+
+    def __init__(
+        self,
+        store: EpisodeStore,
+        make_memory: Callable[[], MemoryStrategy],
+        encode_text: Callable[[str], torch.Tensor] | None = None,
+        chunk: int = CHUNK_SIZE,
+        inflection_weight: float = 1.0,
+        features: FrameFeatures | None = None,
+    ) -> None:
+        if inflection_weight <= 0:
+            raise ValueError(f"inflection_weight={inflection_weight} must be > 0 (1 = unweighted)")
+        self.store, self.chunk, self.inflection_weight, self.features = store, chunk, float(inflection_weight), features
+        self.index: list[SampleIndex] = []
+        self.scenes: list[str] = []
+        self.selections: list[dict[int, tuple[list[int], np.ndarray | None]]] = []
+        for e in range(len(store)):
+            episode = store.load(e)
+            self.scenes.append(str(episode.meta.get("scene_id", "")))
+            steps = expert_steps(episode, 1, chunk)
+            if not steps:
+                continue
+            text_emb = encode_text(episode.instruction) if encode_text is not None else None
+            self.index.append(SampleIndex(e, 0, [], None))
+            self.selections.append(replay_selections(episode, make_memory, text_emb, steps))
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def decisions(self, i: int) -> list[tuple[Action, ...]]:
+        """The targets of sample ``i``'s decisions, in step order."""
+        actions = np.asarray(self.store.load(self.index[i].episode).actions)
+        return [tuple(Action(int(a)) for a in actions[t: t + self.chunk]) for t in sorted(self.selections[i])]
+
+    def __getitem__(self, i: int) -> EpisodeSequence:
+        e = self.index[i].episode
+        episode = self.store.load(e)
+        actions = np.asarray(episode.actions)
+        decisions = []
+        for t, (memory, mask) in sorted(self.selections[i].items()):
+            weights = None
+            if self.inflection_weight != 1.0:
+                weights = inflection_weights(actions, t, self.chunk, self.inflection_weight)
+            target = [Action(int(a)) for a in actions[t: t + self.chunk]]
+            decisions.append(Decision(t, target, memory, mask, weights))
+        last = decisions[-1].t + 1  # frames after the last decision reach no decision
+        features = None if self.features is None else np.asarray(self.features(e)[:last])
+        return EpisodeSequence(
+            instruction=episode.instruction, history=tuple(int(a) for a in actions[: last - 1]), decisions=decisions,
+            rgb=None if features is not None else np.array(episode.rgb[:last]), features=features,
+            episode_id=episode.episode_id,
+        )
+
+
+class AsSequences(Dataset):
+    """Single-decision ``TrainingSample``s without memory (e.g. VL QA frames) as ``EpisodeSequence``s
+    of their recent frames: one decision at the last frame, the sample's history as executed actions."""
+
+    def __init__(self, samples: Dataset) -> None:
+        self.samples = samples
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __getitem__(self, i: int) -> EpisodeSequence:
+        s = self.samples[i]
+        if len(s.memory_rgb) or (s.memory_features is not None and len(s.memory_features)):
+            raise ValueError(f"AsSequences: sample {s.episode_id} t={s.t} has memory frames; only memory-free samples convert")
+        frames = len(s.recent_rgb) if s.recent_features is None else len(s.recent_features)
+        decision = Decision(frames - 1, list(s.target), [], None, s.target_weights, s.answer)
+        return EpisodeSequence(
+            instruction=s.instruction, history=tuple(s.history)[-(frames - 1):] if frames > 1 else (),
+            decisions=[decision], rgb=None if s.recent_features is not None else s.recent_rgb,
+            features=s.recent_features, episode_id=s.episode_id,
+        )

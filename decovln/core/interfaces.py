@@ -323,12 +323,14 @@ class TrainablePolicy(Policy):
     """A policy that ``decovln.core.training`` can fine-tune on ``TrainingSample``s.
 
     ``model`` holds every trainable parameter; batches are dicts of tensors (Lightning moves them).
-    ``trains_on``: ``"chunks"`` (one sample per decision, ``decovln.core.demos.ChunkSamples``) or
+    ``trains_on``: ``"chunks"`` (one sample per decision, ``decovln.core.demos.ChunkSamples``),
     ``"episodes"`` (one sample per demo episode with a target per step, ``EpisodeSamples``, for
-    recurrent policies; they need ``frame_features``).
+    recurrent policies; they need ``frame_features``) or ``"sequences"`` (one stream-packed
+    ``EpisodeSequence`` per episode holding all of its chunk decisions, ``SequenceSamples``). A class
+    sets it, or an instance, when an option decides.
     """
 
-    trains_on: ClassVar[str] = "chunks"
+    trains_on: str = "chunks"
 
     @property
     @abstractmethod

@@ -194,3 +194,42 @@ class TrainingSample:
     history: tuple[int, ...] = ()
     memory_features: np.ndarray | None = None
     recent_features: np.ndarray | None = None
+
+
+@dataclass
+class Decision:
+    """One supervised decision of an ``EpisodeSequence``: at step ``t`` the policy sees the
+    instruction, the frames ``memory`` (``token_mask``: one keep row per frame, optional), the recent
+    frames ``t-3..t`` and the actions executed before ``t``. ``target``: the expert's next actions
+    (``target_weights``: optional loss weight per action), or ``answer``: a free text (VL QA)."""
+
+    t: int
+    target: list[Action]
+    memory: list[int] = field(default_factory=list)
+    token_mask: np.ndarray | None = None
+    target_weights: np.ndarray | None = None
+    answer: str | None = None
+
+
+@dataclass
+class EpisodeSequence:
+    """One episode as a stream-packed training sample (policies that ``trains_on`` ``"sequences"``):
+    the instruction once, every frame ``0..T`` once (``features``, a policy's cached frame features,
+    or ``rgb`` uint8 ``[T+1, H, W, 3]``), the executed actions (``history``, ``T`` of them, the same
+    field as ``TrainingSample.history``) and the decisions supervised inside it."""
+
+    instruction: str
+    history: tuple[int, ...]
+    decisions: list[Decision]
+    rgb: np.ndarray | None = None
+    features: np.ndarray | None = None
+    episode_id: str = ""
+
+    def __post_init__(self) -> None:
+        if (self.rgb is None) == (self.features is None):
+            raise ValueError(f"EpisodeSequence {self.episode_id}: give exactly one of rgb and features")
+        frames = len(self.rgb if self.features is None else self.features)
+        for d in self.decisions:
+            if not 0 <= d.t < frames or any(not 0 <= m <= d.t for m in d.memory):
+                raise ValueError(f"EpisodeSequence {self.episode_id}: decision at t={d.t} with memory {d.memory} "
+                                 f"names a frame outside 0..{frames - 1} (memory frames are frames up to t)")

@@ -13,6 +13,9 @@ history: 0               # the last N executed actions shown in the prompt (0: n
 instruction_position: before  # before the visual context (the paper) | after it, last before the answer
 max_instruction_tokens: 512  # longer instructions are cut (with a warning naming how many tokens)
 instruction_loss: 0.0    # weight of next-token prediction on the instruction beside the answer loss (training only)
+packing: false           # true: stream-packed, one sequence per episode supervises every step's decision, the memory
+                         #   selection is the attention mask, each frame's keys are computed once (vlm/packing.py);
+                         #   false: the paper's per-decision prompt. Set per scale in conf/sizes/vlm/
 vision_init: encoder     # the vision tower starts from the pipeline's pretrained encoder (as LLaVA's from
                          #   SigLIP), or from a CLIP/SigLIP checkpoint (folder or hub name): its sizes win
                          #   over image_size..vision_heads; null: a fresh SigLIP tower of those sizes

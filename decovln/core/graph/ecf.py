@@ -7,7 +7,9 @@ samples and the VL QA set into ``<cache>/ecf/<hash>``. Every method's final chec
 plus one fine-tuning on exactly ``ecf.budget`` pairs (split evenly over the rounds), so methods
 compare at equal data and equal training. A τ sweep reuses the SFT checkpoint and the demos.
 A policy that ``trains_on`` episodes gets each correction episode whole, its pairs' steps labelled
-(``CorrectionEpisodes``), and replayed demo episodes; ``ecf.mix`` ratios then count episodes.
+(``CorrectionEpisodes``), and replayed demo episodes; ``ecf.mix`` ratios then count episodes. So
+does one that trains on stream-packed sequences: each correction episode is a sequence whose stored
+pairs are its decisions (``CorrectionSequences``), mixed with demo sequences and QA frames.
 """
 
 from __future__ import annotations
@@ -23,8 +25,8 @@ from torch.utils.data import ConcatDataset, Dataset, Subset
 from decovln.core.artifacts import artifact_path, atomic_write_json, build_once, building, config_hash
 from decovln.core.builders import build_policy
 from decovln.core.config import resolved_dict
-from decovln.core.correction import CorrectionEpisodes, CorrectionSamples
-from decovln.core.demos import cached_frame_features
+from decovln.core.correction import CorrectionEpisodes, CorrectionSamples, CorrectionSequences
+from decovln.core.demos import AsSequences, cached_frame_features
 from decovln.core.graph import correction, demos, sft, vlqa
 from decovln.core.interfaces import TrainablePolicy
 from decovln.core.progress import print_table
@@ -103,9 +105,12 @@ def samples(cfg: DictConfig, ctx: RunContext, iteration: int, policy: TrainableP
         pairs = CorrectionEpisodes(roots, lambda store: cached_frame_features(policy, store))
         return pairs, {"replay": (replay, cfg.ecf.mix.replay)}
     frozen = bool(cfg.sft.optim.freeze_vision)  # as in SFT: the frozen tower's cached features, not pixels
-    pairs = CorrectionSamples(roots, (lambda store: cached_frame_features(policy, store)) if frozen else None)
-    return pairs, {"replay": (replay, cfg.ecf.mix.replay),
-                   "vlqa": (QASamples(vlqa.artifact(cfg, ctx), policy.frame_features if frozen else None), cfg.ecf.mix.vlqa)}
+    features_of = (lambda store: cached_frame_features(policy, store)) if frozen else None
+    qa = QASamples(vlqa.artifact(cfg, ctx), policy.frame_features if frozen else None)
+    if policy.trains_on == "sequences":
+        return CorrectionSequences(roots, features_of), {"replay": (replay, cfg.ecf.mix.replay), "vlqa": (AsSequences(qa), cfg.ecf.mix.vlqa)}
+    pairs = CorrectionSamples(roots, features_of)
+    return pairs, {"replay": (replay, cfg.ecf.mix.replay), "vlqa": (qa, cfg.ecf.mix.vlqa)}
 
 
 def train(cfg: DictConfig, ctx: RunContext, iteration: int, path: Path) -> None:

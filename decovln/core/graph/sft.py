@@ -23,7 +23,7 @@ from decovln.core.artifacts import artifact_path, atomic_write_json, build_once,
 from decovln.core.bases import base_fingerprint
 from decovln.core.builders import memory_factory
 from decovln.core.config import resolved_dict
-from decovln.core.demos import ChunkSamples, EpisodeSamples, EpisodeStore, cached_frame_features
+from decovln.core.demos import ChunkSamples, EpisodeSamples, EpisodeStore, SequenceSamples, cached_frame_features
 from decovln.core.graph import demos, encoder, episodes
 from decovln.core.interfaces import POLICIES, TrainablePolicy
 from decovln.core.progress import print_table
@@ -40,11 +40,14 @@ def is_trainable(cfg: DictConfig) -> bool:
 
 
 def key(cfg: DictConfig) -> dict[str, Any]:
-    """Demos, memory, policy, the SFT options, the trainer options that change the weights, seed; and
+    """Demos, memory, policy (``packing`` only when set), the SFT options, the trainer options that change the weights, seed; and
     the packaged base the policy starts from (``policy.pretrained=base:<name>``), by its own key."""
     trainer = {k: v for k, v in resolved_dict(cfg.trainer).items() if k in TRAINING_OPTIONS}
     sft = {k: v for k, v in resolved_dict(cfg.sft).items() if k != "resume"}
-    out = {"demos": demos.key(cfg), "memory": resolved_dict(cfg.memory), "policy": resolved_dict(cfg.policy),
+    policy = resolved_dict(cfg.policy)
+    if policy.get("packing") is False:  # the per-decision prompt: keys as before the option existed
+        del policy["packing"]
+    out = {"demos": demos.key(cfg), "memory": resolved_dict(cfg.memory), "policy": policy,
            "sft": sft, "trainer": trainer, "seed": int(cfg.seed)}
     base = base_fingerprint(cfg.policy.get("pretrained"))
     return out if base is None else {**out, "base": base}
@@ -60,9 +63,13 @@ def artifact(cfg: DictConfig, ctx: RunContext) -> Path:
     return build_once(target, lambda: train(cfg, ctx, target))
 
 
-def chunk_samples(cfg: DictConfig, ctx: RunContext, store_dir: Path, policy: TrainablePolicy | None = None) -> ChunkSamples | EpisodeSamples:
-    """The SFT samples of the demos in ``store_dir``: chunk decisions, or whole episodes for a policy
-    that ``trains_on`` them. With ``sft.optim.freeze_vision`` (always, for episodes) and a policy
+Samples = ChunkSamples | EpisodeSamples | SequenceSamples
+
+
+def chunk_samples(cfg: DictConfig, ctx: RunContext, store_dir: Path, policy: TrainablePolicy | None = None) -> Samples:
+    """The SFT samples of the demos in ``store_dir``: chunk decisions, whole episodes for a policy
+    that ``trains_on`` them, or stream-packed sequences (every step a decision) for one that trains
+    on sequences. With ``sft.optim.freeze_vision`` (always, for episodes) and a policy
     that caches frame features, every frame goes through its frame encoder once, here, instead of
     at every step."""
     store = EpisodeStore(store_dir)
@@ -75,12 +82,15 @@ def chunk_samples(cfg: DictConfig, ctx: RunContext, store_dir: Path, policy: Tra
     features = None
     if policy is not None and bool(cfg.sft.optim.freeze_vision):
         features = cached_frame_features(policy, store)
+    if policy is not None and policy.trains_on == "sequences":
+        return SequenceSamples(store, memory_factory(resolved_dict(cfg.memory)), lambda t: text_encoder.encode_texts([t])[0],
+                               inflection_weight=float(cfg.sft.inflection_weight), features=features)
     return ChunkSamples(
         store, memory_factory(resolved_dict(cfg.memory)), lambda t: text_encoder.encode_texts([t])[0],
         inflection_weight=float(cfg.sft.inflection_weight), stride=int(cfg.sft.sample_stride),
         features=features,
     )
-def split_by_scene(samples: ChunkSamples | EpisodeSamples, val_fraction: float) -> tuple[Subset, Subset]:
+def split_by_scene(samples: Samples, val_fraction: float) -> tuple[Subset, Subset]:
     """Hold out whole houses: ``val_fraction`` of the demos' scenes (at least one when there are
     two or more), spread evenly over the sorted scene ids, so validation is on unseen houses."""
     scenes = sorted(set(samples.scenes))
@@ -91,7 +101,7 @@ def split_by_scene(samples: ChunkSamples | EpisodeSamples, val_fraction: float) 
     return Subset(samples, train), Subset(samples, val)
 
 
-def majority_baseline(samples: ChunkSamples | EpisodeSamples, train: Subset, val: Subset) -> dict[str, float]:
+def majority_baseline(samples: Samples, train: Subset, val: Subset) -> dict[str, float]:
     """Chunk and per-action accuracy on ``val`` of always answering the most common train decision
     (a chunk; one action for a policy that decides every step)."""
     targets = [d for i in train.indices for d in samples.decisions(i)]
@@ -127,7 +137,7 @@ def train(cfg: DictConfig, ctx: RunContext, target: Path) -> None:
     train_set, val = split_by_scene(samples, float(cfg.sft.val_fraction))
     decisions = [d for i in train_set.indices for d in samples.decisions(i)]
     stops = sum(Action.STOP in d for d in decisions) / max(1, len(decisions))
-    print(f"sft: {len(train_set)} train / {len(val)} val samples (val: unseen houses), memory={cfg.memory.name}, "
+    print(f"sft: {len(train_set)} train / {len(val)} val samples (val: unseen houses; {len(decisions)} train decisions), memory={cfg.memory.name}, "
           f"{stops:.1%} of train decisions end with STOP")
     ckpt_dir = ctx.cache_dir / "sft-checkpoints" / config_hash(key(cfg))
     data = {**resolved_dict(cfg.sft.data), "seed": int(cfg.seed)}

@@ -16,21 +16,33 @@ from torch.utils.data import Dataset
 from decovln.core.input_ablation import blank_frame
 from decovln.core.interfaces import TrainablePolicy
 from decovln.core.training.fit import score_samples
-from decovln.core.types import FrameRecord, TrainingSample
+from decovln.core.types import EpisodeSequence, FrameRecord, TrainingSample
 
 VARIANTS = ("as recorded", "frames blanked", "instructions swapped", "history emptied")
 
 
-def _blank(policy: TrainablePolicy, sample: TrainingSample) -> TrainingSample:
+def _blank(policy: TrainablePolicy, sample: TrainingSample | EpisodeSequence) -> TrainingSample | EpisodeSequence:
     """Every frame mid-grey (cached features: the policy's features of a blank frame, as the
     closed-loop ``eval.ablate=frames`` shows it)."""
     grey = lambda x: np.full_like(x, 128)
+    if isinstance(sample, EpisodeSequence):
+        if sample.features is None:
+            return dataclasses.replace(sample, rgb=grey(sample.rgb))
+        # a sequence of cached features keeps no pixels: a 64 px grey frame (the tower resizes its input)
+        blank = policy.frame_features([blank_frame(FrameRecord(0, np.zeros((64, 64, 3), np.uint8)))])[0]
+        return dataclasses.replace(sample, features=np.broadcast_to(blank, sample.features.shape).copy())
     if sample.recent_features is None:
         return dataclasses.replace(sample, memory_rgb=grey(sample.memory_rgb), recent_rgb=grey(sample.recent_rgb))
     blank = policy.frame_features([blank_frame(FrameRecord(0, np.zeros(sample.recent_rgb.shape[1:], np.uint8)))])[0]
     fill = lambda x: None if x is None else np.broadcast_to(blank, x.shape).copy()
     return dataclasses.replace(sample, memory_features=fill(sample.memory_features),
                                recent_features=fill(sample.recent_features))
+
+
+def _is_action_sample(sample: TrainingSample | EpisodeSequence) -> bool:
+    if isinstance(sample, EpisodeSequence):
+        return all(d.answer is None for d in sample.decisions)
+    return sample.answer is None
 
 
 def _swapped(samples: Sequence[TrainingSample]) -> list[TrainingSample]:
@@ -46,9 +58,10 @@ def input_ablation(
     policy: TrainablePolicy, dataset: Dataset, max_samples: int = 512, batch_size: int = 32,
 ) -> dict[str, dict[str, float]]:
     """``{variant: {"loss", "chunk_accuracy"}}`` over ``max_samples`` action samples spread evenly
-    over ``dataset``."""
+    over ``dataset`` (``EpisodeSequence``s: sequences, each scored over all of its decisions; emptied
+    history: no executed actions in the stream)."""
     picks = np.unique(np.linspace(0, len(dataset) - 1, min(len(dataset), max_samples)).astype(int)) if len(dataset) else []
-    samples = [s for s in (dataset[int(i)] for i in picks) if s.answer is None]
+    samples = [s for s in (dataset[int(i)] for i in picks) if _is_action_sample(s)]
     if not samples:
         raise ValueError("input_ablation: the dataset has no action samples")
     variants: dict[str, Callable[[], list[TrainingSample]]] = {

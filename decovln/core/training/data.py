@@ -18,7 +18,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from decovln.core.training.augment import PaperAugmentation
-from decovln.core.types import TrainingSample
+from decovln.core.types import EpisodeSequence, TrainingSample
 
 
 class AugmentedSamples(Dataset):
@@ -34,6 +34,10 @@ class AugmentedSamples(Dataset):
     def __getitem__(self, key: int | tuple[int, int]) -> TrainingSample:
         index, seed = key if isinstance(key, tuple) else (key, None)
         sample = self.samples[index]
+        if isinstance(sample, EpisodeSequence):
+            if self.augment is None or seed is None or sample.features is not None:
+                return sample
+            return dataclasses.replace(sample, rgb=self.augment(sample.rgb, torch.Generator().manual_seed(seed)).numpy())
         if self.augment is None or seed is None or sample.recent_features is not None:
             return sample  # cached features were computed from the frames as recorded
         g = torch.Generator().manual_seed(seed)

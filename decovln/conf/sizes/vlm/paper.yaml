@@ -10,4 +10,5 @@ text_heads: 14
 text_kv_heads: 2
 tokenizer_vocab_size: 8000
 pool: 2
+packing: false           # the paper's per-decision prompt
 dtype: bfloat16

@@ -5,7 +5,10 @@
 # demos of 150 houses of another seed; `task=pretrain_policy` rebuilds it), as the paper fine-tunes a
 # pretrained VLM: the main job's 30 minutes buy one pass, and instruction use needs several.
 # policy.pretrained=null trains from scratch (tokenizer and vision tower from this run's encoder).
+# Stream-packed (policy.packing): one sequence per demo episode supervises a decision at every step.
+# The base was trained per-decision; its weights start the packed fine-tuning.
 pretrained: base:vlm_small
+packing: true
 image_size: 64
 patch_size: 16
 pool: 2

@@ -8,3 +8,4 @@ text_layers: 2
 text_heads: 2
 text_kv_heads: 1
 tokenizer_vocab_size: 400
+packing: true

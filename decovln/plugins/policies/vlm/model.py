@@ -94,14 +94,21 @@ def load_pretrained(name: str, dtype: torch.dtype):
     return model, tokenizer
 
 
+RETRAINABLE = ("packing",)
+"""Options a base may be fine-tuned under whatever it was trained with: the same weights serve the
+per-decision prompt and the packed stream (fine-tuning adapts them, as to any new prompt layout)."""
+
+
 def check_base(pretrained: str, options: dict[str, Any]) -> None:
     """A packaged base (``base:<name>``) was trained with fixed prompt and sizes: options that
-    differ from its recorded ones are an error, not silently ignored."""
+    differ from its recorded ones are an error, not silently ignored (``RETRAINABLE`` ones excepted)."""
     name = base_name(pretrained)
     if name is None:
         return
     recorded = base_key(name)["policy"]
     for option, value in options.items():
+        if option in RETRAINABLE:
+            continue
         if option in recorded and recorded[option] != value:
             raise ValueError(
                 f"policy.{option}={value!r}: the base {pretrained!r} was trained with {option}={recorded[option]!r}; "

@@ -149,6 +149,23 @@ class NavigationPrompt:
             ids += p["instruction"] + self._instruction(instruction)
         return ids + p["tail"]
 
+    def packed_prefix(self, instruction: str) -> list[int]:
+        """The stream-packed sequence's prefix: system and user header, instruction, task text."""
+        if self.instruction_position != "before":
+            raise ValueError("policy 'vlm': packing puts the instruction first (frames attend to it); "
+                             f"instruction_position={self.instruction_position!r} needs packing=false")
+        return self._pieces["head"] + self._instruction(instruction) + self._pieces["task"]
+
+    @property
+    def packed_tail(self) -> list[int]:
+        """The packed stream's answer branch opens with one ``<|im_start|>``: its output predicts
+        the first answer token (one token per decision, where the chat tail would cost several)."""
+        return [self.tokenizer.convert_tokens_to_ids(IM_START)]
+
+    def action(self, action: int) -> list[int]:
+        """One executed action's ids as the packed stream holds it."""
+        return self._ids(answer_text([Action(int(action))], self.vocabulary))
+
     def instruction_span(self, instruction: str, prompt_length: int) -> tuple[int, int]:
         """Where the instruction's tokens sit in a ``prompt(instruction, ...)`` of ``prompt_length``
         ids: ``[start, end)``."""

@@ -1,0 +1,199 @@
+"""Stream packing of the ``vlm`` policy: one sequence per episode, the attention mask as the loop.
+
+An episode is one stream of tokens whose positions depend only on the step ``t``::
+
+    prefix       head + instruction + task text               positions 0 .. I-1
+    frame t      F full tokens, then P pooled (memory) tokens  s_t .. s_t+F+P-1,  s_t = I + t (F+P+A)
+    action t     the executed action's A tokens               s_t+F+P ..
+    answer at t  tail + answer tokens (a branch nobody reads)  s_t+F+P ..
+
+and each block of queries attends to exactly what the rollout gives the policy:
+
+    prefix       -> prefix (causal)
+    frame t      -> prefix, frame t (causal)
+    actions      -> prefix, earlier actions (causal)
+    answer at t  -> prefix, the pooled tokens of the frames the memory selects at t (its token mask
+                    applied), the full tokens of frames t-3..t, the last ``history`` actions before
+                    t, its own block (causal)
+
+A frame's keys and values therefore never depend on the decision that reads them: training runs
+all of an episode's decisions in one forward pass, and inference computes each frame's keys once
+and keeps them (``vlm/stream.py``). The attention runs block-sparse: ``Plan`` lists query blocks
+and the keys each reads, grouped by kind and padded within a group, and ``packed_attention`` (a
+transformers attention function) gathers them; keys may also come from ``Plan.external``, keys and
+values stored by earlier calls.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+ATTENTION = "decovln_packed"
+KV = torch.Tensor
+"""Keys and values of some tokens at every layer: ``[layers, 2, kv_heads, tokens, head_dim]``."""
+
+
+@dataclass
+class Group:
+    """Query blocks of one kind, padded: ``q`` ``[G, Q]`` row positions (-1: padding), ``k``
+    ``[G, K]`` key indices into ``[external ; row]``, ``mask`` ``[G, Q, K]``; ``start`` >= 0 when
+    the queries are the row's positions ``start .. start + G*Q - 1`` in order (read as a view)."""
+
+    q: torch.Tensor
+    k: torch.Tensor
+    mask: torch.Tensor
+    start: int = -1
+
+
+@dataclass
+class Plan:
+    """What every query of a row attends to. ``external``: stored keys and values ``KV`` the row's
+    keys index first; ``capture``: keep each layer's keys and values of the row (``captured``)."""
+
+    groups: list[Group]
+    external: KV | None = None
+    inverse: torch.Tensor | None = None  # row position -> index into the groups' outputs (None: in order)
+    capture: bool = False
+    captured: dict[int, tuple[torch.Tensor, torch.Tensor]] = field(default_factory=dict)
+
+    def captured_kv(self) -> KV:
+        """The row's keys and values, ``KV`` ``[layers, 2, kv_heads, L, head_dim]``."""
+        return torch.stack([torch.stack(self.captured[i]) for i in range(len(self.captured))])
+
+
+def packed_attention(module: torch.nn.Module, query: torch.Tensor, key: torch.Tensor, value: torch.Tensor,
+                     attention_mask, dropout: float = 0.0, scaling: float | None = None, **kwargs):
+    """A transformers attention function: a ``Plan`` as attention mask runs the row block-sparse;
+    anything else goes to PyTorch's SDPA (the vision tower, plain prompts)."""
+    if not isinstance(attention_mask, Plan):
+        from transformers.integrations.sdpa_attention import sdpa_attention_forward
+
+        return sdpa_attention_forward(module, query, key, value, attention_mask, dropout=dropout, scaling=scaling, **kwargs)
+    plan = attention_mask
+    if query.shape[0] != 1:
+        raise ValueError(f"packed attention: one packed row per call, got a batch of {query.shape[0]}")
+    q, k, v = query[0], key[0], value[0]  # [heads, L, d], [kv_heads, L, d]
+    if plan.capture:
+        plan.captured[module.layer_idx] = (k, v)
+    if plan.external is not None:
+        ek, ev = plan.external[module.layer_idx]
+        k, v = torch.cat([ek.to(k.dtype), k], dim=1), torch.cat([ev.to(v.dtype), v], dim=1)
+    heads, _, dim = q.shape
+    outs = []
+    for g in plan.groups:
+        n, width = g.q.shape
+        if g.start >= 0:
+            gq = q[:, g.start: g.start + n * width].reshape(heads, n, width, dim).transpose(0, 1)
+        else:
+            gq = q[:, g.q.clamp(min=0)].transpose(0, 1)
+        o = F.scaled_dot_product_attention(gq, k[:, g.k].transpose(0, 1), v[:, g.k].transpose(0, 1),
+                                           attn_mask=g.mask[:, None], scale=scaling, enable_gqa=heads != k.shape[0])
+        o = o.transpose(1, 2)  # [G, Q, heads, d]
+        outs.append(o.reshape(n * width, heads, dim) if g.start >= 0 else o[g.q >= 0])
+    out = torch.cat(outs)
+    return (out if plan.inverse is None else out[plan.inverse])[None], None
+
+
+def register_attention() -> None:
+    """Make ``ATTENTION`` a transformers attention implementation (its causal masks are SDPA's)."""
+    from transformers import AttentionInterface
+    from transformers.masking_utils import AttentionMaskInterface, sdpa_mask
+
+    AttentionInterface.register(ATTENTION, packed_attention)
+    AttentionMaskInterface.register(ATTENTION, sdpa_mask)
+
+
+class PlanBuilder:
+    """Collects a row's tokens and its query blocks; ``build`` pads them into a ``Plan``.
+
+    Key references are numpy index arrays: row positions ``>= 0``, or ``external(kv)`` handles
+    (negative, resolved to the front of the key space)."""
+
+    def __init__(self) -> None:
+        self.length = 0
+        self._external: list[KV] = []
+        self._external_length = 0
+        self._blocks: dict[str, list[tuple[np.ndarray, np.ndarray]]] = defaultdict(list)
+
+    def new(self, count: int) -> np.ndarray:
+        """Row positions for ``count`` new tokens."""
+        out = np.arange(self.length, self.length + count)
+        self.length += count
+        return out
+
+    def external(self, kv: KV) -> np.ndarray:
+        """Key references to stored keys and values (``KV`` of ``n`` tokens)."""
+        start = self._external_length
+        self._external.append(kv)
+        self._external_length += kv.shape[3]
+        return -1 - np.arange(start, self._external_length)
+
+    def block(self, kind: str, queries: np.ndarray, keys: Sequence[np.ndarray] = ()) -> np.ndarray:
+        """Queries (row positions) that attend to ``keys`` and causally to themselves; returns the
+        block's full key references (``keys`` then the queries)."""
+        refs = np.concatenate([*keys, queries]).astype(np.int64) if len(keys) else np.asarray(queries, np.int64)
+        self._blocks[kind].append((np.asarray(queries, np.int64), refs))
+        return refs
+
+    def resolve(self, refs: np.ndarray) -> np.ndarray:
+        """Key references as indices into ``[external ; row]`` (what ``Group.k`` holds)."""
+        return np.where(refs < 0, -1 - refs, refs + self._external_length)
+
+    def build(self, capture: bool = False, device: torch.device | str = "cpu") -> Plan:
+        groups, order = [], []
+        for blocks in self._blocks.values():
+            n, width_q, width_k = len(blocks), max(len(q) for q, _ in blocks), max(len(k) for _, k in blocks)
+            q = np.full((n, width_q), -1, np.int64)
+            k = np.zeros((n, width_k), np.int64)
+            mask = np.zeros((n, width_q, width_k), bool)
+            for i, (queries, refs) in enumerate(blocks):
+                own = len(refs) - len(queries)
+                q[i, : len(queries)] = queries
+                k[i, : len(refs)] = self.resolve(refs)
+                mask[i, : len(queries), :own] = True
+                mask[i, : len(queries), own: len(refs)] = np.tril(np.ones((len(queries), len(queries)), bool))
+                mask[i, len(queries):, 0] = True  # padding rows read one key (no all-masked row), then are dropped
+            valid = q[q >= 0]
+            order.append(valid)
+            start = int(q[0, 0]) if valid.size == q.size and np.array_equal(valid, np.arange(q[0, 0], q[0, 0] + q.size)) else -1
+            groups.append(Group(torch.from_numpy(q).to(device), torch.from_numpy(k).to(device), torch.from_numpy(mask).to(device), start))
+        order = np.concatenate(order) if order else np.zeros(0, np.int64)
+        if len(order) != self.length or len(np.unique(order)) != self.length:
+            raise ValueError(f"packed plan: {self.length} tokens but {len(order)} queries ({len(np.unique(order))} distinct); "
+                             "every token must be the query of exactly one block")
+        inverse = None if np.array_equal(order, np.arange(self.length)) else torch.from_numpy(np.argsort(order)).to(device)
+        external = torch.cat(self._external, dim=3) if self._external else None
+        return Plan(groups, external, inverse, capture)
+
+
+@dataclass(frozen=True)
+class StreamLayout:
+    """Token counts and positions of the packed stream: ``prefix`` ids of an instruction come from
+    the prompt; ``full``/``pooled`` tokens per frame (``pooled`` 0: memory reads the full tokens);
+    ``action_width``: the stream slots per step for the executed action's tokens."""
+
+    full: int
+    pooled: int
+    action_width: int
+
+    @property
+    def step(self) -> int:
+        return self.full + self.pooled + self.action_width
+
+    def frame_start(self, prefix: int, t: int) -> int:
+        return prefix + t * self.step
+
+    def action_start(self, prefix: int, t: int) -> int:
+        """Where action ``t`` and the answer branch at step ``t`` begin."""
+        return self.frame_start(prefix, t) + self.full + self.pooled
+
+    def memory_part(self, frame: np.ndarray, keep: np.ndarray) -> np.ndarray:
+        """The key references a memory frame offers: its pooled tokens (else its full ones), kept."""
+        part = frame[self.full:] if self.pooled else frame[: self.full]
+        return part[keep]
