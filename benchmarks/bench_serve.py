@@ -1,6 +1,7 @@
 """Deployment on loopback: decoupled streaming against stop-and-go, under injected network delay.
 
     python benchmarks/bench_serve.py [--seconds 15] [--episodes 4] [--delays 0,50,200] [--jitter 0.2]
+                                     [--vlm policy.packing=false] [--no-expert]
 
 Two tables, every row on the same episodes (smoke-scale houses, 64 px frames):
 
@@ -76,11 +77,13 @@ def main() -> None:
     parser.add_argument("--delays", default="0,50,200", help="one-way delays in ms")
     parser.add_argument("--jitter", type=float, default=0.2, help="uniform jitter as a share of the delay")
     parser.add_argument("--time-scale", type=float, default=8.0, help="simulated s per wall s in table 2")
+    parser.add_argument("--vlm", nargs="*", default=[], help="overrides of the small vlm, e.g. policy.packing=false")
+    parser.add_argument("--no-expert", action="store_true", help="table 1 only")
     args = parser.parse_args()
     torch.set_num_threads(1)
     delays = [float(d) for d in args.delays.split(",")]
     cfg = compose_config(["scale=smoke", "logger=none", "simulator.resolution=64"])
-    small = compose_config(["scale=small", "policy=vlm", "policy.device=cpu", "policy.vision_init=null"])
+    small = compose_config(["scale=small", "policy=vlm", "policy.device=cpu", "policy.vision_init=null", *args.vlm])
     ctx = RunContext(RUNS / "run", Path(cfg.paths.cache), NoLogger())
     episodes = episodes_for(cfg, ctx, "val_unseen")
     sim = SIMULATORS.build(cfg.simulator)
@@ -91,13 +94,16 @@ def main() -> None:
     encoder.prepare(corpus)
     vlm = POLICIES.build(small.policy, corpus=corpus)
     engine = PolicyEngine(vlm, memory_factory(resolved_dict(cfg.memory)), encoder)
-    meta = {"policy": "vlm (small, untrained)", "memory": cfg.memory.name}
+    meta = {"policy": f"vlm (small, untrained{', packed' if small.policy.get('packing') else ''})", "memory": cfg.memory.name}
     print(f"table 1: vlm small + {cfg.memory.name}, {args.seconds:g} s per row, real time", flush=True)
     summary, latency = robot_rows(sim, episodes[:1], engine, meta,
                                   lambda r: RobotOptions(request_at=r, max_time_s=args.seconds), delays, args.jitter)
     print_table(f"vlm (small) + {cfg.memory.name}: waiting and traffic, episode {episodes[0].episode_id}, "
                 f"{args.seconds:g} s each, real time", ["mode, one-way delay", *SUMMARY_COLUMNS], summary)
     print_table("vlm (small): decision latency p50 / p95 (ms)", ["mode, one-way delay", *LATENCY_COLUMNS[1:]], latency)
+    if args.no_expert:
+        sim.close()
+        return
 
     chosen = episodes[: args.episodes]
     expert_cfg = resolved_dict(cfg.expert)

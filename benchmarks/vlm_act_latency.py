@@ -1,9 +1,12 @@
-"""Latency of the ``vlm`` policy's ``act`` per decision, both action vocabularies side by side.
+"""Latency of the ``vlm`` policy's ``act`` per decision: both action vocabularies of the
+per-decision prompt and the stream-packed policy (``packing``), side by side.
 
-    python benchmarks/vlm_act_latency.py [--scale small] [--batch 1] [--memory 8] [--decisions 20] [--threads 1]
+    python benchmarks/vlm_act_latency.py [--scale small] [--batch 1] [--memory 8] [--decisions 100] [--threads 1]
 
-Streams one synthetic episode per batch slot: each decision adds 4 new frames, so with the
-vision-token cache only those are encoded; memory frames come from the history.
+Streams one synthetic episode per batch slot: each decision adds 4 new frames (and 4 executed
+actions), so with the vision-token cache (packed: the stream's keys) only those are computed; memory
+frames come from the history. Medians are given early in the episode (steps 12–60) and late (the
+last 12 decisions, steps up to ``4 * decisions``): flat means the cost does not grow with the episode.
 """
 
 from __future__ import annotations
@@ -37,8 +40,9 @@ def latency(policy, batch: int, memory_k: int, decisions: int) -> np.ndarray:
     for d in range(decisions):
         now = 4 * d + 4
         memory = sorted(set(np.linspace(0, now - 5, memory_k).astype(int))) if now > 4 else []
-        contexts = [PolicyContext(ep, now - 1, AgentState(np.zeros(2), 0.0), [h[i] for i in memory], h[now - 4:now])
-                    for ep, h in zip(episodes, history)]
+        actions = tuple(int(a) for a in rng.integers(1, 4, now - 1))
+        contexts = [PolicyContext(ep, now - 1, AgentState(np.zeros(2), 0.0), [h[i] for i in memory], h[now - 4:now],
+                                  actions=actions) for ep, h in zip(episodes, history)]
         start = time.perf_counter()
         policy.act(contexts)
         times.append(time.perf_counter() - start)
@@ -50,7 +54,7 @@ def main() -> None:
     parser.add_argument("--scale", default="small", help="the policy sizes of conf/sizes/vlm/<scale>.yaml")
     parser.add_argument("--batch", type=int, default=1)
     parser.add_argument("--memory", type=int, default=8)
-    parser.add_argument("--decisions", type=int, default=20)
+    parser.add_argument("--decisions", type=int, default=100)
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -59,16 +63,21 @@ def main() -> None:
         cfg = compose("config", overrides=[f"scale={args.scale}", "policy=vlm", "policy.device=cpu"])
     corpus = ["walk down the hall, turn left at the kitchen and stop next to the red table"]
     rows = []
-    for vocabulary in ("words", "symbols"):
-        policy = POLICIES.build(cfg.policy, corpus=corpus, vocabulary=vocabulary)
+    variants = [("words", False), ("symbols", False), ("symbols", True)]
+    if cfg.policy.get("pretrained"):  # a packaged base fixes the vocabulary
+        variants = [v for v in variants if v[0] == cfg.policy.vocabulary]
+    for vocabulary, packing in variants:
+        policy = POLICIES.build(cfg.policy, corpus=corpus, vocabulary=vocabulary, packing=packing)
         ms = latency(policy, args.batch, args.memory, args.decisions)
-        rows.append([vocabulary, f"{policy.grid ** 2}", float(np.median(ms)), float(np.percentile(ms, 90)),
-                     float(np.median(ms) / args.batch)])
+        early, late = ms[: min(13, len(ms))], ms[-12:]
+        rows.append([f"{vocabulary}{', packed' if packing else ''}", float(np.median(ms)), float(np.percentile(ms, 90)),
+                     float(np.median(early)), float(np.median(late)), float(np.median(ms) / args.batch)])
     for row in rows:
-        row.append(row[2] / rows[0][2])
+        row.append(row[1] / rows[0][1])
     print_table(f"vlm act latency, scale={args.scale}, batch {args.batch}, K={args.memory} + 4 recent, "
-                f"{args.threads} thread(s)", ["vocabulary", "tokens/frame", "ms/act (median)", "p90",
-                                              "ms/decision", "x words"], rows)
+                f"{args.threads} thread(s), steps 9 to {4 * args.decisions}",
+                ["policy", "ms/act (median)", "p90", "median, steps 12-60", f"median, last 12 decisions",
+                 "ms/decision", f"x {rows[0][0]}"], rows)
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from decovln.core.demos import ChunkSamples, EpisodeSamples, EpisodeStore, inflection_weights
+from decovln.core.demos import ChunkSamples, EpisodeSamples, EpisodeStore, SequenceSamples, inflection_weights
 from decovln.core.interfaces import MEMORY, POLICIES, Policy
 from decovln.core.loggers import NoLogger
 from decovln.core.metrics import MetricsWriter, read_metrics
@@ -168,6 +168,28 @@ def test_perturbed_demos_record_labels_and_train_only_on_expert_steps(runs):
         sample = samples[i]
         assert list(sample.target) == [int(a) for a in e.actions[window]]
         assert sample.history == tuple(int(a) for a in e.actions[: item.t])  # perturbations stay in the history
+
+
+def test_packed_sequences_hold_exactly_the_stride_1_chunk_samples(runs):
+    cfg, ctx = setup(runs, "memory=amr", "collect.noise=0.3", "collect.noise_length=2")
+    store = EpisodeStore(demos_artifact(cfg, ctx))
+    make = lambda: MEMORY.build(dict(cfg.memory))  # noqa: E731
+    chunks = ChunkSamples(store, make, stride=1, inflection_weight=2.0)
+    sequences = SequenceSamples(store, make, inflection_weight=2.0)
+    expected = {}
+    for i in range(len(chunks)):
+        s = chunks[i]
+        expected.setdefault(chunks.index[i].episode, []).append(
+            (s.t, list(s.target), chunks.index[i].memory, s.target_weights.tolist()))
+    assert [x.episode for x in sequences.index] == sorted(expected)
+    for i in range(len(sequences)):
+        seq, e = sequences[i], sequences.index[i].episode
+        got = [(d.t, list(d.target), d.memory, d.target_weights.tolist()) for d in seq.decisions]
+        assert got == expected[e]  # same labels, same expert-only steps, same memory selections
+        episode = store.load(e)
+        assert seq.history == tuple(int(a) for a in episode.actions[: got[-1][0]])
+        assert len(seq.rgb) == got[-1][0] + 1 and seq.features is None
+        assert sequences.decisions(i) == [tuple(t) for _, t, _, _ in got]
 
 
 def test_episode_samples_label_every_expert_step(runs):

@@ -43,10 +43,12 @@ def key(cfg: DictConfig) -> dict[str, Any]:
     """Demos, memory, policy (``packing`` only when set), the SFT options, the trainer options that change the weights, seed; and
     the packaged base the policy starts from (``policy.pretrained=base:<name>``), by its own key."""
     trainer = {k: v for k, v in resolved_dict(cfg.trainer).items() if k in TRAINING_OPTIONS}
-    sft = {k: v for k, v in resolved_dict(cfg.sft).items() if k != "resume"}
     policy = resolved_dict(cfg.policy)
     if policy.get("packing") is False:  # the per-decision prompt: keys as before the option existed
         del policy["packing"]
+    sft = {k: v for k, v in resolved_dict(cfg.sft).items() if k != "resume"}
+    if not policy.get("packing"):  # read only by a stream-packed policy
+        sft.pop("sequence_batch_size", None)
     out = {"demos": demos.key(cfg), "memory": resolved_dict(cfg.memory), "policy": policy,
            "sft": sft, "trainer": trainer, "seed": int(cfg.seed)}
     base = base_fingerprint(cfg.policy.get("pretrained"))
@@ -140,7 +142,7 @@ def train(cfg: DictConfig, ctx: RunContext, target: Path) -> None:
     print(f"sft: {len(train_set)} train / {len(val)} val samples (val: unseen houses; {len(decisions)} train decisions), memory={cfg.memory.name}, "
           f"{stops:.1%} of train decisions end with STOP")
     ckpt_dir = ctx.cache_dir / "sft-checkpoints" / config_hash(key(cfg))
-    data = {**resolved_dict(cfg.sft.data), "seed": int(cfg.seed)}
+    data = data_options(cfg, policy)
     common = dict(logger=ctx.logger, ckpt_dir=ckpt_dir, resume=bool(cfg.sft.resume), resume_option="sft.resume")
     if int(os.environ.get("RANK", os.environ.get("LOCAL_RANK", 0))) != 0:  # ddp: rank 0 writes the artifact
         fit(policy, train_set, val, cfg.trainer, cfg.sft.optim, data, **common)
@@ -151,6 +153,15 @@ def train(cfg: DictConfig, ctx: RunContext, target: Path) -> None:
             report = {**input_ablation(policy, val), "majority chunk (baseline)": majority_baseline(samples, train_set, val)}
             atomic_write_json(tmp / ABLATION_FILE, report)
             report_ablation(report, ctx)
+
+
+def data_options(cfg: DictConfig, policy: TrainablePolicy, data: DictConfig | None = None) -> dict[str, Any]:
+    """The data options of a fit (``data``, default ``sft.data``) with the run's seed; a policy that
+    trains on stream-packed sequences batches ``sft.sequence_batch_size`` episodes."""
+    out = {**resolved_dict(cfg.sft.data if data is None else data), "seed": int(cfg.seed)}
+    if policy.trains_on == "sequences":
+        out["batch_size"] = int(cfg.sft.sequence_batch_size)
+    return out
 
 
 def report_ablation(report: dict[str, dict[str, float]], ctx: RunContext) -> None:

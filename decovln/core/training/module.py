@@ -60,7 +60,7 @@ class PolicyModule(L.LightningModule):
 
     def _step(self, batch: dict[str, torch.Tensor], stage: str) -> torch.Tensor:
         loss, accuracy = self.policy.loss(batch)
-        size = len(batch["input_ids"]) if "input_ids" in batch else None
+        size = int(batch["batch_size"]) if "batch_size" in batch else len(batch["input_ids"]) if "input_ids" in batch else None
         self.log(f"{stage}/loss", loss, prog_bar=True, batch_size=size, sync_dist=stage == "val")
         self.log(f"{stage}/chunk_accuracy", accuracy, prog_bar=True, batch_size=size, sync_dist=stage == "val")
         return loss

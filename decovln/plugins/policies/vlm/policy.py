@@ -437,6 +437,8 @@ class VLMPolicy(TrainablePolicy):
                     answer_weights = self.prompt.answer_weights(d.target, d.target_weights)
                 else:
                     answer_weights = [1.0] * len(answer)
+                if d.answer is None:  # after a whole chunk or a STOP the answer trie forces the end token
+                    answer, answer_weights = answer[:-1], answer_weights[:-1]
                 keys = [prefix]
                 keys += [layout.memory_part(rows[m], self.memory_keep_mask(None if d.token_mask is None else d.token_mask[i]))
                          for i, m in enumerate(d.memory)]
@@ -455,6 +457,7 @@ class VLMPolicy(TrainablePolicy):
             ("features" if cached.pop() else "frames"): torch.from_numpy(np.concatenate(frames)),
             "label_positions": torch.tensor(label_pos), "labels": torch.tensor(labels),
             "loss_weights": torch.tensor(weights, dtype=torch.float32), "label_decision": torch.tensor(decision),
+            "batch_size": torch.tensor(len(samples)),
         }
         for i, g in enumerate(plan.groups):
             out.update({f"group{i}_q": g.q, f"group{i}_k": g.k, f"group{i}_mask": g.mask, f"group{i}_start": torch.tensor(g.start)})

@@ -13,16 +13,31 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 import torch
 
 from decovln.core.interfaces import PolicyContext
-from decovln.plugins.policies.vlm.packing import KV, PlanBuilder
+from decovln.plugins.policies.vlm.packing import KV, Plan, PlanBuilder, StreamLayout
 
-if TYPE_CHECKING:
-    from decovln.plugins.policies.vlm.policy import VLMPolicy
+
+class PackedPolicy(Protocol):
+    """What the streams use of a packed ``VLMPolicy``."""
+
+    layout: StreamLayout
+    options: dict[str, Any]
+    packed_tail: list[int]
+    prompt: Any
+    trie: Any
+    model: torch.nn.Module
+    device: torch.device
+
+    def packed_prefix(self, instruction: str) -> list[int]: ...
+    def action_ids(self, action: int) -> list[int]: ...
+    def memory_keep_mask(self, mask_row: np.ndarray | None) -> np.ndarray: ...
+    def packed_visual(self, frames: torch.Tensor, features: bool = False) -> torch.Tensor: ...
+    def packed_hidden(self, ids: torch.Tensor, visual: torch.Tensor | None, positions: torch.Tensor, plan: Plan) -> torch.Tensor: ...
 
 
 @dataclass
@@ -57,7 +72,7 @@ class _Pending:
 class PackedStreams:
     """Per-episode streams of a packed ``VLMPolicy`` and its decisions over them."""
 
-    def __init__(self, policy: "VLMPolicy") -> None:
+    def __init__(self, policy: PackedPolicy) -> None:
         self.policy = policy
         self.streams: dict[str, EpisodeStream] = {}
 

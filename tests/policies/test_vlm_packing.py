@@ -1,0 +1,143 @@
+"""The stream-packed ``vlm`` (``packing=True``): training forward and cached inference agree, the
+attention mask is the loop, the streams stay bounded, and the plan refuses malformed rows."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+from policy_helpers import INSTRUCTIONS, TINY, episode, frames
+
+from decovln.core.actions import CHUNK_SIZE, Action
+from decovln.core.interfaces import PolicyContext
+from decovln.core.types import AgentState, Decision, EpisodeSequence
+from decovln.plugins.policies.vlm import VLMPolicy
+from decovln.plugins.policies.vlm.packing import PlanBuilder
+
+STEPS = 30
+DECISIONS = {4: [], 9: [0, 3], 17: [1, 5, 8], 25: [2, 10, 20], 30: [0, 11, 22]}  # t -> memory frames
+
+
+@pytest.fixture(scope="module", params=[2, 1], ids=["pool2", "pool1"])
+def packed(request):
+    return VLMPolicy(corpus=INSTRUCTIONS, packing=True, pool=request.param, history=8, vocabulary="symbols", **TINY)
+
+
+@pytest.fixture(scope="module")
+def stream():
+    """One synthetic episode: frames, executed actions, and token masks of its memory frames."""
+    rng = np.random.default_rng(0)
+    actions = tuple(int(a) for a in rng.integers(1, 4, STEPS))
+    masks = {t: rng.random((len(m), 16)) > 0.3 if m else None for t, m in DECISIONS.items()}
+    return frames(1, STEPS + 1), actions, masks
+
+
+def sequence(history, actions, masks, instruction=INSTRUCTIONS[0]) -> EpisodeSequence:
+    padded = (*actions, 0, 0, 0, 0)
+    decisions = [Decision(t, [Action(a) for a in padded[t: t + CHUNK_SIZE]], m, masks[t]) for t, m in DECISIONS.items()]
+    return EpisodeSequence(instruction, actions, decisions, rgb=np.stack([f.rgb for f in history]), episode_id="a")
+
+
+def contexts(history, actions, masks, eid="a", instruction=INSTRUCTIONS[0]) -> list[PolicyContext]:
+    return [PolicyContext(episode(eid, instruction), t, AgentState(np.zeros(2), 0.0), [history[i] for i in m],
+                          history[max(0, t - 3): t + 1], actions=actions[:t], memory_token_mask=masks[t])
+            for t, m in DECISIONS.items()]
+
+
+def first_answer_logits(policy: VLMPolicy, seq: EpisodeSequence) -> torch.Tensor:
+    """The training forward's logits of each decision's first answer token ``[decisions, vocab]``."""
+    batch = policy.collate([seq])
+    policy.model.eval()
+    with torch.no_grad():
+        logits = policy._packed_logits(batch)
+    decision = batch["label_decision"]
+    return logits[[int((decision == i).nonzero()[0]) for i in range(len(seq.decisions))]]
+
+
+def test_the_training_forward_equals_cached_inference(packed, stream):
+    history, actions, masks = stream
+    trained = first_answer_logits(packed, sequence(history, actions, masks))
+    packed.reset(1)
+    streamed = torch.cat([packed.answer_logits([c]) for c in contexts(history, actions, masks)])
+    torch.testing.assert_close(streamed, trained, atol=1e-5, rtol=1e-4)
+
+
+def test_a_frame_reaches_a_decision_only_through_its_selection_or_the_recent_window(packed, stream):
+    history, actions, masks = stream
+    before = first_answer_logits(packed, sequence(history, actions, masks))
+    flip = lambda t: [dataclasses.replace(f, rgb=255 - f.rgb) if f.t == t else f for f in history]  # noqa: E731
+    # recent windows: 1-4, 6-9, 14-17, 22-25, 27-30; memory: see DECISIONS
+    torch.testing.assert_close(first_answer_logits(packed, sequence(flip(12), actions, masks)), before)
+    after = first_answer_logits(packed, sequence(flip(10), actions, masks))  # selected at t = 25 only
+    torch.testing.assert_close(after[[0, 1, 2, 4]], before[[0, 1, 2, 4]])
+    assert not torch.allclose(after[3], before[3])
+    after = first_answer_logits(packed, sequence(flip(28), actions, masks))  # recent at t = 30 only
+    torch.testing.assert_close(after[:4], before[:4])
+    assert not torch.allclose(after[4], before[4])
+
+
+def test_the_instruction_and_the_history_window_reach_the_decisions(packed, stream):
+    history, actions, masks = stream
+    before = first_answer_logits(packed, sequence(history, actions, masks))
+    other = first_answer_logits(packed, sequence(history, actions, masks, INSTRUCTIONS[1]))
+    assert not torch.allclose(other, before)
+    changed = tuple(a % 3 + 1 if t == 20 else a for t, a in enumerate(actions))  # another move at step 20
+    after = first_answer_logits(packed, sequence(history, changed, masks))
+    torch.testing.assert_close(after[:3], before[:3])  # decided before step 20
+    assert not torch.allclose(after[3], before[3]) and not torch.allclose(after[4], before[4])
+
+
+def test_act_is_independent_of_batching_and_streams_stay_bounded(packed, stream):
+    history, actions, masks = stream
+    first, second = contexts(history, actions, masks, "a"), contexts(frames(2, STEPS + 1), actions, masks, "b")
+    packed.reset(2)
+    together = [packed.act([a, b]) for a, b in zip(first, second)]
+    packed.reset(2)
+    alone = [[packed.act([a])[0], packed.act([b])[0]] for a, b in zip(first, second)]
+    assert [[c.actions for c in pair] for pair in together] == [[c.actions for c in pair] for pair in alone]
+    held = frozenset({0, 11, 22, 27, 28, 29, 30})
+    packed.act([dataclasses.replace(first[-1], held_frames=held)])
+    s = packed.streams.streams["a"]
+    assert s.frames() <= held and len(s.actions) == 30
+    if packed.layout.pooled:  # frames older than the recent window keep their pooled tokens only
+        assert set(s.full) == {27, 28, 29, 30}
+    packed.end_episode("a")
+    assert "a" not in packed.streams.streams and "b" in packed.streams.streams
+
+
+def test_training_steps_lower_the_loss_and_save_load_keeps_packing(packed, stream, tmp_path):
+    history, actions, masks = stream
+    packed = VLMPolicy(corpus=INSTRUCTIONS, packing=True, pool=packed.pool, history=8, vocabulary="symbols", **TINY)
+    batch = packed.collate([sequence(history, actions, masks)])
+    model = packed.model
+    model.train()
+    optimizer = torch.optim.AdamW([p for g in packed.parameter_groups(3e-3, None) for p in g["params"]], lr=1e-2)
+    losses = []
+    for _ in range(15):
+        loss, _ = packed.loss(batch)
+        loss.backward()
+        optimizer.step()
+        optimizer.zero_grad()
+        losses.append(float(loss))
+    model.eval()
+    assert losses[-1] < 0.5 * losses[0]
+    packed.save(tmp_path / "p")
+    loaded = VLMPolicy.load(tmp_path / "p", device="cpu")
+    assert loaded.options["packing"] and loaded.trains_on == "sequences"
+    torch.testing.assert_close(first_answer_logits(loaded, sequence(history, actions, masks)),
+                               first_answer_logits(packed, sequence(history, actions, masks)))
+
+
+def test_a_plan_needs_every_token_to_be_a_query_once():
+    b = PlanBuilder()
+    rows = b.new(3)
+    b.block("x", rows[:2])
+    with pytest.raises(ValueError, match="3 tokens but 2 queries"):
+        b.build()
+
+
+def test_packing_refuses_the_instruction_after_the_frames():
+    with pytest.raises(ValueError, match="instruction_position='after' needs packing=false"):
+        VLMPolicy(corpus=INSTRUCTIONS, packing=True, instruction_position="after", **TINY)
