@@ -9,6 +9,7 @@ tabulated by copying its folder into the sweep directory.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import time
 from collections.abc import Sequence
@@ -16,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from decovln.core.artifacts import atomic_write_json, atomic_write_text
 from decovln.core.metrics import read_metrics
@@ -58,18 +59,30 @@ def code_version() -> str:
         return f"decovln {__version__}"
 
 
+def cache_name(cache: str | Path, cfg: DictConfig) -> str:
+    """An evaluation's cache folder as ``job.json`` records it: relative to ``paths.cache`` when it
+    lies inside it (``eval/<key>``), else as given; no machine's absolute path in a checked-in job."""
+    root = OmegaConf.select(cfg, "paths.cache", default=None, throw_on_resolution_failure=False)
+    if root is not None:
+        relative = os.path.relpath(Path(cache).resolve(), Path(str(root)).resolve())
+        if not relative.startswith(os.pardir):
+            return Path(relative).as_posix()
+    return str(cache)
+
+
 def write_job(
     run_dir: str | Path, cfg: DictConfig, rows: Sequence[tuple[str | None, Sequence[dict[str, Any]], Path]],
     started: float | None = None,
 ) -> Path:
     """Write ``records/<i>.jsonl`` for each ``(label, records, eval cache folder)``, then ``job.json``
-    (with the job's wall time when ``started``, a ``time.time()``, is given)."""
+    (with the job's wall time when ``started``, a ``time.time()``, is given; the cache folder relative
+    to ``paths.cache``)."""
     run_dir = Path(run_dir)
     entries = []
     for i, (label, records, cache) in enumerate(rows):
         name = f"{RECORDS_DIR}/{i}.jsonl"
         atomic_write_text(run_dir / name, "".join(json.dumps(r, default=float) + "\n" for r in records))
-        entries.append({"label": label, "records": name, "episodes": len(records), "eval_cache": str(cache)})
+        entries.append({"label": label, "records": name, "episodes": len(records), "eval_cache": cache_name(cache, cfg)})
     now = time.time()
     job = {
         "format": JOB_FORMAT,

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from decovln.core.metrics import format_mean_ci
 from decovln.core.progress import print_table
 from decovln.core.report.spec import metric_info
-from decovln.core.report.sweep import GridPoint
+from decovln.core.report.sweep import GridPoint, shown_path
 from decovln.core.report.table import Bins, Cell, Diff, Section, Table, Verdict, length_bins
 
 METHOD = (
@@ -138,7 +138,7 @@ def missing_lines(table: Table) -> list[str]:
     for i, point in enumerate(sweep.missing):
         unfinished = sweep.unfinished.get(point)
         why = (
-            f"started but not finished (no job.json in {', '.join(map(str, unfinished))})"
+            f"started but not finished (no job.json in {', '.join(map(shown_path, unfinished))})"
             if unfinished
             else "not run (no job folder)"
         )
@@ -146,7 +146,7 @@ def missing_lines(table: Table) -> list[str]:
             [
                 "python -m decovln",
                 *map(shlex.quote, point.overrides),
-                shlex.quote(f"hydra.run.dir={sweep.folder}/missing_{i}"),
+                shlex.quote(f"hydra.run.dir={shown_path(sweep.folder)}/missing_{i}"),
             ]
         )
         lines.append(f"{point.describe(sweep.swept)}: {why}; run it: `{command}`")
@@ -178,7 +178,7 @@ def markdown(table: Table) -> str:
     source = f" · paper: {spec.paper_source}" if spec.paper_source else ""
     out = [
         f"# {sweep.experiment}: the table of the sweep\n",
-        f"sweep: `{sweep.folder}` · jobs: {done} of {total} declared (swept: {swept}) · "
+        f"sweep: `{shown_path(sweep.folder)}` · jobs: {done} of {total} declared (swept: {swept}) · "
         f"seeds: {', '.join(map(str, seeds))}{source}\n",
     ]
     wall = wall_time_line(table)

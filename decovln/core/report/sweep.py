@@ -38,6 +38,16 @@ def parse_override(text: str) -> tuple[str, Any]:
     return key.lstrip("+~"), parsed
 
 
+def shown_path(path: str | Path) -> str:
+    """``path`` as the table's files name it: relative to the working directory when it lies inside
+    it (a sweep under ``runs/sweeps/`` of a checkout), else as given, so that a checked-in
+    ``results.md`` holds no machine's absolute path."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except (ValueError, OSError):
+        return str(path)
+
+
 NOT_RESULTS = ("paths.", "logger.", "hydra.")  # override keys that move no metric: never matched on
 
 
@@ -149,7 +159,7 @@ def _declaration(folder: Path, jobs: Sequence[Job]) -> tuple[DictConfig, list[st
     multirun = folder / MULTIRUN_FILE
     if multirun.is_file():
         cfg = OmegaConf.load(multirun)
-        return cfg, list(OmegaConf.to_container(cfg.hydra.overrides.task) or []), str(multirun)
+        return cfg, list(OmegaConf.to_container(cfg.hydra.overrides.task) or []), shown_path(multirun)
     if not jobs:
         raise FileNotFoundError(
             f"sweep={folder}: neither {MULTIRUN_FILE} nor any job folder (.hydra/overrides.yaml) "
@@ -163,7 +173,7 @@ def _declaration(folder: Path, jobs: Sequence[Job]) -> tuple[DictConfig, list[st
     own = OmegaConf.to_container(OmegaConf.load(first.folder / ".hydra" / "overrides.yaml")) or []
     keys = [parse_override(o)[0] for o in own]
     base = [o for o, k in zip(own, keys) if k not in swept and not k.startswith(NOT_RESULTS)]
-    return cfg, base, str(first.folder / ".hydra" / "hydra.yaml")
+    return cfg, base, shown_path(first.folder / ".hydra" / "hydra.yaml")
 
 
 def read_spec(cfg: DictConfig, where: str) -> ReportConfig:
@@ -201,7 +211,7 @@ def open_sweep(folder: str | Path) -> Sweep:
         point = next((p for p in grid if all(job.value(k) == v for k, v in p.coords.items()
                                              if not k.startswith(NOT_RESULTS))), None)
         if point is None:
-            sweep.notes.append(f"{job.folder} is not a job of the declared grid ({where}); it is left out")
+            sweep.notes.append(f"{shown_path(job.folder)} is not a job of the declared grid ({where}); it is left out")
             continue
         extra = tuple(sorted(f"{k}={v}" for k, v in job.coords.items() if k not in point.coords))
         extras[extra] = extras.get(extra, 0) + 1
@@ -213,10 +223,10 @@ def open_sweep(folder: str | Path) -> Sweep:
         newest = max(candidates, key=lambda j: j.result.finished)
         sweep.jobs[point] = newest
         if len(candidates) > 1:
-            others = ", ".join(str(j.folder) for j in candidates if j is not newest)
+            others = ", ".join(shown_path(j.folder) for j in candidates if j is not newest)
             sweep.notes.append(
                 f"{point.describe(sweep.swept)}: {len(candidates)} finished jobs; the newest, "
-                f"{newest.folder}, is used (not {others})"
+                f"{shown_path(newest.folder)}, is used (not {others})"
             )
     codes = Counter(job.result.code or "unrecorded" for job in sweep.jobs.values())
     if len(codes) > 1:

@@ -3,7 +3,7 @@ experiment_name: default
 scale_name: medium
 sweep: null
 paths:
-  runs: /work/medium
+  runs: runs
   cache: ${paths.runs}/cache
 report:
   baseline: null

@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: /work/medium/main
+    dir: runs/jobs/scale_medium_seed_0
   sweep:
     dir: ${paths.runs}/multirun/${experiment_name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
@@ -112,11 +112,11 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir=/work/medium/main
+    - hydra.run.dir=runs/jobs/scale_medium_seed_0
     - hydra.mode=RUN
     task:
     - scale=medium
-    - paths.runs=/work/medium
+    - paths.runs=runs
   job:
     name: __main__
     chdir: false
@@ -138,7 +138,7 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/sweep_wt
+    cwd: .
     config_sources:
     - path: hydra.conf
       schema: pkg
@@ -149,7 +149,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/medium/main
+    output_dir: runs/jobs/scale_medium_seed_0
     choices:
       scale: medium
       robot: default

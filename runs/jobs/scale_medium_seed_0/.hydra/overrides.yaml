@@ -1,2 +1,2 @@
 - scale=medium
-- paths.runs=/work/medium
+- paths.runs=runs

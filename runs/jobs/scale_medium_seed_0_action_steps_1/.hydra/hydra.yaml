@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: /work/medium/as1_amr
+    dir: runs/jobs/scale_medium_seed_0_action_steps_1
   sweep:
     dir: ${paths.runs}/multirun/${experiment_name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
@@ -112,14 +112,14 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir=/work/medium/as1_amr
+    - hydra.run.dir=runs/jobs/scale_medium_seed_0_action_steps_1
     - hydra.mode=RUN
     task:
     - task=eval
     - scale=medium
     - memory=amr
     - eval.action_steps=1
-    - paths.runs=/work/medium
+    - paths.runs=runs
   job:
     name: __main__
     chdir: false
@@ -141,7 +141,7 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/sweep_wt
+    cwd: .
     config_sources:
     - path: hydra.conf
       schema: pkg
@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/medium/as1_amr
+    output_dir: runs/jobs/scale_medium_seed_0_action_steps_1
     choices:
       scale: medium
       robot: default

@@ -2,4 +2,4 @@
 - scale=medium
 - memory=amr
 - eval.action_steps=1
-- paths.runs=/work/medium
+- paths.runs=runs

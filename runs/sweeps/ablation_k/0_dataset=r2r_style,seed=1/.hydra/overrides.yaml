@@ -1,4 +1,4 @@
 - +experiment=ablation_k
 - dataset=r2r_style
 - seed=1
-- paths.runs=/work/sweeps
+- paths.runs=runs

@@ -1,3 +1,3 @@
 - +experiment=ablation_modules
-- paths.runs=/work/sweeps
+- paths.runs=runs
 - seed=0

@@ -1,3 +1,3 @@
 - +experiment=ablation_modules
 - seed=1
-- paths.runs=/work/sweeps
+- paths.runs=runs

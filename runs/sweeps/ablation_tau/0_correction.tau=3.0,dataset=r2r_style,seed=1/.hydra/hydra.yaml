@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: /work/sweeps/ablation_tau/0_correction.tau=3.0,dataset=r2r_style,seed=1
+    dir: runs/sweeps/ablation_tau/0_correction.tau=3.0,dataset=r2r_style,seed=1
   sweep:
     dir: ${paths.runs}/multirun/${experiment_name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
@@ -115,14 +115,14 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir='/work/sweeps/ablation_tau/0_correction.tau=3.0,dataset=r2r_style,seed=1'
+    - hydra.run.dir='runs/sweeps/ablation_tau/0_correction.tau=3.0,dataset=r2r_style,seed=1'
     - hydra.mode=RUN
     task:
     - +experiment=ablation_tau
     - correction.tau=3.0
     - dataset=r2r_style
     - seed=1
-    - paths.runs=/work/sweeps
+    - paths.runs=runs
   job:
     name: __main__
     chdir: false
@@ -144,7 +144,7 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/sweep_wt
+    cwd: .
     config_sources:
     - path: hydra.conf
       schema: pkg
@@ -155,7 +155,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/sweeps/ablation_tau/0_correction.tau=3.0,dataset=r2r_style,seed=1
+    output_dir: runs/sweeps/ablation_tau/0_correction.tau=3.0,dataset=r2r_style,seed=1
     choices:
       experiment: ablation_tau
       scale: small

@@ -2,4 +2,4 @@
 - correction.tau=3.0
 - dataset=r2r_style
 - seed=1
-- paths.runs=/work/sweeps
+- paths.runs=runs

@@ -2,4 +2,4 @@
 - correction.tau=3.0
 - dataset=rxr_style
 - seed=0
-- paths.runs=/work/sweeps
+- paths.runs=runs

@@ -3,7 +3,7 @@ experiment_name: ablation_tau
 scale_name: small
 sweep: null
 paths:
-  runs: /work/sweeps
+  runs: runs
   cache: ${paths.runs}/cache
 report:
   baseline: tau = 3 m

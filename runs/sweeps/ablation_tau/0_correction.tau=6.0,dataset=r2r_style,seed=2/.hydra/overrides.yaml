@@ -2,4 +2,4 @@
 - correction.tau=6.0
 - dataset=r2r_style
 - seed=2
-- paths.runs=/work/sweeps
+- paths.runs=runs

@@ -2,4 +2,4 @@
 - correction.tau=6.0
 - dataset=rxr_style
 - seed=1
-- paths.runs=/work/sweeps
+- paths.runs=runs

@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: /work/sweeps/compare_dagger/0_seed=0
+    dir: runs/sweeps/compare_dagger/0_seed=0
   sweep:
     dir: ${paths.runs}/multirun/${experiment_name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
@@ -113,11 +113,11 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir='/work/sweeps/compare_dagger/0_seed=0'
+    - hydra.run.dir='runs/sweeps/compare_dagger/0_seed=0'
     - hydra.mode=RUN
     task:
     - +experiment=compare_dagger
-    - paths.runs=/work/sweeps
+    - paths.runs=runs
     - seed=0
   job:
     name: __main__
@@ -140,7 +140,7 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/sweep
+    cwd: .
     config_sources:
     - path: hydra.conf
       schema: pkg
@@ -151,7 +151,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/sweeps/compare_dagger/0_seed=0
+    output_dir: runs/sweeps/compare_dagger/0_seed=0
     choices:
       experiment: compare_dagger
       scale: small

@@ -1,3 +1,3 @@
 - +experiment=compare_dagger
-- paths.runs=/work/sweeps
+- paths.runs=runs
 - seed=0

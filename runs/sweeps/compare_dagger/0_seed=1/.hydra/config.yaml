@@ -3,7 +3,7 @@ experiment_name: compare_dagger
 scale_name: small
 sweep: null
 paths:
-  runs: /work/sweeps
+  runs: runs
   cache: ${paths.runs}/cache
 report:
   baseline: SFT

@@ -1,3 +1,3 @@
 - +experiment=compare_dagger
 - seed=1
-- paths.runs=/work/sweeps
+- paths.runs=runs

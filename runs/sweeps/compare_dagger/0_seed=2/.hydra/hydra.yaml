@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: /work/sweeps/compare_dagger/0_seed=2
+    dir: runs/sweeps/compare_dagger/0_seed=2
   sweep:
     dir: ${paths.runs}/multirun/${experiment_name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
@@ -113,12 +113,12 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir='/work/sweeps/compare_dagger/0_seed=2'
+    - hydra.run.dir='runs/sweeps/compare_dagger/0_seed=2'
     - hydra.mode=RUN
     task:
     - +experiment=compare_dagger
     - seed=2
-    - paths.runs=/work/sweeps
+    - paths.runs=runs
   job:
     name: __main__
     chdir: false
@@ -140,7 +140,7 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/sweep_wt
+    cwd: .
     config_sources:
     - path: hydra.conf
       schema: pkg
@@ -151,7 +151,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/sweeps/compare_dagger/0_seed=2
+    output_dir: runs/sweeps/compare_dagger/0_seed=2
     choices:
       experiment: compare_dagger
       scale: small

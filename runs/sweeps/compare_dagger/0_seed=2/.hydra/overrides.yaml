@@ -1,3 +1,3 @@
 - +experiment=compare_dagger
 - seed=2
-- paths.runs=/work/sweeps
+- paths.runs=runs

@@ -1,3 +1,3 @@
 - +experiment=long_horizon
 - seed=2
-- paths.runs=/work/sweeps
+- paths.runs=runs

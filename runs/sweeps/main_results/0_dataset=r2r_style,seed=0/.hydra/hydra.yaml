@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: /work/sweeps/main_results/0_dataset=r2r_style,seed=0
+    dir: runs/sweeps/main_results/0_dataset=r2r_style,seed=0
   sweep:
     dir: ${paths.runs}/multirun/${experiment_name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
@@ -114,11 +114,11 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir='/work/sweeps/main_results/0_dataset=r2r_style,seed=0'
+    - hydra.run.dir='runs/sweeps/main_results/0_dataset=r2r_style,seed=0'
     - hydra.mode=RUN
     task:
     - +experiment=main_results
-    - paths.runs=/work/sweeps
+    - paths.runs=runs
     - dataset=r2r_style
     - seed=0
   job:
@@ -142,7 +142,7 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/sweep
+    cwd: .
     config_sources:
     - path: hydra.conf
       schema: pkg
@@ -153,7 +153,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/sweeps/main_results/0_dataset=r2r_style,seed=0
+    output_dir: runs/sweeps/main_results/0_dataset=r2r_style,seed=0
     choices:
       experiment: main_results
       scale: small

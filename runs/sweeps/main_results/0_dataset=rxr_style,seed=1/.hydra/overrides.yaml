@@ -1,4 +1,4 @@
 - +experiment=main_results
 - dataset=rxr_style
 - seed=1
-- paths.runs=/work/sweeps
+- paths.runs=runs

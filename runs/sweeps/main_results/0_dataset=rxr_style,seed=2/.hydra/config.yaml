@@ -3,7 +3,7 @@ experiment_name: main_results
 scale_name: small
 sweep: null
 paths:
-  runs: /work/sweeps
+  runs: runs
   cache: ${paths.runs}/cache
 report:
   baseline: forward-until-collision
