@@ -141,3 +141,18 @@ def test_a_plan_needs_every_token_to_be_a_query_once():
 def test_packing_refuses_the_instruction_after_the_frames():
     with pytest.raises(ValueError, match="instruction_position='after' needs packing=false"):
         VLMPolicy(corpus=INSTRUCTIONS, packing=True, instruction_position="after", **TINY)
+
+
+def test_packed_gradients_repeat_bit_for_bit(packed, stream):
+    """The gathers of the block-sparse attention sum their gradients in a fixed order, so SFT repeats."""
+    history, actions, masks = stream
+    batch = packed.collate([sequence(history, actions, masks), sequence(frames(3, STEPS + 1), actions, masks)])
+
+    def gradients() -> torch.Tensor:
+        packed.model.zero_grad()
+        packed.model.train()
+        packed.loss(batch)[0].backward()
+        packed.model.eval()
+        return torch.cat([p.grad.flatten() for p in packed.model.parameters() if p.grad is not None])
+
+    assert torch.equal(gradients(), gradients())

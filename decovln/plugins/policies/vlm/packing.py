@@ -91,13 +91,19 @@ def packed_attention(module: torch.nn.Module, query: torch.Tensor, key: torch.Te
         if g.start >= 0:
             gq = q[:, g.start: g.start + n * width].reshape(heads, n, width, dim).transpose(0, 1)
         else:
-            gq = q[:, g.q.clamp(min=0)].transpose(0, 1)
-        o = F.scaled_dot_product_attention(gq, k[:, g.k].transpose(0, 1), v[:, g.k].transpose(0, 1),
-                                           attn_mask=g.mask[:, None], scale=scaling, enable_gqa=heads != k.shape[0])
+            gq = _rows(q, g.q.clamp(min=0))
+        o = F.scaled_dot_product_attention(gq, _rows(k, g.k), _rows(v, g.k), attn_mask=g.mask[:, None],
+                                           scale=scaling, enable_gqa=heads != k.shape[0])
         o = o.transpose(1, 2)  # [G, Q, heads, d]
         outs.append(o.reshape(n * width, heads, dim) if g.start >= 0 else o[g.q >= 0])
     out = torch.cat(outs)
     return (out if plan.inverse is None else out[plan.inverse])[None], None
+
+
+def _rows(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``x[:, index]`` as ``[G, heads, Q, d]`` by ``index_select``, whose backward (``index_add``)
+    sums in a fixed order on CPU: advanced indexing's scatter-add does not, and SFT would not repeat."""
+    return x.index_select(1, index.flatten()).view(x.shape[0], *index.shape, x.shape[-1]).transpose(0, 1)
 
 
 def register_attention() -> None:
