@@ -31,13 +31,7 @@ def greedy_answers(model: torch.nn.Module, trie: AnswerTrie, end_id: int, embeds
         for b in range(len(nodes)):
             if queued[b] or trie.is_leaf(nodes[b]):
                 continue
-            allowed = trie.allowed(nodes[b])
-            token = allowed[int(logits[b, allowed].argmax())]
-            chain = [token]
-            nodes[b] = trie.step(nodes[b], token)
-            while len(trie.allowed(nodes[b])) == 1:
-                chain.append(trie.allowed(nodes[b])[0])
-                nodes[b] = trie.step(nodes[b], chain[-1])
+            chain, nodes[b] = trie.choose(nodes[b], logits[b])
             answers[b].extend(chain)
             if not trie.is_leaf(nodes[b]):
                 queued[b] = chain

@@ -19,6 +19,14 @@ from decovln.core.interfaces import PolicyContext
 Key = tuple[str, int]
 
 
+def check_context(c: PolicyContext) -> None:
+    """A context the ``vlm`` can read: a recent window, and one token-mask row per memory frame."""
+    if not c.recent:
+        raise ValueError(f"policy 'vlm': episode {c.episode.episode_id} t={c.t}: context.recent is empty")
+    if c.memory_token_mask is not None and len(c.memory_token_mask) != len(c.memory):
+        raise ValueError(f"policy 'vlm': memory_token_mask has {len(c.memory_token_mask)} rows for {len(c.memory)} frames")
+
+
 class FrameTokenCache:
     """``encode``: uint8 frames ``[N, H, W, 3]`` -> tokens ``[N, tokens, D]``; ``pool``: one frame's
     tokens -> its pooled memory tokens; ``memory_keep``: a memory frame's token-mask row -> the
@@ -41,12 +49,7 @@ class FrameTokenCache:
                 self.forget(c.episode.episode_id, c.held_frames)
         missing: dict[tuple[str, int], np.ndarray] = {}
         for c in contexts:
-            if not c.recent:
-                raise ValueError(f"policy 'vlm': episode {c.episode.episode_id} t={c.t}: context.recent is empty")
-            if c.memory_token_mask is not None and len(c.memory_token_mask) != len(c.memory):
-                raise ValueError(
-                    f"policy 'vlm': memory_token_mask has {len(c.memory_token_mask)} rows for {len(c.memory)} frames"
-                )
+            check_context(c)
             for rec in (*c.memory, *c.recent):
                 key = (c.episode.episode_id, rec.t)
                 if key not in self.tokens and key not in missing:

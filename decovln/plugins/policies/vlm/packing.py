@@ -106,6 +106,11 @@ def _rows(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     return x.index_select(1, index.flatten()).view(x.shape[0], *index.shape, x.shape[-1]).transpose(0, 1)
 
 
+def history_start(t: int, history: int) -> int:
+    """The first executed action the answer at step ``t`` reads (the last ``history``; 0: none)."""
+    return max(0, t - history) if history else t
+
+
 def register_attention() -> None:
     """Make ``ATTENTION`` a transformers attention implementation (its causal masks are SDPA's)."""
     from transformers import AttentionInterface

@@ -39,7 +39,9 @@ import decovln.plugins.policies.vlm.model as vlm_model
 from decovln.plugins.policies.vlm.decoding import greedy_answers, positions
 from decovln.plugins.policies.vlm.stream import PackedStreams
 from decovln.plugins.policies.vlm.frame_cache import FrameTokenCache
-from decovln.plugins.policies.vlm.packing import ATTENTION, Group, Plan, PlanBuilder, StreamLayout, register_attention
+from decovln.plugins.policies.vlm.packing import (
+    ATTENTION, Group, Plan, PlanBuilder, StreamLayout, history_start, register_attention,
+)
 from decovln.plugins.policies.vlm.prompt import (
     SPECIAL_TOKENS,
     AnswerTrie,
@@ -228,9 +230,7 @@ class VLMPolicy(TrainablePolicy):
 
     def packed_hidden(self, ids: torch.Tensor, visual: torch.Tensor | None, positions: torch.Tensor, plan: Plan) -> torch.Tensor:
         """The language model's last hidden states ``[L, D]`` of one packed row."""
-        embeds = self._model.get_input_embeddings()(ids[None])
-        if visual is not None:
-            embeds = self._inputs(ids[None], visual)
+        embeds = self._model.get_input_embeddings()(ids[None]) if visual is None else self._inputs(ids[None], visual)
         out = self._model.model.language_model(inputs_embeds=embeds, position_ids=positions[None],
                                                attention_mask={"full_attention": plan}, use_cache=False)
         return out.last_hidden_state[0]
@@ -443,7 +443,7 @@ class VLMPolicy(TrainablePolicy):
                 keys += [layout.memory_part(rows[m], self.memory_keep_mask(None if d.token_mask is None else d.token_mask[i]))
                          for i, m in enumerate(d.memory)]
                 keys += [rows[j][: layout.full] for j in range(max(0, d.t - RECENT_FRAMES + 1), d.t + 1)]
-                keys += acts[max(0, d.t - history) if history else d.t: d.t]
+                keys += acts[history_start(d.t, history): d.t]
                 block = add(self.packed_tail + answer[:-1], layout.action_start(len(prefix_ids), d.t))
                 b.block("answer", block, keys)
                 label_pos += list(block[len(self.packed_tail) - 1:])

@@ -223,3 +223,14 @@ class AnswerTrie:
 
     def is_leaf(self, node: int) -> bool:
         return not self.children[node]
+
+    def choose(self, node: int, logits) -> tuple[list[int], int]:
+        """The greedy token at ``node`` (``logits`` over the vocabulary) and the tokens the trie then
+        forces: ``(chain, the node after it)``."""
+        allowed = self.allowed(node)
+        chain = [allowed[int(logits[allowed].argmax())]]
+        node = self.step(node, chain[0])
+        while len(self.allowed(node)) == 1:
+            chain.append(self.allowed(node)[0])
+            node = self.step(node, chain[-1])
+        return chain, node

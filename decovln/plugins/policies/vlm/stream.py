@@ -19,7 +19,8 @@ import numpy as np
 import torch
 
 from decovln.core.interfaces import PolicyContext
-from decovln.plugins.policies.vlm.packing import KV, Plan, PlanBuilder, StreamLayout
+from decovln.plugins.policies.vlm.frame_cache import check_context
+from decovln.plugins.policies.vlm.packing import KV, Plan, PlanBuilder, StreamLayout, history_start
 
 
 class PackedPolicy(Protocol):
@@ -102,11 +103,7 @@ class PackedStreams:
             return b.new(len(tokens))
 
         for c in contexts:
-            if not c.recent:
-                raise ValueError(f"policy 'vlm': episode {c.episode.episode_id} t={c.t}: context.recent is empty")
-            if c.memory_token_mask is not None and len(c.memory_token_mask) != len(c.memory):
-                raise ValueError(
-                    f"policy 'vlm': memory_token_mask has {len(c.memory_token_mask)} rows for {len(c.memory)} frames")
+            check_context(c)
             s = self._stream(c)
             if s.prefix is None:
                 prefix_ids = p.packed_prefix(c.episode.instruction.instruction_text)
@@ -148,7 +145,7 @@ class PackedStreams:
                 pending.append(_Pending(s, "action", rows, j))
             if action_rows:
                 b.block("action", np.concatenate(action_rows), [prefix, *([b.external(torch.cat(s.actions, 3))] if s.actions else [])])
-            for j in range(max(0, c.t - history) if history else c.t, min(c.t, len(c.actions))):
+            for j in range(history_start(c.t, history), min(c.t, len(c.actions))):
                 keys.append(action_rows[j - done] if j >= done else b.external(s.actions[j]))
             start = layout.action_start(s.prefix_length, c.t)
             tail = add(p.packed_tail, start)
@@ -200,12 +197,7 @@ class PackedStreams:
             for i in sorted(active):
                 if trie.is_leaf(nodes[i]):
                     continue
-                allowed = trie.allowed(nodes[i])
-                chain = [allowed[int(logits[i, allowed].argmax())]]
-                nodes[i] = trie.step(nodes[i], chain[0])
-                while len(trie.allowed(nodes[i])) == 1:
-                    chain.append(trie.allowed(nodes[i])[0])
-                    nodes[i] = trie.step(nodes[i], chain[-1])
+                chain, nodes[i] = trie.choose(nodes[i], logits[i])
                 answers[i].extend(chain)
                 if not trie.is_leaf(nodes[i]):
                     queued[i] = chain
