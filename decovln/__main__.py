@@ -3,20 +3,15 @@
 from __future__ import annotations
 
 import logging
-import os
 import sys
 
-# Our own bars show progress; hub/transformers bars (also in spawned workers) would clutter them.
-# Set before anything imports huggingface_hub, which reads it once.
-os.environ.setdefault("HF_HUB_DISABLE_PROGRESS_BARS", "1")
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
 
-import hydra  # noqa: E402
-from hydra.core.hydra_config import HydraConfig  # noqa: E402
-from omegaconf import DictConfig  # noqa: E402
-
-from decovln.core.config import CONFIG_MODULE, register_configs, validate# noqa: E402
-from decovln.core.registry import RegistryError  # noqa: E402
-from decovln.core.run import run_task  # noqa: E402
+from decovln.core.config import CONFIG_MODULE, register_configs, validate
+from decovln.core.registry import RegistryError
+from decovln.core.run import run_task
 
 log = logging.getLogger("decovln")
 
@@ -31,6 +26,10 @@ def app(cfg: DictConfig) -> None:
     except (RegistryError, ValueError) as exc:
         log.error("%s", exc)
         sys.exit(2)
+    except KeyboardInterrupt:
+        log.warning("interrupted: every finished artifact stays in %s; the same command resumes from them",
+                    cfg.paths.cache)
+        sys.exit(130)
 
 
 def main() -> None:

@@ -7,7 +7,8 @@ in-process. Parts are described by a picklable ``RolloutJob`` whose ``build`` ma
 builds them inside its first task, not in the pool's initializer, so a part that fails to build
 (a bad option, a corrupt checkpoint) raises its own error in the main process instead of the pool
 respawning the worker forever. A worker exits by itself within a second of its parent dying
-(``exit_with_parent``), so a killed run leaves no rollouts running. In a process whose default
+(``exit_with_parent``), so a killed run leaves no rollouts running, and it ignores Ctrl-C: the
+parent, interrupted, terminates the pool (one traceback, not one per worker). In a process whose default
 start method is not one of Python's own (a job of ``hydra/launcher=joblib`` runs in a loky worker,
 default ``loky``), the default is set to ``spawn`` first: a spawned worker restores its parent's
 default before anything else and knows no other.
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -79,6 +81,7 @@ def exit_with_parent(poll_s: float = PARENT_POLL_S) -> threading.Thread:
 
 def _init_worker(job: RolloutJob) -> None:
     global _JOB
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     exit_with_parent()
     torch.set_num_threads(1)
     _JOB = job
