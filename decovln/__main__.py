@@ -33,7 +33,11 @@ def app(cfg: DictConfig) -> None:
 
 
 def main() -> None:
-    app()
+    try:
+        app()
+    except KeyboardInterrupt:  # a multirun's launcher, outside any one job
+        print("interrupted: every finished artifact stays in the cache; the same command resumes from them", file=sys.stderr)
+        sys.exit(130)
 
 
 if __name__ == "__main__":
