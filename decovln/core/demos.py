@@ -26,7 +26,9 @@ from __future__ import annotations
 
 import json
 import os
+import hashlib
 import shutil
+from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,7 +39,7 @@ import torch
 from torch.utils.data import Dataset
 
 from decovln.core.actions import CHUNK_SIZE, Action
-from decovln.core.artifacts import TMP_INFIX, load_error, owner_tag
+from decovln.core.artifacts import COMPLETE_MARKER, TMP_INFIX, load_error, owner_tag
 from decovln.core.interfaces import RECENT_FRAMES, MemoryStrategy, TrainablePolicy
 from decovln.core.progress import track
 from decovln.core.rollout import EpisodeResult, RolloutHook, SlotState
@@ -210,12 +212,38 @@ FrameFeatures = Callable[[int], np.ndarray]
 """Cached per-frame features of the ``e``-th stored episode, ``[T+1, ...]`` (``frame_features``)."""
 
 
+FEATURE_MEMO_STORES = 2
+"""How many stores' frame features a process keeps for reuse (the main job's VLM rows, its ECF and
+their replayed demos read the same demos through the same frozen tower)."""
+_FEATURE_MEMO: OrderedDict[tuple[str, str], FrameFeatures] = OrderedDict()
+
+
+def _store_identity(store: EpisodeStore) -> str:
+    """The store's folder and contents: its completion marker (checksums of every file) when it
+    has one, else its episode folders."""
+    marker = store.root / COMPLETE_MARKER
+    content = marker.read_text() if marker.is_file() else "\n".join(f.name for f in store.folders)
+    return f"{store.root.resolve()}:{hashlib.sha256(content.encode()).hexdigest()}"
+
+
 def cached_frame_features(policy: TrainablePolicy, store: EpisodeStore) -> FrameFeatures | None:
-    """Every stored frame's ``policy.frame_features``, held in memory (``None``: the policy does not cache)."""
+    """Every stored frame's ``policy.frame_features``, held in memory (``None``: the policy does not
+    cache). Kept for the next call with the same store and a policy of the same
+    ``frame_features_key`` (the last ``FEATURE_MEMO_STORES`` stores)."""
     if not len(store) or policy.frame_features(store.load(0).frames()[:1]) is None:
         return None
+    encoder_key = policy.frame_features_key()
+    memo = (_store_identity(store), encoder_key) if encoder_key is not None else None
+    if memo in _FEATURE_MEMO:
+        _FEATURE_MEMO.move_to_end(memo)
+        return _FEATURE_MEMO[memo]
     arrays = [policy.frame_features(store.load(e).frames()) for e in track(range(len(store)), "frame features", unit="episode")]
-    return arrays.__getitem__
+    features = arrays.__getitem__
+    if memo is not None:
+        _FEATURE_MEMO[memo] = features
+        while len(_FEATURE_MEMO) > FEATURE_MEMO_STORES:
+            _FEATURE_MEMO.popitem(last=False)
+    return features
 
 
 class ChunkSamples(Dataset):

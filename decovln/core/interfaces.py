@@ -360,6 +360,12 @@ class TrainablePolicy(Policy):
         step skips the encoder); ``None``: this policy does not cache (the default)."""
         return None
 
+    def frame_features_key(self) -> str | None:
+        """An identity of the frame encoder behind ``frame_features`` (its weights and input
+        options): policies with equal keys give equal features of the same frames, so a process
+        computes a store's features once for all of them. ``None`` (the default): never reused."""
+        return None
+
     @abstractmethod
     def save(self, directory: str | Path) -> None:
         """Write weights and whatever ``load`` needs into ``directory``."""

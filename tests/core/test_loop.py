@@ -4,8 +4,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
-from decovln.core.demos import ChunkSamples, EpisodeSamples, EpisodeStore, SequenceSamples, inflection_weights
+from decovln.core.demos import (
+    ChunkSamples, EpisodeSamples, EpisodeStore, SequenceSamples, cached_frame_features, inflection_weights,
+)
 from decovln.core.interfaces import MEMORY, POLICIES, Policy
 from decovln.core.loggers import NoLogger
 from decovln.core.metrics import MetricsWriter, read_metrics
@@ -329,3 +332,21 @@ def test_a_metrics_file_cut_mid_line_resumes_without_the_cut_line(tmp_path):
         assert writer.ids == {"a"}
         writer.write("b", {"sr": 0})
     assert [r["episode_id"] for r in read_metrics(path)] == ["a", "b"]
+
+
+def test_a_stores_frame_features_are_computed_once_per_frozen_tower(runs, tmp_path):
+    cfg, ctx = setup(runs, "memory=uniform")
+    store = EpisodeStore(demos_artifact(cfg, ctx))
+    vlm = compose_config(["scale=smoke", "policy=vlm", "policy.vision_init=null", "policy.pretrained=null"]).policy
+    first = POLICIES.build(vlm, corpus=["go to the kitchen"])
+    features = cached_frame_features(first, store)
+    frames = sum(len(store.load(e).rgb) for e in range(len(store)))
+    assert first.frames_encoded == frames + 1  # every frame once, and the probe
+    first.save(tmp_path / "policy")
+    same = type(first).load(tmp_path / "policy")  # the tower of `first`, as the ECF stage loads it
+    assert cached_frame_features(same, store) is features and same.frames_encoded == 1
+    with torch.no_grad():
+        next(same.model.model.vision_tower.parameters()).add_(0.1)
+    again = cached_frame_features(same, store)
+    assert again is not features and same.frames_encoded == frames + 2
+    assert not np.array_equal(again(0), features(0))

@@ -21,6 +21,7 @@ Visual tokens are cached per episode and frame (``vlm/frame_cache.py``); the mod
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -197,6 +198,17 @@ class VLMPolicy(TrainablePolicy):
         out = [self._vision(torch.from_numpy(np.array(frames[i: i + 256]))).float().cpu().numpy()
                for i in range(0, len(frames), 256)]
         return np.concatenate(out).astype(np.float16) if out else np.zeros((0, self.frame_tokens, 0), np.float16)
+
+    def frame_features_key(self) -> str:
+        """The vision tower's weights, its feature layer and strategy, and the image preprocessing."""
+        digest = hashlib.sha256(json.dumps([
+            self.image_size, self.options["image_mean"], self.options["image_std"],
+            self._model.config.vision_feature_layer, self._model.config.vision_feature_select_strategy,
+        ]).encode())
+        for name, tensor in self._model.model.vision_tower.state_dict().items():
+            digest.update(name.encode())
+            digest.update(tensor.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())
+        return digest.hexdigest()
 
     def _pool_frame(self, tokens: torch.Tensor) -> torch.Tensor:
         """One frame's tokens ``[T, D]`` as a memory frame keeps them (pooled patches)."""
