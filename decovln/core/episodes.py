@@ -261,6 +261,17 @@ def _scene_problems(simulator: Simulator, scene_id: str, episodes: Sequence[Epis
             yield e, "goals[0].position", f"{list(e.goal_position)} cannot be reached from the start"
 
 
+def check_episode(simulator: Simulator, episode: Episode, source: str) -> None:
+    """The checks ``validate_split`` applies, on one episode (a robot's streamed ``hello.episode``):
+    raises ``EpisodeError`` naming ``source``, the episode and the field, with the dataset's words."""
+    for e, field, why in _scene_problems(simulator, episode.scene_id, [episode]):
+        raise EpisodeError(f"{source}: {_problem(e, field, why)}")
+
+
+def _problem(episode: Episode, field: str, why: str) -> str:
+    return f"episode {episode.episode_id}: field '{field}' {why}"
+
+
 def _inside(bounds: Sequence[float], xy: Sequence[float]) -> bool:
     x0, y0, x1, y1 = bounds
     return x0 <= xy[0] <= x1 and y0 <= xy[1] <= y1
@@ -278,7 +289,7 @@ def validate_split(simulator: Simulator, split: str, episodes: Sequence[Episode]
     by_scene = itertools.groupby(sorted(episodes, key=lambda e: e.scene_id), key=lambda e: e.scene_id)
     for scene_id, scene_episodes in by_scene:
         for e, field, why in _scene_problems(simulator, scene_id, list(scene_episodes)):
-            problem = f"episode {e.episode_id}: field '{field}' {why}"
+            problem = _problem(e, field, why)
             if invalid != "skip":
                 raise EpisodeError(f"{source}: split {split}: {problem} "
                                    "(dataset.invalid=skip drops such episodes with a warning)")

@@ -2,8 +2,8 @@
 
 The policy is the configured one (a trainable policy loads ``serve.checkpoint``, else the
 pipeline's cached SFT / ECF artifact, as ``task=eval`` does), the memory comes from the core's
-memory factory, frames are encoded by the pipeline's encoder, and a reference policy that needs the
-expert gets it with a geometry-only simulator for the episode's scene.
+memory factory, frames are encoded by the pipeline's encoder, and a geometry-only simulator checks the
+episodes robots stream (and gives a reference policy that needs the expert the episode's scene).
 """
 
 from __future__ import annotations
@@ -30,11 +30,9 @@ def build_engine(cfg: DictConfig, ctx: RunContext) -> tuple[PolicyEngine, dict[s
     checkpoint = cfg.serve.checkpoint if cfg.serve.checkpoint is not None else policy_artifact.artifact(cfg, ctx)
     policy = build_policy(resolved_dict(cfg.policy), None if checkpoint is None else str(checkpoint))
     encoder = encoder_artifact.loader(cfg, ctx)() if cfg.serve.encode_frames else None
-    expert, make_simulator = None, None
-    if policy.needs_expert:
-        expert = EXPERTS.build(resolved_dict(cfg.expert))
-        sim_cfg = {**resolved_dict(cfg.simulator), "render_observations": False}
-        make_simulator = lambda: SIMULATORS.build(sim_cfg)  # noqa: E731
+    expert = EXPERTS.build(resolved_dict(cfg.expert)) if policy.needs_expert else None
+    sim_cfg = {**resolved_dict(cfg.simulator), "render_observations": False}
+    make_simulator = lambda: SIMULATORS.build(sim_cfg)  # noqa: E731  (built when a robot streams an episode)
     engine = PolicyEngine(policy, make_memory, encoder, expert, make_simulator)
     metadata = {"policy": cfg.policy.name, "memory": memory_cfg["name"], "encoder": cfg.encoder.name if encoder else None,
                 "forward_step": float(cfg.simulator.forward_step), "turn_angle": float(cfg.simulator.turn_angle)}

@@ -23,7 +23,7 @@ from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
 
 from decovln.serve import protocol
 
-RETRYABLE_HANDSHAKE = ("unknown_session", "idle_timeout")
+RETRYABLE_HANDSHAKE = ("unknown_session", "session_expired", "idle_timeout")
 
 
 class LinkError(ValueError):

@@ -5,19 +5,22 @@
 reset with the instruction), ``observe`` encodes and remembers streamed frames as they arrive,
 ``decide`` selects the memory and asks the policy for one chunk at the robot's reported pose.
 Reference policies that need the expert (``policy=expert``) get it from a server-side simulator
-holding the episode's scene. Every method runs on the server's single compute thread.
+holding the episode's scene; the same simulator checks a robot's streamed episode as the dataset
+checks episode files (``decovln.core.episodes.check_episode``). Every method runs on the server's
+single compute thread.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from decovln.core.actions import Action, ActionChunk
+from decovln.core.episodes import check_episode
 from decovln.core.interfaces import Encoder, Expert, MemoryStrategy, Policy, Simulator
 from decovln.core.rollout import SlotState, begin, decide, observe
 from decovln.core.types import AgentState, Episode, Goal, Instruction
@@ -57,6 +60,15 @@ class PolicyEngine:
     def needs_episode(self) -> bool:
         """Whether a session must send its VLN-CE episode (the expert reads the scene and the path)."""
         return self.policy.needs_expert
+
+    def episode(self, session_id: str, instruction: str, data: dict[str, Any] | None,
+                source: str = "hello.episode") -> Episode:
+        """The session's episode (``session_episode``); a streamed VLN-CE episode passes the dataset's
+        checks first when the engine has a simulator (``EpisodeError`` naming ``source``)."""
+        episode = session_episode(session_id, instruction, data, source)
+        if data is not None and self._make_simulator is not None:
+            check_episode(self._sim(), replace(episode, episode_id=str(data["episode_id"])), source)
+        return episode
 
     def open(self, episode: Episode) -> SlotState:
         memory = self.make_memory() if self.make_memory is not None else None
@@ -99,9 +111,12 @@ class PolicyEngine:
         state.memory = None
 
     def _scene(self, scene_id: str) -> Simulator:
+        self._sim().load_scene(scene_id)
+        return self._sim()
+
+    def _sim(self) -> Simulator:
         if self._simulator is None:
             self._simulator = self._make_simulator()
-        self._simulator.load_scene(scene_id)
         return self._simulator
 
     def shutdown(self) -> None:
@@ -110,14 +125,15 @@ class PolicyEngine:
             self._simulator = None
 
 
-def session_episode(session_id: str, instruction: str, episode: dict[str, Any] | None) -> Episode:
+def session_episode(session_id: str, instruction: str, episode: dict[str, Any] | None,
+                    source: str = "hello.episode") -> Episode:
     """The session's episode: the robot's VLN-CE episode (its instruction replaced by the one sent),
     or a bare episode around the instruction (a real robot has no scene); its id is unique per session,
     so policies that cache per episode never mix two robots."""
     if episode is None:
         return Episode(f"{session_id}/robot", 0, "", [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [Goal([0.0, 0.0, 0.0])],
                        [[0.0, 0.0, 0.0]], Instruction(instruction))
-    parsed = Episode.from_dict(episode, source="hello.episode")
+    parsed = Episode.from_dict(episode, source=source)
     parsed.episode_id = f"{session_id}/{parsed.episode_id}"
     parsed.instruction.instruction_text = instruction
     return parsed

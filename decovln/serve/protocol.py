@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import io
 import logging
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -86,27 +87,70 @@ def encode_image(rgb: np.ndarray, image_format: str = "jpeg", quality: int = 90)
     return {"format": "jpeg", "data": buffer.getvalue()}
 
 
-def decode_image(node: Any, field: str = "image") -> np.ndarray:
-    """uint8 ``[H, W, 3]`` from an image node; anything else is a ``malformed`` error naming the field."""
+def fit_size(width: int, height: int, max_pixels: int) -> tuple[int, int]:
+    """``(width, height)`` when it has at most ``max_pixels`` pixels, else the largest size of (nearly)
+    the same aspect ratio that has: the size the server stores a camera's frames at."""
+    if width * height <= max_pixels:
+        return width, height
+    scale = math.sqrt(max_pixels / (width * height))
+    w, h = max(1, int(width * scale)), max(1, int(height * scale))
+    while w * h > max_pixels:
+        w, h = (w - 1, h) if w >= h else (w, h - 1)
+    return w, h
+
+
+def decode_image(node: Any, field: str = "image", size: tuple[int, int] | None = None,
+                 fit: tuple[int, int] | None = None) -> np.ndarray:
+    """uint8 ``[H, W, 3]`` from an image node; anything else is a ``malformed`` error naming the field.
+
+    ``size``: the ``(width, height)`` the image must have (``bad_frame`` otherwise, checked on the JPEG
+    header before anything is decoded); ``fit``: the ``(width, height)`` to return it at, downscaled
+    (a JPEG is decoded at 1/2, 1/4 or 1/8 scale where that still covers ``fit``, so decoding never
+    holds much more than the fitted frame)."""
+    from PIL import Image, UnidentifiedImageError
+
     if not isinstance(node, dict) or node.get("format") not in IMAGE_FORMATS:
         raise ProtocolError("malformed", f"field '{field}.format' must be one of {', '.join(IMAGE_FORMATS)}")
     if node["format"] == "raw":
         rgb = decode_array(node, field)
-    else:
-        if not isinstance(node.get("data"), bytes):
-            raise ProtocolError("malformed", f"field '{field}.data' must be binary JPEG")
-        from PIL import Image, UnidentifiedImageError
+        _check_rgb(rgb, field)
+        _check_size((rgb.shape[1], rgb.shape[0]), size, field)
+        if fit is not None and fit != (rgb.shape[1], rgb.shape[0]):
+            rgb = np.asarray(Image.fromarray(rgb).resize(fit, Image.Resampling.BILINEAR))
+        return rgb
+    if not isinstance(node.get("data"), bytes):
+        raise ProtocolError("malformed", f"field '{field}.data' must be binary JPEG")
+    try:
+        with Image.open(io.BytesIO(node["data"])) as image:
+            if image.format != "JPEG":
+                raise ProtocolError("malformed", f"field '{field}.data' is a {image.format} image; format 'jpeg' "
+                                                 "needs a JPEG file (or send format 'raw')")
+            if max(image.size) > MAX_IMAGE_SIDE:
+                raise ProtocolError("bad_frame", f"field '{field}': {image.size} exceeds {MAX_IMAGE_SIDE} px")
+            _check_size(image.size, size, field)
+            if fit is not None and fit != image.size:
+                image.draft("RGB", fit)
+            decoded = image if image.mode == "RGB" else image.convert("RGB")
+            if fit is not None and decoded.size != fit:
+                decoded = decoded.resize(fit, Image.Resampling.BILINEAR)
+            rgb = np.asarray(decoded)
+    except Image.DecompressionBombError as exc:
+        raise ProtocolError("bad_frame", f"field '{field}': {exc}") from None
+    except (UnidentifiedImageError, OSError) as exc:
+        raise ProtocolError("malformed", f"field '{field}.data' is not a JPEG image ({exc})") from None
+    _check_rgb(rgb, field)
+    return rgb
 
-        try:
-            with Image.open(io.BytesIO(node["data"])) as image:
-                if max(image.size) > MAX_IMAGE_SIDE:
-                    raise ProtocolError("bad_frame", f"field '{field}': {image.size} exceeds {MAX_IMAGE_SIDE} px")
-                rgb = np.asarray(image.convert("RGB"))
-        except (UnidentifiedImageError, OSError) as exc:
-            raise ProtocolError("malformed", f"field '{field}.data' is not a JPEG image ({exc})") from None
+
+def _check_rgb(rgb: np.ndarray, field: str) -> None:
     if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
         raise ProtocolError("bad_frame", f"field '{field}' must be uint8 [H, W, 3], got {rgb.dtype} {list(rgb.shape)}")
-    return rgb
+
+
+def _check_size(actual: tuple[int, int], size: tuple[int, int] | None, field: str) -> None:
+    if size is not None and tuple(actual) != tuple(size):
+        raise ProtocolError("bad_frame", f"field '{field}' is {actual[0]}x{actual[1]} px, the hello declared "
+                                         f"camera {size[0]}x{size[1]}")
 
 
 # --------------------------------------------------------------------------- messages
@@ -183,4 +227,15 @@ def parse_odometry(message: dict[str, Any]) -> tuple[float, float, float] | None
         return None
     if len(odometry) != 3 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in odometry):
         raise ProtocolError("malformed", f"field 'odometry' must be [x, y, heading] numbers, got {odometry!r}")
+    if not all(math.isfinite(v) for v in odometry):
+        raise ProtocolError("malformed", f"field 'odometry' must be finite [x, y, heading] (metres, radians), "
+                                         f"got {odometry!r}")
     return float(odometry[0]), float(odometry[1]), float(odometry[2])
+
+
+def finite_number(message: dict[str, Any], name: str) -> float:
+    """``message[name]``, a number that must be finite (NaN and infinities are refused by name)."""
+    value = float(field(message, name, (int, float)))
+    if not math.isfinite(value):
+        raise ProtocolError("malformed", f"field '{name}' must be a finite number, got {value!r}")
+    return value

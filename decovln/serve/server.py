@@ -8,9 +8,14 @@ thread, so sessions share the policy in arrival order while the event loop keeps
 served. ``GET /health`` on the same port answers in plain HTTP.
 
 Bounded everything: message size (an oversize message gets a ``too_large`` error, far larger ones
-are cut by the transport), sessions, the frame queue, the transport's receive queue; a session
-silent for ``idle_timeout_s`` is closed and its memory freed. A robot whose connection drops keeps
-its session until then and resumes it with ``hello(resume=<session>)``.
+are cut by the transport), connections (and the time one may take to say ``hello``), sessions, the
+frame queue, the transport's receive queue, and bytes: frames are stored at no more than
+``max_image_pixels`` (larger cameras are downscaled as they are decoded), and what a session holds
+(its queued frames, the loop's frames and the memory strategy's state) stays within
+``max_session_bytes``, all sessions together within ``max_bytes``. A session silent for
+``idle_timeout_s`` is closed and its memory freed. A robot whose connection drops keeps its session
+until then and resumes it with ``hello(resume=<session>)``; a detached session gives way, oldest
+first, when a live robot needs its slot or its bytes (its robot is told ``session_expired``).
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ import logging
 import secrets
 import threading
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, fields
@@ -35,14 +40,18 @@ from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
 
 from decovln.core.actions import CHUNK_SIZE, Action
+from decovln.core.interfaces import RECENT_FRAMES
 from decovln.core.rollout import SlotState
-from decovln.core.types import EpisodeError
+from decovln.core.types import Episode, EpisodeError
 from decovln.serve import protocol
-from decovln.serve.engine import PolicyEngine, StreamedFrame, session_episode
+from decovln.serve.engine import PolicyEngine, StreamedFrame
 from decovln.serve.protocol import Camera, ProtocolError
 
 log = logging.getLogger(__name__)
 TRANSPORT_SLACK = 4  # the transport refuses messages over this many times max_message_bytes outright
+LIMITS = ("max_message_bytes", "max_queue_frames", "idle_timeout_s", "max_sessions", "max_image_pixels",
+          "max_session_bytes", "max_bytes", "max_connections", "hello_timeout_s")  # announced in welcome
+EXPIRED_IDS = 1024  # ids of evicted sessions remembered, so that their robots hear session_expired
 
 
 @dataclass(frozen=True)
@@ -57,13 +66,35 @@ class ServerOptions:
     max_message_bytes: int = 2 * 1024 * 1024
     idle_timeout_s: float = 60.0
     transport_queue: int = 32
+    max_image_pixels: int = 256 * 256
+    max_session_bytes: int = 256 * 1024 * 1024
+    max_bytes: int = 512 * 1024 * 1024
+    max_connections: int = 16
+    hello_timeout_s: float = 10.0
 
     def __post_init__(self) -> None:
-        for name in ("max_sessions", "max_queue_frames", "max_message_bytes", "transport_queue"):
+        for name in ("max_sessions", "max_queue_frames", "max_message_bytes", "transport_queue", "max_image_pixels",
+                     "max_session_bytes", "max_bytes", "max_connections"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"serve.{name}={getattr(self, name)} must be >= 1")
-        if not self.idle_timeout_s > 0:
-            raise ValueError(f"serve.idle_timeout_s={self.idle_timeout_s} must be > 0")
+        for name in ("idle_timeout_s", "hello_timeout_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"serve.{name}={getattr(self, name)} must be > 0")
+        side, pixels = protocol.MAX_IMAGE_SIDE, self.max_image_pixels
+        if pixels > side ** 2:
+            raise ValueError(f"serve.max_image_pixels={pixels} must be in 1..{side ** 2} (cameras are at most "
+                             f"{side} px a side)")
+        least = (RECENT_FRAMES + 1) * 3 * pixels
+        if self.max_session_bytes < least:
+            raise ValueError(f"serve.max_session_bytes={self.max_session_bytes} must hold the {RECENT_FRAMES} "
+                             f"recent frames and one arriving, {least} bytes at serve.max_image_pixels={pixels}: "
+                             "raise it or lower serve.max_image_pixels")
+        if self.max_bytes < self.max_session_bytes:
+            raise ValueError(f"serve.max_bytes={self.max_bytes} must be >= serve.max_session_bytes="
+                             f"{self.max_session_bytes} (the budget of all sessions together)")
+        if self.max_connections < self.max_sessions:
+            raise ValueError(f"serve.max_connections={self.max_connections} must be >= serve.max_sessions="
+                             f"{self.max_sessions} (every session needs its robot's connection)")
         if not 0 <= int(self.port) <= 65535:
             raise ValueError(f"serve.port={self.port} must be in 0..65535 (0: any free port)")
         if not is_loopback(self.host) and not self.token:
@@ -100,21 +131,57 @@ class Session:
     queue: deque[StreamedFrame]
     connection: ServerConnection | None
     last_seen: float
+    frame_size: tuple[int, int] = (0, 0)  # (width, height) its frames are stored at (the camera, downscaled)
     act: PendingAct | None = None
     received: int = 0
     dropped: int = 0
     observed: int = 0
+    queued_bytes: int = 0
+    working_bytes: int = 0  # frames taken off the queue, being observed on the compute thread
+    held_bytes: int = 0  # the episode state's, as of the last step (``settle``)
     wake: asyncio.Event = field(default_factory=asyncio.Event)
     worker: asyncio.Task | None = None
+
+    @property
+    def nbytes(self) -> int:
+        """What the session holds: queued frames, frames being observed, the frames the loop keeps and
+        the memory strategy's state."""
+        return self.queued_bytes + self.working_bytes + self.held_bytes
+
+    def settle(self) -> None:
+        """(event loop, no step of this session running) Count what the episode state holds now: the
+        frames being observed are in it, or dropped."""
+        memory = self.state.memory.nbytes if self.state is not None and self.state.memory is not None else 0
+        self.held_bytes = (self.state.history.nbytes if self.state is not None else 0) + memory
+        self.working_bytes = 0
 
     def push(self, frame: StreamedFrame) -> None:
         """Queue a frame; a full queue drops (and counts) its oldest."""
         if len(self.queue) == self.queue.maxlen:
-            self.queue.popleft()
-            self.dropped += 1
+            self.drop_oldest()
         self.queue.append(frame)
+        self.queued_bytes += frame_bytes(frame)
         self.received += 1
         self.wake.set()
+
+    def drop_oldest(self) -> bool:
+        """Drop (and count) the oldest queued frame; ``False`` when the queue is empty."""
+        if not self.queue:
+            return False
+        self.queued_bytes -= frame_bytes(self.queue.popleft())
+        self.dropped += 1
+        return True
+
+    def take(self) -> list[StreamedFrame]:
+        """Every queued frame, oldest first; the queue is left empty."""
+        frames = list(self.queue)
+        self.queue.clear()
+        self.queued_bytes = 0
+        return frames
+
+
+def frame_bytes(frame: StreamedFrame) -> int:
+    return 0 if frame.rgb is None else int(frame.rgb.nbytes)
 
 
 class PolicyServer:
@@ -122,10 +189,11 @@ class PolicyServer:
         self.engine, self.options = engine, options
         self.metadata = {**metadata, "protocol": protocol.PROTOCOL_VERSION, "chunk_size": CHUNK_SIZE,
                          "actions": [a.name for a in sorted(Action)],
-                         "limits": {"max_message_bytes": options.max_message_bytes,
-                                    "max_queue_frames": options.max_queue_frames,
-                                    "idle_timeout_s": options.idle_timeout_s, "max_sessions": options.max_sessions}}
+                         "limits": {name: getattr(options, name) for name in LIMITS}}
         self.sessions: dict[str, Session] = {}
+        self._connections: set[ServerConnection] = set()
+        self._expired: OrderedDict[str, str] = OrderedDict()  # evicted session id -> why (bounded)
+        self._opening = asyncio.Lock()  # one new session at a time: capacity is checked, then taken
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="decovln-policy")
         self._server: Server | None = None
         self._reaper: asyncio.Task | None = None
@@ -169,15 +237,25 @@ class PolicyServer:
     def _health(self, connection: ServerConnection, request: Request) -> Response | None:
         if request.path.split("?")[0] != "/health":
             return None
-        body = {"status": "ok", "sessions": len(self.sessions), **self.metadata}
+        body = {"status": "ok", "sessions": len(self.sessions), "connections": len(self._connections),
+                "bytes": self.held_bytes(), **self.metadata}
         return connection.respond(HTTPStatus.OK, json.dumps(body) + "\n")
 
     # ------------------------------------------------------------------ connections
     async def _handle(self, connection: ServerConnection) -> None:
+        if len(self._connections) >= self.options.max_connections:
+            await self._refuse(connection, ProtocolError(
+                "too_many_connections", f"the server has {len(self._connections)} connections open, "
+                                        f"serve.max_connections={self.options.max_connections}; try again later",
+                fatal=True))
+            return
+        self._connections.add(connection)
         session: Session | None = None
+        hello_by = time.monotonic() + self.options.hello_timeout_s
         try:
-            async for data in connection:
+            while True:
                 try:
+                    data = await self._receive(connection, None if session is not None else hello_by)
                     message = protocol.unpack(data, self.options.max_message_bytes)
                     kind = message["type"]
                     if kind == "hello":
@@ -188,7 +266,7 @@ class PolicyServer:
                                                           "send hello first")
                     session.last_seen = time.monotonic()
                     if kind == "frame":
-                        session.push(self._frame(session, message))
+                        await self._admit(session, self._frame(session, message))
                     elif kind == "act":
                         self._act(session, message)
                     elif kind == "reset":
@@ -209,8 +287,27 @@ class PolicyServer:
         except ConnectionClosed:
             pass
         finally:
+            self._connections.discard(connection)
             if session is not None and session.connection is connection:
                 session.connection = None  # kept for a resume until idle_timeout_s
+
+    async def _receive(self, connection: ServerConnection, hello_by: float | None) -> bytes | str:
+        """The next message; before a session is open, only until ``hello_by`` (``hello_timeout``)."""
+        if hello_by is None:
+            return await connection.recv()
+        try:
+            return await asyncio.wait_for(connection.recv(), max(0.0, hello_by - time.monotonic()))
+        except asyncio.TimeoutError:
+            raise ProtocolError("hello_timeout", f"no session opened within serve.hello_timeout_s="
+                                                 f"{self.options.hello_timeout_s:g} s of connecting: send hello "
+                                                 "first", fatal=True) from None
+
+    async def _refuse(self, connection: ServerConnection, error: ProtocolError) -> None:
+        try:
+            await connection.send(protocol.pack(error.reply()))
+            await connection.close(1008, error.code)
+        except ConnectionClosed:
+            pass
 
     async def _hello(self, message: dict[str, Any], connection: ServerConnection, current: Session | None) -> Session:
         version = message.get("v")
@@ -227,20 +324,7 @@ class PolicyServer:
                                                 "send reset (new episode) or bye")
         resume = protocol.field(message, "resume", str, required=False)
         if resume is not None:
-            session = self.sessions.get(resume)
-            if session is None:
-                raise ProtocolError("unknown_session", f"session {resume!r} is unknown (expired after "
-                                                       f"{self.options.idle_timeout_s:g} s idle, or the server "
-                                                       "restarted); send hello without resume")
-            if session.connection is not None and session.connection is not connection:
-                await session.connection.close(1000, "resumed elsewhere")
-            session.connection, session.last_seen = connection, time.monotonic()
-            await connection.send(protocol.pack({"type": "welcome", "session": session.id, "resumed": True,
-                                                 "frames_received": session.received, **self.metadata}))
-            return session
-        if len(self.sessions) >= self.options.max_sessions:
-            raise ProtocolError("too_many_sessions", f"the server holds {len(self.sessions)} sessions, "
-                                                     f"serve.max_sessions={self.options.max_sessions}", fatal=True)
+            return await self._resume(resume, connection)
         instruction = protocol.field(message, "instruction", str)
         camera = Camera.parse(message.get("camera"))
         episode = protocol.field(message, "episode", dict, required=False)
@@ -248,33 +332,111 @@ class PolicyServer:
             raise ProtocolError("needs_episode", f"policy {self.metadata.get('policy')!r} is a reference policy that "
                                                  "reads the scene: send the VLN-CE episode in hello.episode", fatal=True)
         session_id = secrets.token_hex(8)
+        async with self._opening:
+            episode_node = await self._episode(session_id, instruction, episode, "hello.episode")
+            await self._make_room()
+            state = await self._compute(self.engine.open, episode_node)
+            frame_size = protocol.fit_size(camera.width, camera.height, self.options.max_image_pixels)
+            session = Session(session_id, state, camera, deque(maxlen=self.options.max_queue_frames), connection,
+                              time.monotonic(), frame_size)
+            session.worker = asyncio.create_task(self._work(session))
+            self.sessions[session_id] = session
+        await connection.send(protocol.pack(self._welcome(session, resumed=False)))
+        return session
+
+    async def _resume(self, session_id: str, connection: ServerConnection) -> Session:
+        session = self.sessions.get(session_id)
+        if session is None and session_id in self._expired:
+            why = self._expired[session_id]
+            raise ProtocolError("session_expired", f"session {session_id!r} was closed {why}; send hello without "
+                                                   "resume to open a new one")
+        if session is None:
+            raise ProtocolError("unknown_session", f"session {session_id!r} is unknown (expired after "
+                                                   f"{self.options.idle_timeout_s:g} s idle, or the server "
+                                                   "restarted); send hello without resume")
+        if session.connection is not None and session.connection is not connection:
+            await session.connection.close(1000, "resumed elsewhere")
+        session.connection, session.last_seen = connection, time.monotonic()
+        await connection.send(protocol.pack(self._welcome(session, resumed=True)))
+        return session
+
+    def _welcome(self, session: Session, resumed: bool) -> dict[str, Any]:
+        return {"type": "welcome", "session": session.id, "resumed": resumed, "frames_received": session.received,
+                "frame_size": list(session.frame_size), **self.metadata}
+
+    async def _episode(self, session_id: str, instruction: str, episode: dict[str, Any] | None,
+                       source: str) -> Episode:
+        """The session's episode, a streamed one checked as the dataset checks episode files."""
         try:
-            episode_node = session_episode(session_id, instruction, episode)
+            return await self._compute(self.engine.episode, session_id, instruction, episode, source)
         except EpisodeError as exc:
             raise ProtocolError("malformed", str(exc)) from None
-        state = await self._compute(self.engine.open, episode_node)
-        session = Session(session_id, state, camera, deque(maxlen=self.options.max_queue_frames), connection,
-                          time.monotonic())
-        session.worker = asyncio.create_task(self._work(session))
-        self.sessions[session_id] = session
-        await connection.send(protocol.pack({"type": "welcome", "session": session_id, "resumed": False,
-                                             "frames_received": 0, **self.metadata}))
-        return session
+
+    # ------------------------------------------------------------------ capacity and budgets
+    def _detached(self, besides: Session | None = None) -> list[Session]:
+        """Sessions without a connection (kept for a resume), longest silent first."""
+        return sorted((s for s in self.sessions.values() if s.connection is None and s is not besides),
+                      key=lambda s: s.last_seen)
+
+    async def _evict(self, session: Session, why: str) -> None:
+        log.info("session %s evicted: %s", session.id, why)
+        self._expired[session.id] = why
+        while len(self._expired) > EXPIRED_IDS:
+            self._expired.popitem(last=False)
+        await self._close_session(session, None)
+
+    async def _make_room(self) -> None:
+        """A free session slot: the longest-detached sessions give theirs up, else ``too_many_sessions``."""
+        while len(self.sessions) >= self.options.max_sessions:
+            detached = self._detached()
+            if not detached:
+                raise ProtocolError("too_many_sessions", f"the server holds {len(self.sessions)} sessions, all "
+                                                         f"connected; serve.max_sessions={self.options.max_sessions}",
+                                    fatal=True)
+            await self._evict(detached[0], "while detached (no connection): a new robot needed its slot "
+                                           f"(serve.max_sessions={self.options.max_sessions})")
+
+    async def _admit(self, session: Session, frame: StreamedFrame) -> None:
+        """Queue ``frame`` within the byte budgets: the session's own oldest queued frames are dropped
+        (counted) and detached sessions evicted (longest silent first) to make room; what still does not
+        fit is refused with ``over_budget``, naming the budget, and the session goes on."""
+        size, ref = frame_bytes(frame), {"seq": frame.seq}
+        budget = self.options.max_session_bytes
+        while session.nbytes + size > budget and session.drop_oldest():
+            pass
+        if session.nbytes + size > budget:
+            raise ProtocolError("over_budget", f"frame {frame.seq}: session {session.id} holds {session.nbytes} "
+                                               f"bytes of frames and memory; with this frame's {size} it would "
+                                               f"exceed serve.max_session_bytes={budget}: send reset to start a new "
+                                               "episode (it frees them), or a smaller camera in hello", ref=ref)
+        while self.held_bytes() + size > self.options.max_bytes:
+            detached = self._detached(besides=session)
+            if detached:
+                await self._evict(detached[0], "while detached (no connection): a live robot needed its bytes "
+                                               f"(serve.max_bytes={self.options.max_bytes})")
+            elif not session.drop_oldest():
+                raise ProtocolError("over_budget", f"frame {frame.seq}: the server holds {self.held_bytes()} bytes "
+                                                   f"of frames and memory over {len(self.sessions)} sessions; with "
+                                                   f"this frame's {size} it would exceed serve.max_bytes="
+                                                   f"{self.options.max_bytes}: send reset to start a new episode (it "
+                                                   "frees this session's), or try again later", ref=ref)
+        session.push(frame)
+
+    def held_bytes(self) -> int:
+        """Bytes of every session together (``Session.nbytes``)."""
+        return sum(s.nbytes for s in self.sessions.values())
 
     def _frame(self, session: Session, message: dict[str, Any]) -> StreamedFrame:
         seq = protocol.field(message, "seq", int)
-        ref = {"seq": seq}
+        camera = session.camera
         try:
-            t = float(protocol.field(message, "t", (int, float)))
-            rgb = protocol.decode_image(message.get("image"))
+            t = protocol.finite_number(message, "t")
+            rgb = protocol.decode_image(message.get("image"), size=(camera.width, camera.height),
+                                        fit=session.frame_size)
             odometry = protocol.parse_odometry(message)
             collided = bool(protocol.field(message, "collided", bool, required=False, default=False))
         except ProtocolError as error:
-            raise ProtocolError(error.code, str(error), ref=ref) from None
-        camera = session.camera
-        if rgb.shape[:2] != (camera.height, camera.width):
-            raise ProtocolError("bad_frame", f"frame {seq}: image is {rgb.shape[1]}x{rgb.shape[0]} px, the hello "
-                                             f"declared camera {camera.width}x{camera.height}", ref=ref)
+            raise ProtocolError(error.code, f"frame {seq}: {error}", ref={"seq": seq}) from None
         return StreamedFrame(seq, t, rgb, odometry, collided)
 
     def _act(self, session: Session, message: dict[str, Any]) -> None:
@@ -289,13 +451,11 @@ class PolicyServer:
         instruction = protocol.field(message, "instruction", str, required=False,
                                      default=session.state.episode.instruction.instruction_text)
         episode = protocol.field(message, "episode", dict, required=False)
-        try:
-            episode_node = session_episode(session.id, instruction, episode)
-        except EpisodeError as exc:
-            raise ProtocolError("malformed", str(exc)) from None
-        session.queue.clear()
+        episode_node = await self._episode(session.id, instruction, episode, "reset.episode")
+        session.take()
         await self._compute(self.engine.close, session.state)
         session.state = await self._compute(self.engine.open, episode_node)
+        session.settle()
         await session.connection.send(protocol.pack({"type": "reset_ok", "session": session.id}))
 
     # ------------------------------------------------------------------ compute
@@ -308,8 +468,8 @@ class PolicyServer:
             await session.wake.wait()
             session.wake.clear()
             while session.queue or session.act is not None:
-                frames = list(session.queue)
-                session.queue.clear()
+                frames = session.take()
+                session.working_bytes = sum(frame_bytes(f) for f in frames)
                 act, session.act = session.act, None
                 try:
                     reply = await self._compute(self._step, session, frames, act)
@@ -319,6 +479,8 @@ class PolicyServer:
                     log.exception("session %s: compute failed", session.id)
                     ref = {"req": act.req} if act else {"seq": frames[-1].seq if frames else -1}
                     reply = ProtocolError("internal", f"{type(exc).__name__}: {exc}", ref=ref).reply()
+                finally:
+                    session.settle()
                 if reply is not None:
                     await self._send(session, reply)
 
@@ -354,7 +516,7 @@ class PolicyServer:
             return
         if session.worker is not None:
             session.worker.cancel()
-        session.queue.clear()
+        session.take()
         await self._compute(self.engine.close, session.state)
         connection, session.connection = session.connection, None
         if reason is not None and connection is not None:

@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -12,7 +12,7 @@ import pytest
 from websockets.sync.client import ClientConnection, connect
 
 from decovln.core.builders import memory_factory
-from decovln.core.interfaces import POLICIES
+from decovln.core.interfaces import POLICIES, Simulator
 from decovln.serve import protocol
 from decovln.serve.engine import PolicyEngine
 from decovln.serve.server import ServerOptions, ServerThread
@@ -21,21 +21,24 @@ CAMERA = protocol.Camera(32, 32, 90.0)
 METADATA = {"policy": "forward", "memory": "recent", "forward_step": 0.25, "turn_angle": 15.0}
 
 
-def forward_engine(**policy: Any) -> PolicyEngine:
-    """The ``forward`` policy (``policy`` options, e.g. ``stop_after``) with ``recent`` memory."""
-    return PolicyEngine(POLICIES.build({"name": "forward", **policy}), memory_factory({"name": "recent", "k": 8}))
+def forward_engine(memory: dict[str, Any] | None = None, make_simulator: Callable[[], Simulator] | None = None,
+                   **policy: Any) -> PolicyEngine:
+    """The ``forward`` policy (``policy`` options, e.g. ``stop_after``) with ``memory`` (``recent``, k=8);
+    ``make_simulator``: the simulator that checks streamed episodes."""
+    make_memory = memory_factory(memory or {"name": "recent", "k": 8})
+    return PolicyEngine(POLICIES.build({"name": "forward", **policy}), make_memory, make_simulator=make_simulator)
 
 
 @contextlib.contextmanager
-def running_server(**options: Any) -> Iterator[ServerThread]:
-    with ServerThread(forward_engine(), ServerOptions(**{"port": 0, **options}), METADATA) as server:
+def running_server(engine: PolicyEngine | None = None, **options: Any) -> Iterator[ServerThread]:
+    with ServerThread(engine or forward_engine(), ServerOptions(**{"port": 0, **options}), METADATA) as server:
         yield server
 
 
 @pytest.fixture
 def make_server():
     with contextlib.ExitStack() as stack:
-        yield lambda **options: stack.enter_context(running_server(**options))
+        yield lambda engine=None, **options: stack.enter_context(running_server(engine, **options))
 
 
 def send(ws: ClientConnection, message: dict[str, Any]) -> None:
