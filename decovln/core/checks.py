@@ -9,6 +9,9 @@ checked against their constructor (``Registry.check``), since building them cost
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 from omegaconf import DictConfig
 
 from decovln.core.builders import memory_factory
@@ -38,9 +41,33 @@ def check_config(cfg: DictConfig) -> None:
         if group in cfg and cfg[group].get("name") != NO_PLUGIN:
             registry.check(resolved_dict(cfg[group]))
             registry.build(resolved_dict(cfg[group]))
+    if "trainer" in cfg:
+        trainer = resolved_dict(cfg.trainer)
+        check_trainer(trainer, "trainer")
+        if "ecf" in cfg and cfg.ecf.get("trainer"):
+            check_trainer({**trainer, **resolved_dict(cfg.ecf.trainer)}, "ecf.trainer")
     if "eval" in cfg:
         from decovln.core.graph.eval import parse_shard
 
         parse_shard(cfg.eval.shard)
         video_format(cfg.eval.get("video"))
         check_ablation(cfg.eval.get("ablate"))
+
+
+def check_trainer(options: Mapping[str, Any], path: str) -> None:
+    """Lightning's length options, named by ``path``: ``max_epochs`` >= 1, or -1 for no epoch limit
+    (Lightning's meaning: training then stops at ``max_steps``, which must be set, as the learning-rate
+    schedule spans the steps); ``max_steps`` >= 1, or -1 for no step limit; ``accumulate_grad_batches``
+    and ``log_every_n_steps`` >= 1. ``None`` leaves an option to Lightning's default."""
+    limits = {"max_epochs": f", or -1 to train until {path}.max_steps", "max_steps": ", or -1 for no step limit",
+              "accumulate_grad_batches": "", "log_every_n_steps": ""}
+    for name, or_unlimited in limits.items():
+        value = options.get(name)
+        if value is None or (value == -1 and or_unlimited and not isinstance(value, bool)):
+            continue
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{path}.{name}={value!r}: must be a whole number >= 1{or_unlimited}")
+    if options.get("max_epochs") == -1 and options.get("max_steps") in (-1, None):
+        raise ValueError(f"{path}.max_epochs=-1 sets no epoch limit, so training would never end: set "
+                         f"{path}.max_steps >= 1 (training stops there; the learning-rate schedule spans it), "
+                         "or max_epochs >= 1")

@@ -38,6 +38,11 @@ OPTIONS = {
     ("task=eval", "simulator.resolution=big"): "simulator 'houses': option resolution='big' must be int",
     ("task=eval", "+simulator.resoluton=32"): "unknown option(s) resoluton",
     ("task=eval", "correction=trust_region", "correction.tau=far"): "correction 'trust_region': option tau='far'",
+    ("task=sft", "trainer.max_epochs=-3"): "trainer.max_epochs=-3: must be a whole number >= 1, or -1 to train until "
+                                           "trainer.max_steps",
+    ("task=sft", "trainer.max_epochs=-1"): "trainer.max_epochs=-1 sets no epoch limit, so training would never end: "
+                                           "set trainer.max_steps >= 1",  # it died in the LR schedule (infinity)
+    ("task=ecf", "+ecf.trainer.max_epochs=0"): "ecf.trainer.max_epochs=0: must be a whole number >= 1",
 }
 
 
