@@ -7,6 +7,7 @@ import gzip
 import json
 import logging
 import os
+import re
 import subprocess
 import sys
 import time
@@ -14,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from decovln.core.artifacts import (
     ArtifactError, TMP_INFIX, building, clean_cache, clean_stale, is_complete, owner_tag,
@@ -21,7 +23,7 @@ from decovln.core.artifacts import (
 from decovln.core.builders import build_policy
 from decovln.core.demos import EpisodeStore
 from decovln.core.episodes import read_episodes
-from decovln.core.training.fit import check_checkpoint
+from decovln.core.training.fit import set_aside_unreadable
 from decovln.core.types import EpisodeError
 
 
@@ -70,11 +72,18 @@ def test_a_truncated_demo_array_names_the_file_and_the_entry(tmp_path):
         EpisodeStore(tmp_path / "demos").load(0)
 
 
-def test_a_corrupt_last_checkpoint_names_the_file_and_the_resume_option(tmp_path):
+def test_a_corrupt_last_checkpoint_is_set_aside_with_a_warning(tmp_path, caplog):
+    """Issue 31: every rerun failed on it until it was deleted by hand (training over it: tests/training)."""
     last = tmp_path / "last.ckpt"
     last.write_bytes(b"PK\x03\x04 not really a zip")
-    with pytest.raises(ArtifactError, match=r"last.ckpt: cannot be read .*delete it .*sft.resume=false"):
-        check_checkpoint(last, "sft.resume")
+    with caplog.at_level(logging.WARNING):
+        aside = set_aside_unreadable(last, "sft.resume")
+    assert not last.exists() and aside.parent == tmp_path and aside.name.startswith("last.ckpt.unreadable-")
+    assert aside.read_bytes() == b"PK\x03\x04 not really a zip"
+    assert re.search(rf"{last}: cannot be read .*moved to {aside.name} .*starts from the beginning .*sft.resume=false",
+                     caplog.text)
+    torch.save({"global_step": 3}, last)
+    assert set_aside_unreadable(last, "sft.resume") is None and last.exists()  # a whole one stays
 
 
 def test_a_corrupt_policy_folder_names_the_folder(tmp_path):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+
 import pytest
 import torch
 from training_helpers import make_samples
@@ -61,6 +63,27 @@ def test_resume_continues_from_the_last_checkpoint(tiny_vlm, samples, tmp_path):
     fit(fresh, samples, None, {**TRAINER, "max_steps": 4}, resume=True, **run)
     ckpt = torch.load(tmp_path / "ckpt" / "last.ckpt", weights_only=True)
     assert ckpt["global_step"] == 4
+
+
+def test_an_unreadable_last_checkpoint_is_set_aside_and_training_starts_over(tiny_vlm, samples, tmp_path, caplog):
+    """Issue 31: a truncated last.ckpt failed every rerun until it was deleted by hand."""
+    (tmp_path / "ckpt").mkdir()
+    (tmp_path / "ckpt" / "last.ckpt").write_bytes(b"PK\x03\x04 cut short by a kill")
+    with caplog.at_level(logging.WARNING):
+        fit(tiny_vlm(), samples, None, {**TRAINER, "max_steps": 2}, {"lr_lm": 1e-3}, {"batch_size": 2},
+            ckpt_dir=tmp_path / "ckpt", resume=True, resume_option="sft.resume")
+    [aside] = (tmp_path / "ckpt").glob("last.ckpt.unreadable-*")
+    assert aside.read_bytes() == b"PK\x03\x04 cut short by a kill"
+    assert "last.ckpt: cannot be read" in caplog.text and "sft.resume=false" in caplog.text
+    assert torch.load(tmp_path / "ckpt" / "last.ckpt", weights_only=True)["global_step"] == 2
+
+
+def test_no_epoch_limit_trains_to_max_steps_under_the_lr_schedule(tiny_vlm, samples, tmp_path):
+    """``max_epochs=-1`` with ``max_steps``: Lightning's "until max_steps" (it died with OverflowError
+    in the schedule when max_steps was unset too; that case is refused at start-up, tests/core/test_catalogue)."""
+    fit(tiny_vlm(), samples, None, {**TRAINER, "max_epochs": -1, "max_steps": 3}, {"lr_lm": 1e-3}, {"batch_size": 2},
+        ckpt_dir=tmp_path / "ckpt")
+    assert torch.load(tmp_path / "ckpt" / "last.ckpt", weights_only=True)["global_step"] == 3
 
 
 def test_frozen_vision_tower_gets_no_updates(tiny_vlm, samples, tmp_path):

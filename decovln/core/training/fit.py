@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import logging
+import os
+import time
 import zipfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -13,7 +16,6 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig
 from torch.utils.data import Dataset
 
-from decovln.core.artifacts import load_error
 from decovln.core.config import resolved_dict
 from decovln.core.interfaces import TrainablePolicy
 from decovln.core.loggers import RunLogger
@@ -21,6 +23,7 @@ from decovln.core.training.data import PolicyDataModule
 from decovln.core.training.module import OptimConfig, PolicyModule
 
 DATA_OPTIONS = ("batch_size", "num_workers", "augment", "seed")
+log = logging.getLogger(__name__)
 
 
 def fit(
@@ -41,8 +44,9 @@ def fit(
     ``cfg_trainer``: ``lightning.Trainer`` options (``conf/trainer``); ``cfg_optim``: ``OptimConfig``
     fields; ``cfg_data``: ``batch_size``, ``num_workers``, ``augment``, ``seed``. Checkpoints (the
     latest and ``last.ckpt``) go to ``ckpt_dir``; ``resume`` continues from ``last.ckpt`` there when it
-    exists (``resume_option`` names the option in the error of an unreadable one). ``save_dir``:
-    global rank 0 writes ``policy.save(save_dir)`` after training.
+    exists; an unreadable one is moved aside with a warning (``resume_option`` names the option that
+    turns resuming off) and training starts over. ``save_dir``: global rank 0 writes
+    ``policy.save(save_dir)`` after training.
     """
     data = resolved_dict(cfg_data)
     unknown = sorted(set(data) - set(DATA_OPTIONS))
@@ -60,7 +64,7 @@ def fit(
     )
     last = ckpt_dir / "last.ckpt"
     if resume and last.exists():
-        check_checkpoint(last, resume_option)
+        set_aside_unreadable(last, resume_option)
     trainer.fit(module, datamodule=datamodule, ckpt_path=str(last) if resume and last.exists() else None)
     if save_dir is not None:
         if trainer.is_global_zero:
@@ -70,17 +74,32 @@ def fit(
     return policy
 
 
-def check_checkpoint(path: Path, resume_option: str) -> None:
-    """Raise ``ArtifactError`` unless ``path`` is a whole torch checkpoint (a zip whose members'
-    CRCs match), naming it and how to go on: a killed save leaves it cut short."""
-    remedy = f"delete it to train from the start, or set {resume_option}=false"
+def checkpoint_problem(path: Path) -> str | None:
+    """Why ``path`` is not a whole torch checkpoint (a zip whose members' CRCs match; a killed save
+    leaves it cut short), or ``None``."""
     try:
         with zipfile.ZipFile(path) as archive:
             bad = archive.testzip()
     except (OSError, zipfile.BadZipFile) as exc:
-        raise load_error(path, exc, remedy) from None
-    if bad is not None:
-        raise load_error(path, RuntimeError(f"member {bad} is corrupt"), remedy)
+        return f"{type(exc).__name__}: {exc}"
+    return None if bad is None else f"member {bad} is corrupt"
+
+
+def set_aside_unreadable(path: Path, resume_option: str) -> Path | None:
+    """Rename an unreadable checkpoint to ``<name>.unreadable-<time>`` beside it, with a warning, so
+    that training starts over instead of failing on every rerun; the new name, or ``None`` when
+    ``path`` is whole."""
+    problem = checkpoint_problem(path)
+    if problem is None:
+        return None
+    aside = path.with_name(f"{path.name}.unreadable-{time.strftime('%Y%m%d-%H%M%S')}")
+    try:
+        os.replace(path, aside)
+    except FileNotFoundError:  # another rank moved it first
+        pass
+    log.warning("%s: cannot be read (%s); moved to %s and training starts from the beginning "
+                "(%s=false never resumes)", path, problem, aside.name, resume_option)
+    return aside
 
 
 @torch.no_grad()
