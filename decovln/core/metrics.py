@@ -181,12 +181,15 @@ def _drop_unfinished_line(path: Path) -> None:
             f.truncate(data.rfind(b"\n") + 1)
 
 
-def read_metrics(path: str | os.PathLike) -> list[dict[str, Any]]:
-    """Read a per-episode JSONL file; malformed lines and duplicate ids raise naming file and line."""
+def read_metrics(path: str | os.PathLike, whole_lines: bool = False) -> list[dict[str, Any]]:
+    """Read a per-episode JSONL file; malformed lines and duplicate ids raise naming file and line.
+    ``whole_lines``: a last line without its newline (cut by a kill) is left out instead."""
     records: list[dict[str, Any]] = []
     seen: dict[str, int] = {}
     with Path(path).open(encoding="utf-8") as f:
         for lineno, line in enumerate(f, 1):
+            if whole_lines and not line.endswith("\n"):
+                break
             if not line.strip():
                 continue
             try:

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from omegaconf import DictConfig
 
 from decovln.core.artifacts import (
     ArtifactError, TMP_INFIX, building, clean_cache, clean_stale, is_complete, owner_tag,
@@ -23,8 +24,12 @@ from decovln.core.artifacts import (
 from decovln.core.builders import build_policy
 from decovln.core.demos import EpisodeStore
 from decovln.core.episodes import read_episodes
+from decovln.core.graph.eval import evaluate
+from decovln.core.loggers import NoLogger
+from decovln.core.tasks import RunContext
 from decovln.core.training.fit import set_aside_unreadable
 from decovln.core.types import EpisodeError
+from tests.conftest import compose_config
 
 
 def entry(tmp_path: Path) -> Path:
@@ -84,6 +89,30 @@ def test_a_corrupt_last_checkpoint_is_set_aside_with_a_warning(tmp_path, caplog)
                      caplog.text)
     torch.save({"global_step": 3}, last)
     assert set_aside_unreadable(last, "sft.resume") is None and last.exists()  # a whole one stays
+
+
+def test_an_eval_shard_that_lost_records_is_named_and_run_again(tmp_path, caplog):
+    """Issue 31: a shard that lost its last whole line gave "merged shards miss 1 and add 0 episodes"
+    with neither the file nor the fix; one cut mid-line was named but not re-run."""
+    def shard(i: int) -> tuple[DictConfig, RunContext]:
+        cfg = compose_config(["scale=smoke", "logger=none", "policy=forward", "policy.stop_after=8", "memory=recent",
+                              "eval.maps=0", "eval.num_workers=1", f"eval.shard={i}/2"], runs_dir=tmp_path / "runs")
+        return cfg, RunContext(tmp_path / "run", Path(cfg.paths.cache), NoLogger())
+
+    assert "shard" in evaluate(*shard(0))
+    whole = evaluate(*shard(1))["records"]
+    path = next((tmp_path / "runs" / "cache" / "eval").glob("*/shard-1-of-2.jsonl"))
+    lines = path.read_text().splitlines(keepends=True)
+    lost = json.loads(lines[-1])["episode_id"]
+    for damaged in ("".join(lines[:-1]), "".join(lines[:-1]) + lines[-1][: len(lines[-1]) // 2]):
+        path.write_text(damaged)
+        caplog.clear()
+        with caplog.at_level(logging.WARNING):
+            again = evaluate(*shard(0))["records"]
+        assert f"{path}: the records of 1 of its" in caplog.text and lost in caplog.text
+        assert [r["episode_id"] for r in again] == [r["episode_id"] for r in whole]
+        assert [r["spl"] for r in again] == [r["spl"] for r in whole]  # the same episode, run again
+        assert path.read_text().endswith("\n") and not path.with_suffix(".jsonl.partial").exists()
 
 
 def test_a_corrupt_policy_folder_names_the_folder(tmp_path):

@@ -2,15 +2,17 @@
 records cached under ``<cache>/eval/<hash(key)>`` (``task=eval``).
 
 ``eval.shard=i/n`` runs every n-th episode; shards of one evaluation meet in one cache folder and
-are merged, checked against the exact episode set, as soon as the last one finishes. A finished
-evaluation is not run again. Two jobs that need the same evaluation run it once (a lock; the second
-waits, then reads it). Top-down maps and videos of the first ``eval.maps`` episodes (of each shard)
+are merged, checked against the exact episode set, as soon as the last one finishes; a finished
+shard file that lost records (its last whole line, or a line cut mid-way) is named and re-run for
+the missing episodes first. A finished evaluation is not run again. Two jobs that need the same
+evaluation run it once (a lock; the second waits, then reads it). Top-down maps and videos of the first ``eval.maps`` episodes (of each shard)
 go into the run directory.
 """
 
 from __future__ import annotations
 
 import functools
+import logging
 import math
 import os
 from pathlib import Path
@@ -33,6 +35,7 @@ from decovln.core.tasks import RunContext
 from decovln.core.types import Episode
 from decovln.core.visualize import plot_topdown, save_video, topdown_video_frames, video_format
 
+log = logging.getLogger(__name__)
 ENDINGS = ("stop", "limit", "abort")  # how episodes end (EpisodeResult.ended_by)
 RECORD_FORMAT = 2  # 2: records carry memory_bytes, select_ms and reference_length
 
@@ -57,7 +60,9 @@ def merge_shards(folder: Path, count: int, expected_ids: list[str]) -> list[dict
         raise ValueError(f"{folder}: shards overlap; duplicate episode ids {sorted({i for i in ids if ids.count(i) > 1})[:5]}")
     if set(ids) != set(expected_ids):
         missing, extra = set(expected_ids) - set(ids), set(ids) - set(expected_ids)
-        raise ValueError(f"{folder}: merged shards miss {len(missing)} and add {len(extra)} episodes")
+        raise ValueError(f"{folder}: merged shards miss {len(missing)} episodes {sorted(missing)[:5]} and add "
+                         f"{len(extra)} {sorted(extra)[:5]} (records of another evaluation?); delete {folder} "
+                         "to evaluate again")
     order = {e: i for i, e in enumerate(expected_ids)}
     return sorted(records, key=lambda r: order[r["episode_id"]])
 
@@ -127,6 +132,9 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
     if not all((folder / f"shard-{i}-of-{count}.jsonl").exists() for i in range(count)):
         print(f"shard {index}/{count} written to {shard_path}; the merge waits for the other shards")
         return {"shard": shard_path}
+    for i in range(count):
+        _complete_shard(cfg, ctx, folder / f"shard-{i}-of-{count}.jsonl", all_episodes[i::count], all_episodes,
+                        limit, label)
     records = merge_shards(folder, count, [e.episode_id for e in all_episodes])
     summary = aggregate(records, METRIC_KEYS, seed=int(cfg.seed))
     summary["parse_failures"] = {"mean": sum(r["parse_failures"] for r in records) / max(1, sum(r["decisions"] for r in records))}
@@ -149,6 +157,29 @@ def _run_shard(cfg: DictConfig, ctx: RunContext, mine: list[Episode], all_episod
                                description=f"eval {label or ''}".strip(),
                                on_result=lambda r: writer.write(r.episode_id, r.record()))
     _pictures(cfg, ctx, results, all_episodes)
+
+
+def _complete_shard(cfg: DictConfig, ctx: RunContext, path: Path, episodes: list[Episode],
+                    all_episodes: list[Episode], limit: int | None, label: str | None) -> None:
+    """Re-run the episodes of a finished shard that its file lacks (its last whole line lost, or a
+    line cut mid-way), with a warning naming the file: it is resumed as the ``.partial`` it was."""
+    partial = path.with_suffix(".jsonl.partial")
+    with artifact_lock(path):
+        if path.exists():  # (else a job re-running it was killed: its partial resumes)
+            missing = _missing_records(path, episodes)
+            if not missing:
+                return
+            log.warning("%s: the records of %d of its %d episodes are missing (%s); running them again", path,
+                        len(missing), len(episodes), ", ".join(missing[:5]))
+            os.replace(path, partial)
+        _run_shard(cfg, ctx, episodes, all_episodes, limit, partial, label)
+        os.replace(partial, path)
+
+
+def _missing_records(path: Path, episodes: list[Episode]) -> list[str]:
+    """The ids of ``episodes`` without a whole record in ``path`` (a last line cut short is none)."""
+    recorded = {r["episode_id"] for r in read_metrics(path, whole_lines=True)}
+    return [e.episode_id for e in episodes if e.episode_id not in recorded]
 
 
 def rollout_job(cfg: DictConfig, ctx: RunContext, keep_frames: int = 0, step_limit: int | None = None) -> RolloutJob:
