@@ -315,6 +315,11 @@ class Policy(ABC):
     def end_episode(self, episode_id: str) -> None:
         """Called by the loop when an episode ends (a policy may drop what it cached for it)."""
 
+    def episode_nbytes(self, episode_id: str) -> int:
+        """Bytes the policy holds for the episode between decisions (cached tokens, keys and values),
+        counted in a served session's byte budget; 0 (the default): nothing."""
+        return 0
+
     @abstractmethod
     def act(self, contexts: Sequence[PolicyContext]) -> list[ActionChunk]: ...
 

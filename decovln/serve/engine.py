@@ -104,6 +104,14 @@ class PolicyEngine:
         state.actions.extend(int(a) for a in chunk.actions)
         return Decision(chunk, int(state.info["frame_seq"]), timings)
 
+    def held_bytes(self, state: SlotState | None) -> int:
+        """What an episode holds between its steps: the frames the loop keeps, the memory strategy's
+        state and the policy's caches for it (``Policy.episode_nbytes``)."""
+        if state is None:
+            return 0
+        memory = state.memory.nbytes if state.memory is not None else 0
+        return state.history.nbytes + memory + self.policy.episode_nbytes(state.episode.episode_id)
+
     def close(self, state: SlotState) -> None:
         """Free what the session held: the policy's per-episode cache, the memory and the frames."""
         self.policy.end_episode(state.episode.episode_id)

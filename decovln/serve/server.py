@@ -11,7 +11,8 @@ Bounded everything: message size (an oversize message gets a ``too_large`` error
 are cut by the transport), connections (and the time one may take to say ``hello``), sessions, the
 frame queue, the transport's receive queue, and bytes: frames are stored at no more than
 ``max_image_pixels`` (larger cameras are downscaled as they are decoded), and what a session holds
-(its queued frames, the loop's frames and the memory strategy's state) stays within
+(its queued frames, the loop's frames, the memory strategy's state and the policy's caches for the
+episode) stays within
 ``max_session_bytes``, all sessions together within ``max_bytes``. A session silent for
 ``idle_timeout_s`` is closed and its memory freed. A robot whose connection drops keeps its session
 until then and resumes it with ``hello(resume=<session>)``; a detached session gives way, oldest
@@ -144,15 +145,14 @@ class Session:
 
     @property
     def nbytes(self) -> int:
-        """What the session holds: queued frames, frames being observed, the frames the loop keeps and
-        the memory strategy's state."""
+        """What the session holds: queued frames, frames being observed, the frames the loop keeps,
+        the memory strategy's state and the policy's caches for the episode."""
         return self.queued_bytes + self.working_bytes + self.held_bytes
 
-    def settle(self) -> None:
-        """(event loop, no step of this session running) Count what the episode state holds now: the
-        frames being observed are in it, or dropped."""
-        memory = self.state.memory.nbytes if self.state is not None and self.state.memory is not None else 0
-        self.held_bytes = (self.state.history.nbytes if self.state is not None else 0) + memory
+    def settle(self, held_bytes: int) -> None:
+        """(event loop, no step of this session running) Count what the episode state holds now
+        (``PolicyEngine.held_bytes``): the frames being observed are in it, or dropped."""
+        self.held_bytes = held_bytes
         self.working_bytes = 0
 
     def push(self, frame: StreamedFrame) -> None:
@@ -455,7 +455,7 @@ class PolicyServer:
         session.take()
         await self._compute(self.engine.close, session.state)
         session.state = await self._compute(self.engine.open, episode_node)
-        session.settle()
+        session.settle(self.engine.held_bytes(session.state))
         await session.connection.send(protocol.pack({"type": "reset_ok", "session": session.id}))
 
     # ------------------------------------------------------------------ compute
@@ -480,7 +480,7 @@ class PolicyServer:
                     ref = {"req": act.req} if act else {"seq": frames[-1].seq if frames else -1}
                     reply = ProtocolError("internal", f"{type(exc).__name__}: {exc}", ref=ref).reply()
                 finally:
-                    session.settle()
+                    session.settle(self.engine.held_bytes(session.state))
                 if reply is not None:
                     await self._send(session, reply)
 

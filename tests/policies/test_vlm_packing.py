@@ -103,8 +103,21 @@ def test_act_is_independent_of_batching_and_streams_stay_bounded(packed, stream)
     assert s.frames() <= held and len(s.actions) == 30
     if packed.layout.pooled:  # frames older than the recent window keep their pooled tokens only
         assert set(s.full) == {27, 28, 29, 30}
+    held_bytes = packed.episode_nbytes("a")  # what a served session's byte budget counts for the policy
+    assert held_bytes >= s.nbytes() > 0 and packed.episode_nbytes("nobody") == 0
     packed.end_episode("a")
     assert "a" not in packed.streams.streams and "b" in packed.streams.streams
+    assert packed.episode_nbytes("a") == 0 < packed.episode_nbytes("b")
+
+
+def test_the_per_decision_prompt_counts_its_cached_tokens(stream):
+    history, actions, masks = stream
+    policy = VLMPolicy(corpus=INSTRUCTIONS, packing=False, history=8, vocabulary="symbols", **TINY)
+    policy.act(contexts(history, actions, masks, "a")[:2])
+    cached = [t for k, t in policy.frame_cache.tokens.items() if k[0] == "a"]
+    assert policy.episode_nbytes("a") == sum(t.numel() * t.element_size() for t in cached) > 0
+    policy.end_episode("a")
+    assert policy.episode_nbytes("a") == 0
 
 
 def test_training_steps_lower_the_loss_and_save_load_keeps_packing(packed, stream, tmp_path):

@@ -14,12 +14,16 @@ import pytest
 from PIL import Image
 from websockets.sync.client import ClientConnection, connect
 
+from decovln.core.builders import memory_factory
 from decovln.core.episodes import validate_split
 from decovln.core.geometry import xy_to_position
 from decovln.core.interfaces import SIMULATORS
 from decovln.core.types import Episode, EpisodeError
 from decovln.serve import protocol
+from decovln.plugins.policies.vlm import VLMPolicy
+from decovln.serve.engine import PolicyEngine
 from decovln.serve.server import ServerOptions
+from tests.policies.policy_helpers import TINY
 from tests.serve.conftest import CAMERA, act, forward_engine, frame, open_session, receive, send
 
 UNIFORM = {"name": "uniform", "k": 8}  # the loop keeps every frame of the episode: bytes grow with frames
@@ -119,6 +123,21 @@ def test_a_session_holds_no_more_bytes_than_its_budget_and_reset_frees_them(make
     assert receive(ws)["type"] == "reset_ok"
     chunk, errors = stream(ws, range(12, 16), req=3)
     assert not errors and chunk["frame_seq"] == 15 and server.call(server.server.held_bytes) == 4 * FRAME_BYTES
+
+
+def test_a_sessions_bytes_count_the_policys_caches_for_its_episode(make_server):
+    policy = VLMPolicy(corpus=["walk to the kitchen"], packing=True, history=8, vocabulary="symbols", **TINY)
+    server = make_server(PolicyEngine(policy, memory_factory({"name": "recent", "k": 8})), max_image_pixels=PIXELS)
+    ws, _ = open_session(server.url)
+    chunk, errors = stream(ws, range(6), req=1)
+    assert not errors and chunk["frames_observed"] == 6
+    session = server.call(lambda: next(iter(server.server.sessions.values())))
+    cached = server.call(lambda: policy.episode_nbytes(session.state.episode.episode_id))
+    frames = server.call(lambda: session.state.history.nbytes + session.state.memory.nbytes)
+    assert cached > 0 and server.call(server.server.held_bytes) == frames + cached  # the stream's keys and values
+    send(ws, {"type": "reset"})
+    assert receive(ws)["type"] == "reset_ok"
+    assert server.call(lambda: policy.episode_nbytes(session.state.episode.episode_id)) == 0
 
 
 def test_detached_sessions_give_their_bytes_to_live_robots_and_hear_session_expired(make_server):

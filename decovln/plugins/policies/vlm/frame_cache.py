@@ -87,6 +87,10 @@ class FrameTokenCache:
             del self.tokens[key]
             self.pooled.discard(key)
 
+    def nbytes(self, episode_id: str) -> int:
+        """Bytes of the episode's cached tokens."""
+        return sum(t.numel() * t.element_size() for k, t in list(self.tokens.items()) if k[0] == episode_id)
+
     def end_episode(self, episode_id: str) -> None:
         for key in [k for k in self.tokens if k[0] == episode_id]:
             del self.tokens[key]

@@ -281,6 +281,11 @@ class VLMPolicy(TrainablePolicy):
         if self.options["packing"]:
             self.streams.end_episode(episode_id)
 
+    def episode_nbytes(self, episode_id: str) -> int:
+        """The episode's cached visual tokens and, packed, its stream's keys and values."""
+        stream = self.streams.nbytes(episode_id) if self.options["packing"] else 0
+        return self.frame_cache.nbytes(episode_id) + stream
+
     @torch.no_grad()
     def act(self, contexts: Sequence[PolicyContext]) -> list[ActionChunk]:
         if not contexts:

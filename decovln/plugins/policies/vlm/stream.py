@@ -83,6 +83,10 @@ class PackedStreams:
     def end_episode(self, episode_id: str) -> None:
         self.streams.pop(episode_id, None)
 
+    def nbytes(self, episode_id: str) -> int:
+        stream = self.streams.get(episode_id)
+        return 0 if stream is None else stream.nbytes()
+
     def _stream(self, c: PolicyContext) -> EpisodeStream:
         stream = self.streams.get(c.episode.episode_id)
         if stream is None or c.t < stream.last_t:  # a new run of the episode
