@@ -418,6 +418,7 @@ class SequenceSamples(Dataset):
         self.index: list[SampleIndex] = []
         self.scenes: list[str] = []
         self.selections: list[dict[int, tuple[list[int], np.ndarray | None]]] = []
+        self._targets: list[list[tuple[Action, ...]]] = []
         for e in range(len(store)):
             episode = store.load(e)
             self.scenes.append(str(episode.meta.get("scene_id", "")))
@@ -427,14 +428,16 @@ class SequenceSamples(Dataset):
             text_emb = encode_text(episode.instruction) if encode_text is not None else None
             self.index.append(SampleIndex(e, 0, [], None))
             self.selections.append(replay_selections(episode, make_memory, text_emb, steps))
+            actions = np.asarray(episode.actions)
+            self._targets.append([tuple(Action(int(a)) for a in actions[t: t + chunk]) for t in sorted(self.selections[-1])])
 
     def __len__(self) -> int:
         return len(self.index)
 
     def decisions(self, i: int) -> list[tuple[Action, ...]]:
-        """The targets of sample ``i``'s decisions, in step order."""
-        actions = np.asarray(self.store.load(self.index[i].episode).actions)
-        return [tuple(Action(int(a)) for a in actions[t: t + self.chunk]) for t in sorted(self.selections[i])]
+        """The targets of sample ``i``'s decisions, in step order (kept from the replay: the
+        statistics and the majority baseline read every sample's)."""
+        return self._targets[i]
 
     def __getitem__(self, i: int) -> EpisodeSequence:
         e = self.index[i].episode

@@ -81,9 +81,7 @@ def test_packaged_base_matches_its_recipe_and_loads(name):
     the data and the code's defaults that enter the key are unchanged), and it loads."""
     info = bases.base_info(name)
     cfg = compose_config([f"scale={info['scale']}", "logger=none", "task=pretrain_policy", f"task.base={name}"])
-    # options made explicit after the build that leave its SFT key unchanged (the key check below)
-    explicit = {"policy.packing=false"}
-    recipe = [str(o) for o in cfg.task.recipe if str(o) not in explicit]
+    recipe = [str(o) for o in cfg.task.recipe]
     assert recipe == info["recipe"], "conf/task/pretrain_policy.yaml's recipe changed"
     assert config_hash(sft_key(recipe_config(cfg))) == config_hash(bases.base_key(name))
     policy = POLICIES.build(compose_config([f"scale={info['scale']}", f"policy.pretrained=base:{name}"]).policy)
