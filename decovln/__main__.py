@@ -14,6 +14,7 @@ from decovln.core.registry import RegistryError
 from decovln.core.run import run_task
 
 log = logging.getLogger("decovln")
+INTERRUPTED = "interrupted: every finished artifact stays in {cache}; the same command resumes from them"
 
 register_configs()
 
@@ -27,8 +28,7 @@ def app(cfg: DictConfig) -> None:
         log.error("%s", exc)
         sys.exit(2)
     except KeyboardInterrupt:
-        log.warning("interrupted: every finished artifact stays in %s; the same command resumes from them",
-                    cfg.paths.cache)
+        log.warning(INTERRUPTED.format(cache=cfg.paths.cache))
         sys.exit(130)
 
 
@@ -36,7 +36,7 @@ def main() -> None:
     try:
         app()
     except KeyboardInterrupt:  # a multirun's launcher, outside any one job
-        print("interrupted: every finished artifact stays in the cache; the same command resumes from them", file=sys.stderr)
+        print(INTERRUPTED.format(cache="the cache"), file=sys.stderr)
         sys.exit(130)
 
 

@@ -24,9 +24,9 @@ at stride 1 (same targets, same memory selections), so one pass over an episode 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
-import hashlib
 import shutil
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
@@ -212,18 +212,24 @@ FrameFeatures = Callable[[int], np.ndarray]
 """Cached per-frame features of the ``e``-th stored episode, ``[T+1, ...]`` (``frame_features``)."""
 
 
-FEATURE_MEMO_STORES = 2
+FEATURE_MEMO_STORES = 3
 """How many stores' frame features a process keeps for reuse (the main job's VLM rows, its ECF and
-their replayed demos read the same demos through the same frozen tower)."""
+their replayed demos read the same demos through the same frozen tower; ECF rounds add their own)."""
 _FEATURE_MEMO: OrderedDict[tuple[str, str], FrameFeatures] = OrderedDict()
 
 
 def _store_identity(store: EpisodeStore) -> str:
-    """The store's folder and contents: its completion marker (checksums of every file) when it
-    has one, else its episode folders."""
-    marker = store.root / COMPLETE_MARKER
-    content = marker.read_text() if marker.is_file() else "\n".join(f.name for f in store.folders)
-    return f"{store.root.resolve()}:{hashlib.sha256(content.encode()).hexdigest()}"
+    """The store's folder and contents: each episode's ``meta.json`` by size and modification time
+    (a store rebuilt at the same path differs), and the completion marker of the store or of the
+    artifact that holds it (checksums of every file)."""
+    digest = hashlib.sha256(str(store.root.resolve()).encode())
+    for marker in (store.root / COMPLETE_MARKER, store.root.parent / COMPLETE_MARKER):
+        if marker.is_file():
+            digest.update(marker.read_bytes())
+    for folder in store.folders:
+        meta = (folder / "meta.json").stat()
+        digest.update(f"{folder.name}:{meta.st_size}:{meta.st_mtime_ns}".encode())
+    return digest.hexdigest()
 
 
 def cached_frame_features(policy: TrainablePolicy, store: EpisodeStore) -> FrameFeatures | None:
@@ -233,7 +239,7 @@ def cached_frame_features(policy: TrainablePolicy, store: EpisodeStore) -> Frame
     if not len(store) or policy.frame_features(store.load(0).frames()[:1]) is None:
         return None
     encoder_key = policy.frame_features_key()
-    memo = (_store_identity(store), encoder_key) if encoder_key is not None else None
+    memo = None if encoder_key is None else (_store_identity(store), f"{type(policy).__qualname__}:{encoder_key}")
     if memo in _FEATURE_MEMO:
         _FEATURE_MEMO.move_to_end(memo)
         return _FEATURE_MEMO[memo]
@@ -444,12 +450,11 @@ class SequenceSamples(Dataset):
         episode = self.store.load(e)
         actions = np.asarray(episode.actions)
         decisions = []
-        for t, (memory, mask) in sorted(self.selections[i].items()):
+        for (t, (memory, mask)), target in zip(sorted(self.selections[i].items()), self._targets[i]):
             weights = None
             if self.inflection_weight != 1.0:
                 weights = inflection_weights(actions, t, self.chunk, self.inflection_weight)
-            target = [Action(int(a)) for a in actions[t: t + self.chunk]]
-            decisions.append(Decision(t, target, memory, mask, weights))
+            decisions.append(Decision(t, list(target), memory, mask, weights))
         last = decisions[-1].t + 1  # frames after the last decision reach no decision
         features = None if self.features is None else np.asarray(self.features(e)[:last])
         return EpisodeSequence(

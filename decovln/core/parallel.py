@@ -87,6 +87,18 @@ def _init_worker(job: RolloutJob) -> None:
     _JOB = job
 
 
+def _start_pool(ctx: Any, num_workers: int, job: RolloutJob) -> Any:
+    """The worker pool, its processes spawned with Ctrl-C ignored (an ignored signal stays ignored in
+    a spawned process, so also while it imports); the parent's own handler is put back at once."""
+    if threading.current_thread() is not threading.main_thread():  # only the main thread sets handlers
+        return ctx.Pool(num_workers, initializer=_init_worker, initargs=(job,))
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        return ctx.Pool(num_workers, initializer=_init_worker, initargs=(job,))
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def _run_batch(batch: list[tuple[int, Episode]],
                on_result: Callable[[EpisodeResult], None] | None = None) -> list[EpisodeResult]:
     global _WORKER
@@ -137,7 +149,7 @@ def run_rollouts(
         if mp.get_start_method(allow_none=True) not in (None, *mp.get_all_start_methods()):
             mp.set_start_method("spawn", force=True)
         ctx = mp.get_context("spawn")
-        pool = ctx.Pool(num_workers, initializer=_init_worker, initargs=(job,))
+        pool = _start_pool(ctx, num_workers, job)
         try:
             for batch_results in track(pool.imap_unordered(_run_batch, batches), description, len(batches), "batch"):
                 results.extend(batch_results)

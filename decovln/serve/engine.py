@@ -7,7 +7,8 @@ reset with the instruction), ``observe`` encodes and remembers streamed frames a
 Reference policies that need the expert (``policy=expert``) get it from a server-side simulator
 holding the episode's scene; the same simulator checks a robot's streamed episode as the dataset
 checks episode files (``decovln.core.episodes.check_episode``). Every method runs on the server's
-single compute thread.
+single compute thread, except that the event loop may read ``held_bytes`` of a session between its
+steps (sizes of that session's own caches, which only its steps change).
 """
 
 from __future__ import annotations

@@ -140,6 +140,7 @@ class Session:
     queued_bytes: int = 0
     working_bytes: int = 0  # frames taken off the queue, being observed on the compute thread
     held_bytes: int = 0  # the episode state's, as of the last step (``settle``)
+    refused: int | None = None  # seq of the newest frame, refused over budget (None: the newest was admitted)
     wake: asyncio.Event = field(default_factory=asyncio.Event)
     worker: asyncio.Task | None = None
 
@@ -288,8 +289,9 @@ class PolicyServer:
             pass
         finally:
             self._connections.discard(connection)
-            if session is not None and session.connection is connection:
-                session.connection = None  # kept for a resume until idle_timeout_s
+            for held in self.sessions.values():  # also one opened by a hello whose welcome never got out
+                if held.connection is connection:
+                    held.connection = None  # kept for a resume until idle_timeout_s
 
     async def _receive(self, connection: ServerConnection, hello_by: float | None) -> bytes | str:
         """The next message; before a session is open, only until ``hello_by`` (``hello_timeout``)."""
@@ -339,6 +341,7 @@ class PolicyServer:
             frame_size = protocol.fit_size(camera.width, camera.height, self.options.max_image_pixels)
             session = Session(session_id, state, camera, deque(maxlen=self.options.max_queue_frames), connection,
                               time.monotonic(), frame_size)
+            session.settle(await self._compute(self.engine.held_bytes, state))
             session.worker = asyncio.create_task(self._work(session))
             self.sessions[session_id] = session
         await connection.send(protocol.pack(self._welcome(session, resumed=False)))
@@ -371,6 +374,9 @@ class PolicyServer:
             return await self._compute(self.engine.episode, session_id, instruction, episode, source)
         except EpisodeError as exc:
             raise ProtocolError("malformed", str(exc)) from None
+        except Exception as exc:  # the scene could not be loaded to check it: this hello's error, not the server's
+            log.exception("%s of session %s: the check failed", source, session_id)
+            raise ProtocolError("internal", f"{source}: checking it failed: {type(exc).__name__}: {exc}") from None
 
     # ------------------------------------------------------------------ capacity and budgets
     def _detached(self, besides: Session | None = None) -> list[Session]:
@@ -399,7 +405,17 @@ class PolicyServer:
     async def _admit(self, session: Session, frame: StreamedFrame) -> None:
         """Queue ``frame`` within the byte budgets: the session's own oldest queued frames are dropped
         (counted) and detached sessions evicted (longest silent first) to make room; what still does not
-        fit is refused with ``over_budget``, naming the budget, and the session goes on."""
+        fit is refused with ``over_budget``, naming the budget, and the session goes on; until a frame
+        is admitted again (or a reset), its acts are refused too."""
+        try:
+            await self._make_room_for(session, frame)
+        except ProtocolError:
+            session.refused = frame.seq
+            raise
+        session.refused = None
+        session.push(frame)
+
+    async def _make_room_for(self, session: Session, frame: StreamedFrame) -> None:
         size, ref = frame_bytes(frame), {"seq": frame.seq}
         budget = self.options.max_session_bytes
         while session.nbytes + size > budget and session.drop_oldest():
@@ -420,7 +436,6 @@ class PolicyServer:
                                                    f"this frame's {size} it would exceed serve.max_bytes="
                                                    f"{self.options.max_bytes}: send reset to start a new episode (it "
                                                    "frees this session's), or try again later", ref=ref)
-        session.push(frame)
 
     def held_bytes(self) -> int:
         """Bytes of every session together (``Session.nbytes``)."""
@@ -444,6 +459,10 @@ class PolicyServer:
         if session.act is not None:
             raise ProtocolError("act_pending", f"act {req}: act {session.act.req} is still being answered; "
                                                "one act at a time per session", ref={"req": req})
+        if session.refused is not None:  # a chunk now would come from frames older than what the robot sees
+            raise ProtocolError("over_budget", f"act {req}: frame {session.refused}, the newest, was refused over "
+                                               "the byte budget; send reset to start a new episode (it frees the "
+                                               "session's frames), then act", ref={"req": req})
         session.act = PendingAct(req, time.perf_counter())
         session.wake.set()
 
@@ -453,10 +472,16 @@ class PolicyServer:
         episode = protocol.field(message, "episode", dict, required=False)
         episode_node = await self._episode(session.id, instruction, episode, "reset.episode")
         session.take()
+        session.refused = None
         await self._compute(self.engine.close, session.state)
-        session.state = await self._compute(self.engine.open, episode_node)
-        session.settle(self.engine.held_bytes(session.state))
-        await session.connection.send(protocol.pack({"type": "reset_ok", "session": session.id}))
+        state = await self._compute(self.engine.open, episode_node)
+        if session.id not in self.sessions:  # closed while it reset (the server stopping, the idle reaper)
+            await self._compute(self.engine.close, state)
+            return
+        session.state = state
+        session.settle(await self._compute(self.engine.held_bytes, state))
+        if session.connection is not None:
+            await session.connection.send(protocol.pack({"type": "reset_ok", "session": session.id}))
 
     # ------------------------------------------------------------------ compute
     async def _compute(self, fn, *args):

@@ -114,11 +114,14 @@ def test_a_session_holds_no_more_bytes_than_its_budget_and_reset_frees_them(make
     ws, _ = open_session(server.url)
     chunk, errors = stream(ws, range(8), req=1)
     assert not errors and chunk["frames_observed"] == 8 and server.call(server.server.held_bytes) == budget
-    chunk, errors = stream(ws, range(8, 12), req=2)  # the loop holds every frame: the session is full
+    for seq in range(8, 12):  # the loop holds every frame: the session is full
+        send(ws, frame(seq, "raw"))
+    errors = [receive(ws) for _ in range(4)]
     assert [e["seq"] for e in errors] == [8, 9, 10, 11] and all(e["code"] == "over_budget" for e in errors)
     assert f"serve.max_session_bytes={budget}" in errors[0]["message"] and "send reset" in errors[0]["message"]
-    assert not errors[0]["fatal"] and chunk["frames_observed"] == 8 and chunk["frame_seq"] == 7
-    assert server.call(server.server.held_bytes) == budget
+    assert not errors[0]["fatal"] and server.call(server.server.held_bytes) == budget
+    refused = act(ws, 2)  # a chunk now would come from frame 7 while the robot sees frame 11
+    assert refused["code"] == "over_budget" and refused["req"] == 2 and "frame 11, the newest" in refused["message"]
     send(ws, {"type": "reset"})
     assert receive(ws)["type"] == "reset_ok"
     chunk, errors = stream(ws, range(12, 16), req=3)
@@ -157,10 +160,13 @@ def test_detached_sessions_give_their_bytes_to_live_robots_and_hear_session_expi
     third, _ = open_session(server.url)  # two live robots: the third gets what is left of the server's bytes
     chunk, errors = stream(third, range(4), req=1)
     assert not errors and chunk["frames_observed"] == 4
-    chunk, errors = stream(third, range(4, 6), req=2)
+    for seq in range(4, 6):
+        send(third, frame(seq, "raw"))
+    errors = [receive(third) for _ in range(2)]
     assert [e["seq"] for e in errors] == [4, 5]
     assert all(e["code"] == "over_budget" and "serve.max_bytes=36864" in e["message"] for e in errors)
     assert server.call(server.server.held_bytes) == 12 * FRAME_BYTES
+    assert act(third, 2)["code"] == "over_budget"  # its newest frame was refused: no chunk from older ones
     assert act(second, 2)["type"] == "chunk"  # the live sessions go on
 
 
@@ -185,6 +191,17 @@ def test_four_abandoned_sessions_do_not_lock_out_a_fifth_robot(make_server):
     assert server.call(lambda: len(server.server.sessions)) == 4
 
 
+def test_a_hello_whose_robot_left_before_the_welcome_gives_way_to_the_next_robot(make_server):
+    server = make_server(max_sessions=1)
+    gone = connect(server.url, proxy=None, compression=None, legacy=True)
+    send(gone, protocol.hello("walk to the kitchen", CAMERA))
+    gone.close()  # before the welcome arrives: the session is open but has no robot
+    wait_for(lambda: server.call(lambda: (len(server.server.sessions), len(server.server._connections))) == (1, 0))
+    assert detached(server) == 1
+    _, welcome = open_session(server.url)  # the slot is free for a live robot at once
+    assert welcome["type"] == "welcome"
+
+
 def test_connections_are_capped_and_must_say_hello_in_time(make_server):
     server = make_server(max_sessions=2, max_connections=3, hello_timeout_s=1.0)
     silent = [connect(server.url, proxy=None, compression=None, legacy=True) for _ in range(2)]
@@ -196,7 +213,8 @@ def test_connections_are_capped_and_must_say_hello_in_time(make_server):
     for ws in silent:
         error = receive(ws)
         assert error["code"] == "hello_timeout" and error["fatal"] and "hello_timeout_s=1 s" in error["message"]
-    send(live, frame(0))  # the robot that said hello is past the deadline too, and served
+    time.sleep(1.0)  # the robot that said hello is past its own deadline too, and served
+    send(live, frame(0))
     assert act(live, 1)["type"] == "chunk"
     wait_for(lambda: server.call(lambda: len(server.server._connections)) == 1)
     _, another = open_session(server.url)

@@ -15,8 +15,9 @@ idle_timeout_s: 60.0         # a session silent this long is closed and its memo
 max_image_pixels: 65536      # frames are stored at most this many pixels (256 x 256), larger cameras downscaled
                              #   as they are decoded (aspect kept; welcome.frame_size says the size): the vlm
                              #   and tiny_clip resize every frame to their image_size (224 px at paper scale)
-max_session_bytes: 268435456 # 256 MiB per session: queued frames, the frames the loop keeps and the memory's
-                             #   state; beyond it the oldest queued frames are dropped, then frames get over_budget
+max_session_bytes: 268435456 # 256 MiB per session: queued frames, the frames the loop keeps, the memory's state
+                             #   and the policy's caches for the episode; beyond it the oldest queued frames are
+                             #   dropped, then frames get over_budget
 max_bytes: 536870912         # 512 MiB for all sessions together; detached sessions are evicted (longest silent
                              #   first) before a live robot's frame gets over_budget
 transport_queue: 32          # incoming messages the websocket buffers per connection
