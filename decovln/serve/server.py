@@ -422,7 +422,7 @@ class PolicyServer:
             pass
         if session.nbytes + size > budget:
             raise ProtocolError("over_budget", f"frame {frame.seq}: session {session.id} holds {session.nbytes} "
-                                               f"bytes of frames and memory; with this frame's {size} it would "
+                                               f"bytes of frames, memory and policy caches; with this frame's {size} it would "
                                                f"exceed serve.max_session_bytes={budget}: send reset to start a new "
                                                "episode (it frees them), or a smaller camera in hello", ref=ref)
         while self.held_bytes() + size > self.options.max_bytes:
@@ -432,7 +432,7 @@ class PolicyServer:
                                                f"(serve.max_bytes={self.options.max_bytes})")
             elif not session.drop_oldest():
                 raise ProtocolError("over_budget", f"frame {frame.seq}: the server holds {self.held_bytes()} bytes "
-                                                   f"of frames and memory over {len(self.sessions)} sessions; with "
+                                                   f"of frames, memory and policy caches over {len(self.sessions)} sessions; with "
                                                    f"this frame's {size} it would exceed serve.max_bytes="
                                                    f"{self.options.max_bytes}: send reset to start a new episode (it "
                                                    "frees this session's), or try again later", ref=ref)

@@ -5,8 +5,8 @@ records cached under ``<cache>/eval/<hash(key)>`` (``task=eval``).
 are merged, checked against the exact episode set, as soon as the last one finishes; a finished
 shard file that lost records (its last whole line, or a line cut mid-way) is named and re-run for
 the missing episodes first. A finished evaluation is not run again. Two jobs that need the same
-evaluation run it once (a lock; the second waits, then reads it). Top-down maps and videos of the first ``eval.maps`` episodes (of each shard)
-go into the run directory.
+evaluation run it once (a lock; the second waits, then reads it). Top-down maps and videos of the
+first ``eval.maps`` episodes (of each shard) go into the run directory.
 """
 
 from __future__ import annotations
