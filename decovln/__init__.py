@@ -12,7 +12,9 @@ def _quiet_hub_progress_bars() -> None:
     if os.environ.setdefault("HF_HUB_DISABLE_PROGRESS_BARS", "1") != "1":
         return
     if "huggingface_hub" in sys.modules:  # imported before decovln: it read the variable already
-        sys.modules["huggingface_hub"].utils.disable_progress_bars()
+        from huggingface_hub.utils import disable_progress_bars  # (a submodule the hub loads lazily)
+
+        disable_progress_bars()
     if "transformers" in sys.modules:
         from transformers.utils import logging as transformers_logging
 
