@@ -1,0 +1,111 @@
+"""The fast learning bench of the small-scale VLM: one SFT variant at a time on a cached job's world.
+
+Each variant is a list of overrides on top of ``policy=vlm memory=amr`` (the main job's ``vlm +
+AMR`` row); the bench fine-tunes it on the job's cached demos and frame features (every stage is
+cached, so an unchanged variant costs nothing), then prints per variant
+
+- held-out chunk accuracy on the SFT's held-out houses with the episode's own instruction, with
+  another episode's (``instructions swapped``) and the majority chunk's,
+- closed-loop SR [95 % CI], OS and the share of episodes ended by STOP on the job's ``eval.split``
+  episodes, and with ``--swap`` the closed-loop SR with another episode's instruction,
+- the variant's wall time (a one-pass variant takes about 6 min on 2 cores, 8 with ``--swap``).
+
+The baseline (no overrides) is the job's own ``vlm + AMR`` row, so its cells cost one read::
+
+    python -m decovln paths.runs=/tmp/job/runs                       # once: the cached world
+    python benchmarks/learning_bench.py --runs /tmp/job/runs --swap \\
+        --variant "inflection 3.2=sft.inflection_weight=3.2" \\
+        --variant "2 passes=trainer.max_epochs=2"
+
+``--variant "NAME=OVERRIDE OVERRIDE ..."`` (overrides split on spaces). ``--out`` appends one JSON
+line per variant (its overrides, figures and minutes) for the learning log.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from hydra import compose, initialize_config_dir
+
+from decovln.core.config import register_configs
+from decovln.core.graph import sft
+from decovln.core.graph.eval import evaluate
+from decovln.core.loggers import NoLogger
+from decovln.core.progress import print_table
+from decovln.core.tasks import RunContext
+
+CONF = Path(__file__).resolve().parent.parent / "conf"
+ROW = ["policy=vlm", "memory=amr"]
+
+
+def parse_variant(text: str) -> tuple[str, list[str]]:
+    """``"NAME=OVERRIDE OVERRIDE ..."`` as ``(NAME, overrides)``."""
+    name, sep, overrides = text.partition("=")
+    if not sep or not name.strip() or "=" not in overrides:
+        raise argparse.ArgumentTypeError(f"--variant {text!r}: expected 'NAME=key=value [key=value ...]'")
+    return name.strip(), overrides.split()
+
+
+def measure(runs: Path, overrides: list[str], swap: bool) -> dict[str, float]:
+    """Train (or read) the variant's SFT, evaluate it closed loop, and collect its figures."""
+    started = time.time()
+    common = [f"paths.runs={runs}", "logger=none", *ROW, *overrides]
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=common)
+        swapped_cfg = compose(config_name="config", overrides=[*common, "eval.ablate=instruction"]) if swap else None
+    ctx = RunContext(runs / "learning_bench", Path(cfg.paths.cache), NoLogger())
+    summary = evaluate(cfg, ctx, label="vlm + AMR " + " ".join(overrides))
+    ablation = json.loads((sft.path(cfg, ctx) / sft.ABLATION_FILE).read_text())
+    out = {
+        "sr": summary["sr"]["mean"], "sr_low": summary["sr"]["ci_low"], "sr_high": summary["sr"]["ci_high"],
+        "os": summary["os"]["mean"], "stop": summary["ended_by_stop"]["mean"],
+        "own": ablation["as recorded"]["chunk_accuracy"], "swapped": ablation["instructions swapped"]["chunk_accuracy"],
+        "majority": ablation["majority chunk (baseline)"]["chunk_accuracy"],
+    }
+    if swapped_cfg is not None:
+        swapped = evaluate(swapped_cfg, ctx, label="vlm + AMR, instruction swapped " + " ".join(overrides))
+        out.update(sr_swapped=swapped["sr"]["mean"], sr_swapped_low=swapped["sr"]["ci_low"], sr_swapped_high=swapped["sr"]["ci_high"])
+    out["minutes"] = (time.time() - started) / 60
+    return out
+
+
+def _ci(r: dict[str, float], key: str) -> str:
+    return f"{100 * r[key]:.0f} [{100 * r[key + '_low']:.0f}, {100 * r[key + '_high']:.0f}]"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=Path, required=True, help="the runs folder of a main job (paths.runs)")
+    parser.add_argument("--variant", type=parse_variant, action="append", default=[],
+                        help="'NAME=OVERRIDE ...' (repeatable); the baseline without overrides always runs first")
+    parser.add_argument("--swap", action="store_true", help="also evaluate closed loop with another episode's instruction")
+    parser.add_argument("--out", type=Path, help="append one JSON line per variant here")
+    args = parser.parse_args()
+    if not (args.runs / "cache").is_dir():
+        parser.error(f"--runs {args.runs}: no cache/ folder; run `python -m decovln paths.runs={args.runs}` first")
+    register_configs()
+    results = []
+    for name, overrides in [("baseline (the job's row)", []), *args.variant]:
+        result = {"variant": name, "overrides": overrides, **measure(args.runs.resolve(), overrides, args.swap)}
+        results.append(result)
+        if args.out:
+            with args.out.open("a") as f:
+                f.write(json.dumps(result) + "\n")
+    columns = ["variant", "SR [95 % CI]", "OS", "ended by STOP", "held-out own", "swapped", "own − swapped", "majority"]
+    rows = [[r["variant"], _ci(r, "sr"), f"{100 * r['os']:.0f}", f"{100 * r['stop']:.0f} %", f"{100 * r['own']:.1f}",
+             f"{100 * r['swapped']:.1f}", f"{100 * (r['own'] - r['swapped']):.1f}", f"{100 * r['majority']:.1f}"] for r in results]
+    if args.swap:
+        columns.append("SR, swapped")
+        for row, r in zip(rows, results):
+            row.append(_ci(r, "sr_swapped"))
+    columns.append("min")
+    for row, r in zip(rows, results):
+        row.append(f"{r['minutes']:.1f}")
+    print_table(f"learning bench: vlm + AMR on {args.runs}", columns, rows)
+
+
+if __name__ == "__main__":
+    main()
