@@ -22,7 +22,9 @@ defaults:
   - scale: small
   - _self_
 
-seed: 0
+seed: 0                    # the world: houses, episodes, encoder, demos (and, by default, training)
+train_seed: ${seed}        # what training and correction draw only: initialisation, sample order, correction rollouts'
+                           #   DART noise and order; a sweep of it reuses the world's cached artifacts
 experiment_name: default
 
 paths:

@@ -15,7 +15,7 @@ from hydra import compose, initialize_config_module
 from hydra.core.config_store import ConfigStore
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf import II, MISSING, DictConfig, OmegaConf
 
 from decovln.core.report.spec import ReportConfig
 
@@ -32,7 +32,8 @@ class PathsConfig:
 
 @dataclass
 class DecoVLNConfig:
-    seed: int = 0
+    seed: int = 0  # the world: houses, episodes, encoder, demos
+    train_seed: int = II("seed")  # what training and correction draw (initialisation, sample order, correction rollouts)
     experiment_name: str = "default"
     scale_name: str = MISSING
     sweep: Optional[str] = None  # task=report: the sweep directory to tabulate
@@ -71,6 +72,20 @@ def resolved_dict(node: Mapping[str, Any] | DictConfig | None) -> dict[str, Any]
     if isinstance(node, DictConfig):
         return OmegaConf.to_container(node, resolve=True)
     return dict(node or {})
+
+
+def train_seed(cfg: DictConfig) -> int:
+    """The seed of what training and correction draw (``train_seed``, by default ``seed``)."""
+    return int(cfg.get("train_seed", cfg.seed))
+
+
+def seed_key(cfg: DictConfig) -> dict[str, int]:
+    """The seeds an artifact of training or correction depends on, for its cache key: ``seed``, and
+    ``train_seed`` only when it differs (so the keys of runs with one seed stay as they were)."""
+    out = {"seed": int(cfg.seed)}
+    if train_seed(cfg) != out["seed"]:
+        out["train_seed"] = train_seed(cfg)
+    return out
 
 
 def compose_option(cfg: DictConfig, group: str, option: str) -> DictConfig:

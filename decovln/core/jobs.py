@@ -41,6 +41,18 @@ class JobResult:
     rows: list[JobRow]
     wall_s: float | None = None  # the job's wall time (None in a job.json written before it was kept)
     code: str | None = None  # the code_version() that ran it
+    train_seed: int | None = None  # None: the seed (a job.json written before train_seed existed)
+
+    @property
+    def repeat(self) -> int | str:
+        """Which repeat of its grid point the job is: ``repeat_id(seed, train_seed)``."""
+        return repeat_id(self.seed, self.train_seed)
+
+
+def repeat_id(seed: int, train_seed: int | None) -> int | str:
+    """A repeat's name in a table: the world's ``seed``, or ``"seed/train_seed"`` when training drew
+    from another seed than the world."""
+    return seed if train_seed is None or int(train_seed) == int(seed) else f"{seed}/{train_seed}"
 
 
 def code_version() -> str:
@@ -89,6 +101,7 @@ def write_job(
         "experiment": cfg.experiment_name,
         "task": cfg.task.name,
         "seed": int(cfg.seed),
+        "train_seed": int(cfg.get("train_seed", cfg.seed)),
         "dataset": cfg.dataset.name,
         "split": cfg.eval.split,
         "finished": now,
@@ -110,8 +123,9 @@ def read_job(folder: str | Path) -> JobResult | None:
         job = json.loads(path.read_text())
         rows = [JobRow(entry["label"], read_metrics(folder / entry["records"])) for entry in job["rows"]]
         wall = job.get("wall_s")
+        train = job.get("train_seed")
         return JobResult(folder, int(job["seed"]), float(job["finished"]), rows,
-                         None if wall is None else float(wall), job.get("code"))
+                         None if wall is None else float(wall), job.get("code"), None if train is None else int(train))
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ValueError(
             f"{path}: not a readable job record ({type(exc).__name__}: {exc}); "

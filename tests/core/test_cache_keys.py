@@ -42,6 +42,8 @@ FROM_EPISODES = ("episodes", "encoder", "demos", *TRAINED)
 # artifact's key must stay (a key covers what changes the content, and nothing else).
 CHANGES: dict[str, tuple[str, ...]] = {
     "seed=1": ALL,                                   # the seed (and every ${seed} of the nodes)
+    "train_seed=1": TRAINED,                         # training's seed: the world's artifacts are reused
+    "train_seed=0": (),                              # = seed: the keys of one-seed runs stay as they were
     "dataset.min_length=5.0": FROM_EPISODES,        # dataset options
     "dataset=rxr_style": FROM_EPISODES,
     "dataset.invalid=skip": FROM_EPISODES,

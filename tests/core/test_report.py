@@ -34,7 +34,7 @@ def records(sr: list[float], seed: int = 0, lengths: list[float] | None = None) 
 
 
 def job(folder: Path, overrides: list[str], seed: int, rows: dict, dataset: str = "r2r_style",
-        started: float | None = None) -> None:
+        started: float | None = None, train_seed: int | None = None) -> None:
     (folder / ".hydra").mkdir(parents=True)
     OmegaConf.save(OmegaConf.create(overrides), folder / ".hydra" / "overrides.yaml")
     OmegaConf.save(
@@ -49,6 +49,7 @@ def job(folder: Path, overrides: list[str], seed: int, rows: dict, dataset: str 
             "seed": seed,
             "dataset": {"name": dataset},
             "eval": {"split": "val_unseen"},
+            **({} if train_seed is None else {"train_seed": train_seed}),
         }
     )
     write_job(folder, cfg, [(label, recs, folder) for label, recs in rows.items()], started)
@@ -154,6 +155,23 @@ def test_a_swept_axis_makes_labelled_rows_and_a_section_key_splits_the_table(tmp
     assert table.sections[0].rows["tau = 1 m"].diffs["sr"].mean == pytest.approx(-25.0)
     assert "| tau = 1 m | 0, 1 | 5.00 ± 0.00 |" in (root / "results.md").read_text()
     assert table.paper("rxr_style", "tau = 1 m", "sr") == 52.3
+
+
+def test_a_train_seed_sweep_repeats_training_on_one_world(tmp_path):
+    """Jobs that differ only in ``train_seed`` are repeats of one grid point (paired by episode),
+    named ``seed/train_seed``, and the page says the intervals cover training variation only."""
+    root = sweep_dir(tmp_path / "sweep", {"train_seed": "0,1,2"}, ["+experiment=exp"], {"baseline": "base"})
+    for t in range(3):
+        job(root / str(t), ["+experiment=exp", f"train_seed={t}"], 0,
+            {"base": records([0, 1, 0, 1]), "better": records([1, 1, 1, t % 2])}, train_seed=t)
+    report = make_report(root)
+    (section,) = report.table.sections
+    assert list(section.rows) == ["base", "better"]
+    assert sorted(section.rows["better"].seeds, key=str) == [0, "0/1", "0/2"]
+    assert section.rows["better"].diffs["sr"].mean == pytest.approx(100 * (3 + 4 + 3) / 12 - 50)
+    text = report.files[0].read_text()
+    assert "seeds: 0, 0/1, 0/2 (they vary training only (train_seed; one world))" in text
+    assert "| better | 0, 0/1, 0/2 |" in text
 
 
 def test_missing_unfinished_duplicate_and_foreign_jobs_are_named(table_sweep):

@@ -3,4 +3,4 @@
 name: dagger
 p: 0.75
 iterations: 3
-seed: ${seed}
+seed: ${train_seed}

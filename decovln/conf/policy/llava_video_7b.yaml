@@ -11,4 +11,4 @@ image_mean: [0.5, 0.5, 0.5]
 image_std: [0.5, 0.5, 0.5]
 dtype: bfloat16
 device: auto
-seed: ${seed}
+seed: ${train_seed}

@@ -12,5 +12,5 @@ text_hidden: 128
 dropout: 0.1
 max_instruction_tokens: 80
 tokenizer_vocab_size: 1000
-seed: ${seed}
+seed: ${train_seed}
 device: auto             # auto (cuda if available) | cpu | cuda | cuda:N

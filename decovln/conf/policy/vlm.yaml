@@ -33,4 +33,4 @@ image_mean: [0.5, 0.5, 0.5]
 image_std: [0.5, 0.5, 0.5]
 dtype: float32           # float32 | bfloat16 | float16
 device: auto             # auto (cuda if available) | cpu | cuda | cuda:N
-seed: ${seed}
+seed: ${train_seed}

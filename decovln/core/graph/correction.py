@@ -17,7 +17,7 @@ from omegaconf import DictConfig
 
 from decovln.core.artifacts import artifact_path, atomic_write_json, build_once, building
 from decovln.core.builders import rollout_parts
-from decovln.core.config import resolved_dict
+from decovln.core.config import resolved_dict, train_seed
 from decovln.core.correction import CorrectionHook, collect_corrections, collection_stats
 from decovln.core.graph import encoder, episodes
 from decovln.core.interfaces import CORRECTIONS, CorrectionStrategy
@@ -58,7 +58,7 @@ def artifact(cfg: DictConfig, ctx: RunContext, iteration: int, policy: dict[str,
 def _collect(cfg: DictConfig, ctx: RunContext, iteration: int, checkpoint: Path, path: Path,
              round_key: dict[str, Any]) -> None:
     split = episodes.for_split(cfg, ctx, cfg.ecf.split)
-    order = np.random.default_rng([int(cfg.seed), iteration]).permutation(len(split))
+    order = np.random.default_rng([train_seed(cfg), iteration]).permutation(len(split))
     with building(path, round_key) as tmp:
         hook = CorrectionHook(strategy(cfg), iteration, tmp, resolved_dict(cfg.expert),
                               max_pairs_per_episode=cfg.ecf.get("max_pairs_per_episode"))

@@ -24,7 +24,7 @@ from torch.utils.data import ConcatDataset, Dataset, Subset
 
 from decovln.core.artifacts import artifact_path, atomic_write_json, build_once, building, config_hash
 from decovln.core.builders import build_policy
-from decovln.core.config import resolved_dict
+from decovln.core.config import resolved_dict, seed_key, train_seed
 from decovln.core.correction import CorrectionEpisodes, CorrectionSamples, CorrectionSequences
 from decovln.core.demos import AsSequences, cached_frame_features
 from decovln.core.graph import correction, demos, sft, vlqa
@@ -49,7 +49,7 @@ def key(cfg: DictConfig, iteration: int | None = None) -> dict[str, Any]:
     options = resolved_dict(cfg.ecf)
     return {"format": FORMAT, "sft": sft.key(cfg), "data": [correction_key(cfg, j) for j in range(1, iteration + 1)],
             "replay": demos.key(cfg), "train": {k: options[k] for k in TRAIN_OPTIONS},
-            "trainer": weights, "seed": int(cfg.seed)}
+            "trainer": weights, **seed_key(cfg)}
 
 
 def artifact(cfg: DictConfig, ctx: RunContext, iteration: int | None = None) -> Path:
@@ -118,8 +118,8 @@ def train(cfg: DictConfig, ctx: RunContext, iteration: int, path: Path) -> None:
     pairs, extras = samples(cfg, ctx, iteration, policy)
     if not len(pairs):
         raise ValueError(f"{cfg.correction.name}: no correction pairs were collected; nothing to fine-tune on")
-    train_set, counts = mixture(pairs, extras, int(cfg.seed))
-    probe = Subset(train_set, np.random.default_rng([int(cfg.seed), 7]).permutation(len(train_set))[: int(cfg.ecf.probe_samples)].tolist())
+    train_set, counts = mixture(pairs, extras, train_seed(cfg))
+    probe = Subset(train_set, np.random.default_rng([train_seed(cfg), 7]).permutation(len(train_set))[: int(cfg.ecf.probe_samples)].tolist())
     before = probe_loss(policy, probe)
     round_key = key(cfg, iteration)
     with building(path, round_key) as tmp:

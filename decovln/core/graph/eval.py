@@ -23,7 +23,7 @@ from omegaconf import DictConfig
 
 from decovln.core.artifacts import artifact_lock, atomic_write_json, config_hash
 from decovln.core.builders import rollout_parts
-from decovln.core.config import resolved_dict
+from decovln.core.config import resolved_dict, seed_key
 from decovln.core.geometry import position_to_xy
 from decovln.core.graph import encoder, episodes, policy
 from decovln.core.input_ablation import check_ablation, swap_instructions
@@ -84,11 +84,11 @@ def key(cfg: DictConfig, episode_ids: list[str], limit: int | None, ablate: str 
     """Everything the numbers of an evaluation depend on, every node resolved (``${seed}`` enters
     as its value): the policy (its trained artifact's key), memory, simulator, expert, the episodes'
     own key (dataset and simulator that generated them), the split and its episode ids, the step
-    limit, the ablation, the seed, the format of the records and, when set, ``eval.action_steps``
+    limit, the ablation, the seeds, the format of the records and, when set, ``eval.action_steps``
     (absent at its default, so the keys of whole-chunk evaluations stay what they were)."""
     out = {"policy": policy.key(cfg), "memory": resolved_dict(cfg.memory), "simulator": resolved_dict(cfg.simulator),
            "expert": resolved_dict(cfg.expert), "episodes": episodes.key(cfg), "split": cfg.eval.split,
-           "episode_ids": episode_ids, "step_limit": limit, "ablate": ablate, "seed": int(cfg.seed),
+           "episode_ids": episode_ids, "step_limit": limit, "ablate": ablate, **seed_key(cfg),
            "records": RECORD_FORMAT}
     steps = action_steps(cfg)
     if steps is not None:

@@ -22,7 +22,7 @@ from decovln.core.actions import Action
 from decovln.core.artifacts import artifact_path, atomic_write_json, build_once, building, config_hash
 from decovln.core.bases import base_fingerprint
 from decovln.core.builders import memory_factory
-from decovln.core.config import resolved_dict
+from decovln.core.config import resolved_dict, seed_key, train_seed
 from decovln.core.demos import ChunkSamples, EpisodeSamples, EpisodeStore, SequenceSamples, cached_frame_features
 from decovln.core.graph import demos, encoder, episodes
 from decovln.core.interfaces import POLICIES, TrainablePolicy
@@ -40,7 +40,7 @@ def is_trainable(cfg: DictConfig) -> bool:
 
 
 def key(cfg: DictConfig) -> dict[str, Any]:
-    """Demos, memory, policy (``packing`` only when set), the SFT options, the trainer options that change the weights, seed; and
+    """Demos, memory, policy (``packing`` only when set), the SFT options, the trainer options that change the weights, the seeds; and
     the packaged base the policy starts from (``policy.pretrained=base:<name>``), by its own key."""
     trainer = {k: v for k, v in resolved_dict(cfg.trainer).items() if k in TRAINING_OPTIONS}
     policy = resolved_dict(cfg.policy)
@@ -50,7 +50,7 @@ def key(cfg: DictConfig) -> dict[str, Any]:
     if not policy.get("packing"):  # read only by a stream-packed policy
         sft.pop("sequence_batch_size", None)
     out = {"demos": demos.key(cfg), "memory": resolved_dict(cfg.memory), "policy": policy,
-           "sft": sft, "trainer": trainer, "seed": int(cfg.seed)}
+           "sft": sft, "trainer": trainer, **seed_key(cfg)}
     base = base_fingerprint(cfg.policy.get("pretrained"))
     return out if base is None else {**out, "base": base}
 
@@ -158,7 +158,7 @@ def train(cfg: DictConfig, ctx: RunContext, target: Path) -> None:
 def data_options(cfg: DictConfig, policy: TrainablePolicy, data: DictConfig | None = None) -> dict[str, Any]:
     """The data options of a fit (``data``, default ``sft.data``) with the run's seed; a policy that
     trains on stream-packed sequences batches ``sft.sequence_batch_size`` episodes."""
-    out = {**resolved_dict(cfg.sft.data if data is None else data), "seed": int(cfg.seed)}
+    out = {**resolved_dict(cfg.sft.data if data is None else data), "seed": train_seed(cfg)}
     if policy.trains_on == "sequences":
         out["batch_size"] = int(cfg.sft.sequence_batch_size)
     return out

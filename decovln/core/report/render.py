@@ -170,6 +170,18 @@ def markdown_table(header: Sequence[str], body: Sequence[Sequence[str]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def variation(sweep) -> str:
+    """What the sweep's repeats vary: the world and training (``seed``), or training only (``train_seed``)."""
+    results = [j.result for j in sweep.jobs.values() if j.result is not None]
+    worlds = {r.seed for r in results}
+    trains = {r.seed if r.train_seed is None else r.train_seed for r in results}
+    if len(worlds) <= 1 and len(trains) > 1:
+        return "training only (train_seed; one world)"
+    if any(r.train_seed not in (None, r.seed) for r in results):
+        return "world and training (seed/train_seed)"
+    return "world and training (seed)"
+
+
 def markdown(table: Table) -> str:
     sweep, spec = table.sweep, table.spec
     done, total = len(sweep.jobs), len(sweep.grid)
@@ -179,7 +191,7 @@ def markdown(table: Table) -> str:
     out = [
         f"# {sweep.experiment}: the table of the sweep\n",
         f"sweep: `{shown_path(sweep.folder)}` · jobs: {done} of {total} declared (swept: {swept}) · "
-        f"seeds: {', '.join(map(str, seeds))}{source}\n",
+        f"seeds: {', '.join(map(str, seeds))} (they vary {variation(sweep)}){source}\n",
     ]
     wall = wall_time_line(table)
     if wall:

@@ -21,10 +21,10 @@ from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf
 
-from decovln.core.jobs import JobResult, read_job
+from decovln.core.jobs import JobResult, read_job, repeat_id
 from decovln.core.report.spec import ReportConfig
 
-SEED_KEY = "seed"
+SEED_KEYS = ("seed", "train_seed")  # what repeats a grid point (never a row): the world's seed, training's
 MULTIRUN_FILE = "multirun.yaml"
 
 
@@ -140,8 +140,12 @@ class Sweep:
         return swept_keys(self.grid)
 
     def seed(self, point: GridPoint) -> Any:
+        """The repeat a grid point is (``jobs.repeat_id``): its world seed, with its training seed when that differs."""
         job = self.jobs.get(point)
-        return point.coords.get(SEED_KEY, job.result.seed if job is not None and job.result else None)
+        result = job.result if job is not None else None
+        world = point.coords.get("seed", result.seed if result else None)
+        train = point.coords.get("train_seed", result.train_seed if result else None)
+        return world if world is None else repeat_id(world, train)
 
     def section(self, point: GridPoint) -> str:
         """The section of a grid point: its values of ``report.sections`` (a key it does not sweep
@@ -192,7 +196,7 @@ def declared_sweep(cfg: DictConfig, overrides: Sequence[str], folder: Path, wher
     params = cfg.hydra.sweeper.get("params")
     grid, own = expand_grid(params, overrides), expand_grid(params, [])
     swept = set(swept_keys(grid)) | set(swept_keys(own))  # a value the command line fixed still names its row
-    axis = [k for k in grid[0].coords if k in swept and k != SEED_KEY and k not in spec.sections]
+    axis = [k for k in grid[0].coords if k in swept and k not in SEED_KEYS and k not in spec.sections]
     return Sweep(folder, str(cfg.get("experiment_name", "default")), spec, grid, axis, own)
 
 

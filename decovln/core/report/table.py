@@ -147,7 +147,7 @@ def gather(sweep: Sweep) -> list[Section]:
         for job_row in job.result.rows:
             label = row_label(job_row.label, point, sweep.axis, sweep.spec.labels, sweep.experiment)
             row = section.rows.setdefault(label, Row(label))
-            seed = job.result.seed
+            seed = job.result.repeat
             if seed in row.seeds:
                 raise ValueError(
                     f"{job.folder}: row {label!r} of section {section.name!r} has seed {seed} twice; "
