@@ -10,12 +10,15 @@ cached, so an unchanged variant costs nothing), then prints per variant
   episodes, and with ``--swap`` the closed-loop SR with another episode's instruction,
 - the variant's wall time (a one-pass variant takes about 6 min on 2 cores, 8 with ``--swap``).
 
+A variant that sets ``eval.checkpoint`` evaluates that policy as it is (no SFT: no held-out cells).
+
 The baseline (no overrides) is the job's own ``vlm + AMR`` row, so its cells cost one read::
 
     python -m decovln paths.runs=/tmp/job/runs                       # once: the cached world
     python benchmarks/learning_bench.py --runs /tmp/job/runs --swap \\
         --variant "inflection 3.2=sft.inflection_weight=3.2" \\
-        --variant "2 passes=trainer.max_epochs=2"
+        --variant "2 passes=trainer.max_epochs=2" \\
+        --variant "the base alone=eval.checkpoint=decovln/bases/vlm_small"
 
 ``--variant "NAME=OVERRIDE OVERRIDE ..."`` (overrides split on spaces). ``--out`` appends one JSON
 line per variant (its overrides, figures and minutes) for the learning log.
@@ -25,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from pathlib import Path
 
@@ -58,18 +62,24 @@ def measure(runs: Path, overrides: list[str], swap: bool) -> dict[str, float]:
         swapped_cfg = compose(config_name="config", overrides=[*common, "eval.ablate=instruction"]) if swap else None
     ctx = RunContext(runs / "learning_bench", Path(cfg.paths.cache), NoLogger())
     summary = evaluate(cfg, ctx, label="vlm + AMR " + " ".join(overrides))
-    ablation = json.loads((sft.path(cfg, ctx) / sft.ABLATION_FILE).read_text())
     out = {
         "sr": summary["sr"]["mean"], "sr_low": summary["sr"]["ci_low"], "sr_high": summary["sr"]["ci_high"],
         "os": summary["os"]["mean"], "stop": summary["ended_by_stop"]["mean"],
-        "own": ablation["as recorded"]["chunk_accuracy"], "swapped": ablation["instructions swapped"]["chunk_accuracy"],
-        "majority": ablation["majority chunk (baseline)"]["chunk_accuracy"],
+        "own": math.nan, "swapped": math.nan, "majority": math.nan,
     }
+    if cfg.eval.checkpoint is None:  # (a given checkpoint has no SFT of this world, so no held-out ablation)
+        ablation = json.loads((sft.path(cfg, ctx) / sft.ABLATION_FILE).read_text())
+        out.update(own=ablation["as recorded"]["chunk_accuracy"], swapped=ablation["instructions swapped"]["chunk_accuracy"],
+                   majority=ablation["majority chunk (baseline)"]["chunk_accuracy"])
     if swapped_cfg is not None:
         swapped = evaluate(swapped_cfg, ctx, label="vlm + AMR, instruction swapped " + " ".join(overrides))
         out.update(sr_swapped=swapped["sr"]["mean"], sr_swapped_low=swapped["sr"]["ci_low"], sr_swapped_high=swapped["sr"]["ci_high"])
     out["minutes"] = (time.time() - started) / 60
     return out
+
+
+def _pct(value: float) -> str:
+    return "—" if math.isnan(value) else f"{100 * value:.1f}"
 
 
 def _ci(r: dict[str, float], key: str) -> str:
@@ -95,8 +105,8 @@ def main() -> None:
             with args.out.open("a") as f:
                 f.write(json.dumps(result) + "\n")
     columns = ["variant", "SR [95 % CI]", "OS", "ended by STOP", "held-out own", "swapped", "own − swapped", "majority"]
-    rows = [[r["variant"], _ci(r, "sr"), f"{100 * r['os']:.0f}", f"{100 * r['stop']:.0f} %", f"{100 * r['own']:.1f}",
-             f"{100 * r['swapped']:.1f}", f"{100 * (r['own'] - r['swapped']):.1f}", f"{100 * r['majority']:.1f}"] for r in results]
+    rows = [[r["variant"], _ci(r, "sr"), f"{100 * r['os']:.0f}", f"{100 * r['stop']:.0f} %", _pct(r["own"]),
+             _pct(r["swapped"]), _pct(r["own"] - r["swapped"]), _pct(r["majority"])] for r in results]
     if args.swap:
         columns.append("SR, swapped")
         for row, r in zip(rows, results):
