@@ -12,7 +12,9 @@ cached, so an unchanged variant costs nothing), then prints per variant
 
 A variant that sets ``eval.checkpoint`` evaluates that policy as it is (no SFT: no held-out cells).
 
-The baseline (no overrides) is the job's own ``vlm + AMR`` row, so its cells cost one read::
+The world is the job's: its command-line overrides (``seed=1``, ``dataset=rxr_style``, ...; read
+from the newest ``<runs>/pipeline/*/*/.hydra/overrides.yaml``) come first in every variant. The
+baseline (no further overrides) is the job's own ``vlm + AMR`` row, so its cells cost one read::
 
     python -m decovln paths.runs=/tmp/job/runs                       # once: the cached world
     python benchmarks/learning_bench.py --runs /tmp/job/runs --swap \\
@@ -32,6 +34,7 @@ import math
 import time
 from pathlib import Path
 
+import yaml
 from hydra import compose, initialize_config_dir
 
 from decovln.core.config import register_configs
@@ -53,10 +56,20 @@ def parse_variant(text: str) -> tuple[str, list[str]]:
     return name.strip(), overrides.split()
 
 
-def measure(runs: Path, overrides: list[str], swap: bool) -> dict[str, float]:
+def job_overrides(runs: Path) -> list[str]:
+    """The command-line overrides of the newest main job under ``runs`` that choose what it computes
+    (its ``paths.``, ``logger.`` and ``hydra.`` ones dropped)."""
+    found = sorted(runs.glob("pipeline/*/*/.hydra/overrides.yaml"))
+    if not found:
+        raise SystemExit(f"--runs {runs}: no main job under pipeline/; run `python -m decovln paths.runs={runs}` first")
+    overrides = yaml.safe_load(found[-1].read_text()) or []
+    return [o for o in overrides if not o.lstrip("+~").startswith(("paths.", "logger", "hydra."))]
+
+
+def measure(runs: Path, world: list[str], overrides: list[str], swap: bool) -> dict[str, float]:
     """Train (or read) the variant's SFT, evaluate it closed loop, and collect its figures."""
     started = time.time()
-    common = [f"paths.runs={runs}", "logger=none", *ROW, *overrides]
+    common = [*world, f"paths.runs={runs}", "logger=none", *ROW, *overrides]
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose(config_name="config", overrides=common)
         swapped_cfg = compose(config_name="config", overrides=[*common, "eval.ablate=instruction"]) if swap else None
@@ -97,9 +110,12 @@ def main() -> None:
     if not (args.runs / "cache").is_dir():
         parser.error(f"--runs {args.runs}: no cache/ folder; run `python -m decovln paths.runs={args.runs}` first")
     register_configs()
+    runs = args.runs.resolve()
+    world = job_overrides(runs)
+    print(f"learning bench: the world of {runs}: {' '.join(world) or '(defaults)'}")
     results = []
     for name, overrides in [("baseline (the job's row)", []), *args.variant]:
-        result = {"variant": name, "overrides": overrides, **measure(args.runs.resolve(), overrides, args.swap)}
+        result = {"variant": name, "world": world, "overrides": overrides, **measure(runs, world, overrides, args.swap)}
         results.append(result)
         if args.out:
             with args.out.open("a") as f:
@@ -114,7 +130,7 @@ def main() -> None:
     columns.append("min")
     for row, r in zip(rows, results):
         row.append(f"{r['minutes']:.1f}")
-    print_table(f"learning bench: vlm + AMR on {args.runs}", columns, rows)
+    print_table(f"learning bench: vlm + AMR, {' '.join(world) or 'defaults'} ({runs})", columns, rows)
 
 
 if __name__ == "__main__":
