@@ -11,6 +11,12 @@ the region is stored, the on-path ones with their forward and STOP labels includ
 > 0 keeps only the states that left the path; at 0.1 m (two grid cells) the small-scale VLM's
 correction set held no STOP label and 18 % forward labels, and its fine-tuned policy stopped in no
 episode (README, "Corrective fine-tuning").
+
+``DM`` is measured to the episode's reference polyline (waypoints every 2 m), not, as the paper
+writes, to the nearest of the expert's states. Replayed on the seed-1 main job's collection (1,003
+recorded steps, tau = 3 m; ``python docs/dm_reference.py --runs <the job's runs>``), the two
+differ by 1.7 cm at the median and 0.49 m at most, and change 0.30 % of the labels (two skips
+become stores, one store a skip; no abort moves), so only the polyline is offered.
 """
 
 from __future__ import annotations
