@@ -10,5 +10,7 @@ collect:
   noise: 0.1
   noise_length: 3
 sft:
+  inflection_weight: 3.2   # VLN-CE's weight on actions that differ from the previous one: the learning bench's
+                           #   vlm + AMR at seed 1 went SR 17 -> 31, and reads its instruction (swapped: 18)
   optim:
     freeze_vision: true

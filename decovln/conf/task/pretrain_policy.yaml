@@ -16,3 +16,4 @@ recipe:
   - dataset.num_episodes.train=3000
   - trainer.max_epochs=5
   - policy.packing=true
+  - sft.inflection_weight=1.0   # the shipped base was trained unweighted (small's 3.2 came after it)
