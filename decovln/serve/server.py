@@ -132,7 +132,7 @@ class Session:
     queue: deque[StreamedFrame]
     connection: ServerConnection | None
     last_seen: float
-    frame_size: tuple[int, int] = (0, 0)  # (width, height) its frames are stored at (the camera, downscaled)
+    frame_size: tuple[int, int]  # (width, height) its frames are stored at (the camera, downscaled to max_image_pixels)
     act: PendingAct | None = None
     received: int = 0
     dropped: int = 0

@@ -110,7 +110,7 @@ def test_resume_keeps_the_session_and_idle_sessions_are_freed(make_server):
 
 def test_frame_queue_is_bounded_and_counts_drops():
     session = Session("s", state=None, camera=protocol.Camera(8, 8, 90.0), queue=deque(maxlen=3), connection=None,
-                      last_seen=0.0)
+                      last_seen=0.0, frame_size=(8, 8))
     for seq in range(10):
         session.push(StreamedFrame(seq, 0.0, None, None, False))
         assert len(session.queue) <= 3
