@@ -16,8 +16,8 @@ The world is the job's: its command-line overrides (``seed=1``, ``dataset=rxr_st
 from the newest ``<runs>/pipeline/*/*/.hydra/overrides.yaml``) come first in every variant. The
 baseline (no further overrides) is the job's own ``vlm + AMR`` row, so its cells cost one read::
 
-    python -m decovln paths.runs=/tmp/job/runs                       # once: the cached world
-    python benchmarks/learning_bench.py --runs /tmp/job/runs --swap \\
+    python -m decovln paths.runs=runs_job                       # once: the cached world
+    python benchmarks/learning_bench.py --runs runs_job --swap \\
         --variant "inflection 3.2=sft.inflection_weight=3.2" \\
         --variant "2 passes=trainer.max_epochs=2" \\
         --variant "the base alone=eval.checkpoint=decovln/bases/vlm_small"
@@ -56,12 +56,13 @@ def parse_variant(text: str) -> tuple[str, list[str]]:
     return name.strip(), overrides.split()
 
 
-def job_overrides(runs: Path) -> list[str]:
-    """The command-line overrides of the newest main job under ``runs`` that choose what it computes
-    (its ``paths.``, ``logger.`` and ``hydra.`` ones dropped)."""
-    found = sorted(runs.glob("pipeline/*/*/.hydra/overrides.yaml"))
-    if not found:
-        raise SystemExit(f"--runs {runs}: no main job under pipeline/; run `python -m decovln paths.runs={runs}` first")
+def job_overrides(runs: Path, job: Path | None = None) -> list[str]:
+    """The command-line overrides of ``job`` (a job folder; default: the newest main job under
+    ``runs``) that choose what it computes (its ``paths.``, ``logger.`` and ``hydra.`` ones dropped)."""
+    found = [job / ".hydra" / "overrides.yaml"] if job is not None else sorted(runs.glob("pipeline/*/*/.hydra/overrides.yaml"))
+    if not found or not found[-1].is_file():
+        raise SystemExit(f"--runs {runs}: no main job under pipeline/ (or --job's .hydra/overrides.yaml); "
+                         f"run `python -m decovln paths.runs={runs}` first")
     overrides = yaml.safe_load(found[-1].read_text()) or []
     return [o for o in overrides if not o.lstrip("+~").startswith(("paths.", "logger", "hydra."))]
 
@@ -104,6 +105,8 @@ def main() -> None:
     parser.add_argument("--runs", type=Path, required=True, help="the runs folder of a main job (paths.runs)")
     parser.add_argument("--variant", type=parse_variant, action="append", default=[],
                         help="'NAME=OVERRIDE ...' (repeatable); the baseline without overrides always runs first")
+    parser.add_argument("--job", type=Path, help="the job folder whose overrides choose the world (default: the newest "
+                        "main job under --runs/pipeline/; e.g. a hydra.run.dir of +experiment=main_results)")
     parser.add_argument("--swap", action="store_true", help="also evaluate closed loop with another episode's instruction")
     parser.add_argument("--out", type=Path, help="append one JSON line per variant here")
     args = parser.parse_args()
@@ -111,7 +114,7 @@ def main() -> None:
         parser.error(f"--runs {args.runs}: no cache/ folder; run `python -m decovln paths.runs={args.runs}` first")
     register_configs()
     runs = args.runs.resolve()
-    world = job_overrides(runs)
+    world = job_overrides(runs, args.job)
     print(f"learning bench: the world of {runs}: {' '.join(world) or '(defaults)'}")
     results = []
     for name, overrides in [("baseline (the job's row)", []), *args.variant]:
