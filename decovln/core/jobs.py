@@ -20,6 +20,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from decovln.core.artifacts import atomic_write_json, atomic_write_text
+from decovln.core.config import train_seed
 from decovln.core.metrics import read_metrics
 
 JOB_FILE = "job.json"
@@ -101,7 +102,7 @@ def write_job(
         "experiment": cfg.experiment_name,
         "task": cfg.task.name,
         "seed": int(cfg.seed),
-        "train_seed": int(cfg.get("train_seed", cfg.seed)),
+        "train_seed": train_seed(cfg),
         "dataset": cfg.dataset.name,
         "split": cfg.eval.split,
         "finished": now,
