@@ -14,7 +14,9 @@ A variant that sets ``eval.checkpoint`` evaluates that policy as it is (no SFT: 
 
 The world is the job's: its command-line overrides (``seed=1``, ``dataset=rxr_style``, ...; read
 from the newest ``<runs>/pipeline/*/*/.hydra/overrides.yaml``) come first in every variant. The
-baseline (no further overrides) is the job's own ``vlm + AMR`` row, so its cells cost one read::
+baseline (no further overrides) is the job's own ``vlm + AMR`` row, so its cells cost one read.
+``--world "seed=1"`` names the world's overrides instead, with no main job needed: the baseline then
+builds only what the ``vlm + AMR`` row needs (world, encoder, demos, its SFT; about 13 min cold)::
 
     python -m decovln paths.runs=runs_job                       # once: the cached world
     python benchmarks/learning_bench.py --runs runs_job --swap \\
@@ -107,17 +109,23 @@ def main() -> None:
                         help="'NAME=OVERRIDE ...' (repeatable); the baseline without overrides always runs first")
     parser.add_argument("--job", type=Path, help="the job folder whose overrides choose the world (default: the newest "
                         "main job under --runs/pipeline/; e.g. a hydra.run.dir of +experiment=main_results)")
+    parser.add_argument("--world", help="the world's overrides, space-separated (e.g. 'seed=1'), instead of a "
+                        "main job's: --runs may then be empty, and the baseline builds the vlm + AMR row's stages")
     parser.add_argument("--swap", action="store_true", help="also evaluate closed loop with another episode's instruction")
     parser.add_argument("--out", type=Path, help="append one JSON line per variant here")
     args = parser.parse_args()
-    if not (args.runs / "cache").is_dir():
-        parser.error(f"--runs {args.runs}: no cache/ folder; run `python -m decovln paths.runs={args.runs}` first")
+    if args.world is not None and args.job is not None:
+        parser.error("--world and --job both choose the world: give one")
+    if args.world is None and not (args.runs / "cache").is_dir():
+        parser.error(f"--runs {args.runs}: no cache/ folder; run `python -m decovln paths.runs={args.runs}` first "
+                     "(or name the world with --world)")
     register_configs()
     runs = args.runs.resolve()
-    world = job_overrides(runs, args.job)
+    world = args.world.split() if args.world is not None else job_overrides(runs, args.job)
     print(f"learning bench: the world of {runs}: {' '.join(world) or '(defaults)'}")
     results = []
-    for name, overrides in [("baseline (the job's row)", []), *args.variant]:
+    baseline = "baseline (the default recipe)" if args.world is not None else "baseline (the job's row)"
+    for name, overrides in [(baseline, []), *args.variant]:
         result = {"variant": name, "world": world, "overrides": overrides, **measure(runs, world, overrides, args.swap)}
         results.append(result)
         if args.out:
