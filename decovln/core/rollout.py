@@ -386,8 +386,9 @@ def score_episode(episode: Episode, trajectory: np.ndarray, sim: Simulator, stop
                   steps: int) -> dict[str, float]:
     """VLN-CE metrics of ``trajectory`` (``[T, 2]``) against the episode's dense expert locations
     (``info["gt_locations"]``, else its reference path), geodesics from ``sim``, and the length of
-    that reference (``reference_length``, m: the x axis of SR against path length)."""
+    the episode's reference path (``reference_length``, m: the x axis of SR against path length)."""
     reference = np.array([position_to_xy(p) for p in episode.info.get("gt_locations") or episode.reference_path])
+    polyline = np.array([position_to_xy(p) for p in episode.reference_path]).reshape(-1, 2)
     goal = position_to_xy(episode.goal_position)
     metrics = episode_metrics(
         np.asarray(trajectory, dtype=np.float64),
@@ -398,7 +399,7 @@ def score_episode(episode: Episode, trajectory: np.ndarray, sim: Simulator, stop
         steps=steps,
         goal=goal,
     )
-    return {**metrics, "reference_length": path_length(reference)}
+    return {**metrics, "reference_length": path_length(polyline)}
 
 
 def _result(state: SlotState, sim: Simulator, keep_frames: bool) -> EpisodeResult:

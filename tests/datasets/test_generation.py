@@ -1,15 +1,16 @@
 """Episode generation on real `houses` scenes: determinism, ranges, reverse, long horizon, the stage."""
 
-
 import numpy as np
 import pytest
+from omegaconf import OmegaConf
 
-from decovln.core.episodes import load_episodes, load_ground_truth, split_statistics
+from decovln.core.episodes import expert_ground_truth, load_episodes, load_ground_truth, split_statistics
 from decovln.core.geometry import position_to_xy
 from decovln.core.interfaces import DATASETS, EXPERTS, SIMULATORS
 from decovln.core.metrics import path_length
 from decovln.core.run import run_task
 from decovln.plugins.datasets.instructions import count_words
+from tests.conftest import CONF_DIR
 
 
 @pytest.fixture(scope="module")
@@ -106,6 +107,34 @@ def test_long_horizon_goal_clearance_holds_in_every_scene():
         goal = position_to_xy(e.goal_position)
         first = pool[e.info["sources"][0]]
         assert min(sim.geodesic_distance(position_to_xy(p), goal) for p in first.reference_path) > 3.0
+    sim.close()
+
+
+def test_the_long_horizon_expert_walks_every_stitched_reference_in_order():
+    """With the experiment's expert options it walks each stitched path within 5 % of its length and
+    reaches every goal; the nearest-segment follower shortcuts paths that double back."""
+    sim = SIMULATORS.build({"name": "houses", "seed": 0, "num_train_scenes": 2, "num_val_unseen_scenes": 3,
+                            "min_rooms": 6, "resolution": 16})
+    ds = DATASETS.build({"name": "long_horizon", "seed": 0, "base": {"name": "r2r_style", "seed": 0},
+                         "num_episodes": {"val_unseen": 2, "long_horizon": 40}, "join_radius": 2.0, "pool_size": 150})
+    eps = ds.episodes("long_horizon", sim)
+    options = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "experiment" / "long_horizon.yaml").expert)
+
+    def ratios(expert_options: dict) -> tuple[np.ndarray, list[float]]:
+        gt = expert_ground_truth(sim, EXPERTS.build({"name": "shortest_path", **expert_options}), eps)
+        walked = [np.array([position_to_xy(p) for p in gt[e.episode_id]["locations"]]) for e in eps]
+        ratio = np.array([path_length(w) / path_length(xy_path(e)) for w, e in zip(walked, eps)])
+        goal_gaps = []
+        for w, e in zip(walked, eps):
+            sim.load_scene(e.scene_id)
+            goal_gaps.append(sim.geodesic_distance(w[-1], position_to_xy(e.goal_position)))
+        return ratio, goal_gaps
+
+    ratio, goal_gaps = ratios(options)
+    assert len(eps) >= 30 and np.abs(ratio - 1).max() <= 0.05, np.round(ratio, 3)
+    assert max(goal_gaps) <= eps[0].goals[0].radius  # SR 100
+    nearest, _ = ratios({})
+    assert (nearest < 0.8).sum() >= len(eps) // 4  # what the heading fixes: shortcuts onto the way back
     sim.close()
 
 

@@ -14,6 +14,13 @@ experiment_name: long_horizon
 eval:
   split: long_horizon
 
+# A stitched path may double back along itself: the expert picks the path segment that agrees with
+# its heading (not merely the nearest), and passes each waypoint closer, so that it walks the
+# stitched reference in order (within 5 % of its length on every episode: tests/datasets)
+expert:
+  heading_weight: 1.0
+  waypoint_radius: 0.4
+
 task:
   baseline: uniform
   rows:

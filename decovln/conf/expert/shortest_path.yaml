@@ -10,3 +10,6 @@ turn_angle: ${simulator.turn_angle}
 # keep moving forward while the step makes >= cos(heading_tolerance) of a step's progress
 # (7.5 = half a turn: the strict follower, which zig-zags on diagonal paths)
 heading_tolerance: 30.0
+# heading_weight (m, default 0: the nearest path segment): a segment that points against the agent's
+# heading counts this much farther, so a path that doubles back is walked in order; the long-horizon
+# experiment sets it (conf/experiment/long_horizon.yaml)

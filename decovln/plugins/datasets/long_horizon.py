@@ -3,7 +3,10 @@
 As the paper builds it from the R2R/RxR validation sets: (1) keep the episodes whose path is longer
 than ``min_length`` (18 m); (2) in one scene, join two episodes whose end and start lie within
 ``join_radius`` (the short geodesic gap is walked too) and fuse their instructions: the first ends
-at its landmark as a waypoint, the second is rewritten from the heading the agent arrives with. A
+at its landmark as a waypoint, the second is rewritten from the heading the agent arrives with (where
+the gap and the second path meet head-on, the reference is not walked out and back: spurs are
+dropped; the agent starts facing within 90 degrees of the first path, so that its heading tells the
+way out from the way back where the second path runs back past the start). A
 pair is kept only when its goal lies farther than ``goal_clearance`` (geodesic) from every point of
 the first path: with the success distance there, stopping early never succeeds (a second path that
 returns to the first one's start would otherwise be solved by STOP at step 0).
@@ -121,8 +124,8 @@ class LongHorizonEpisodes(EpisodeDataset):
                     if b is a:
                         continue
                     pa, pb = paths[a.episode_id], paths[b.episode_id]
-                    gap = float(np.linalg.norm(pb[0] - pa[-1]))
-                    if (gap <= self.join_radius and polyline_length(pa) + gap + polyline_length(pb) > self.min_length
+                    if (np.linalg.norm(pb[0] - pa[-1]) <= self.join_radius
+                            and polyline_length(drop_spurs(np.concatenate([pa, join_path(pa, pb, sim)[1:]]))) > self.min_length
                             and self._clear_of_goal(pa, b, sim)):
                         pairs.append((a, b))
         return pairs
@@ -139,16 +142,15 @@ class LongHorizonEpisodes(EpisodeDataset):
 
     def _stitch(self, eid: str, index: int, a: Episode, b: Episode, sim: Simulator,
                 writer: InstructionGenerator, rng: np.random.Generator) -> Episode:
-        first, second = path_xy(a), path_xy(b)
-        gap = np.asarray(sim.shortest_path(first[-1], second[0]), dtype=np.float64)
-        join = np.concatenate([gap, second]) if len(gap) >= 2 else second
-        start_heading = quaternion_to_heading(a.start_rotation)
+        first = path_xy(a)
+        join = join_path(first, path_xy(b), sim)
+        path = drop_spurs(np.concatenate([first, join[1:]]))
+        start_heading = _facing_path(first, quaternion_to_heading(a.start_rotation))
         text_a = writer.from_facts(analyse_path(writer.semantics, first, start_heading), rng, final=False)
         arrival = first[-1] - first[-2]
         text_b = writer.from_facts(analyse_path(writer.semantics, join, math.atan2(arrival[1], arrival[0])), rng)
         connective = CONNECTIVES[int(rng.integers(len(CONNECTIVES)))]
         text = f"{text_a} {connective}{text_b[0].lower()}{text_b[1:]}"
-        path = np.concatenate([first, join[1:]])
         return Episode(
             episode_id=eid,
             trajectory_id=index,
@@ -161,3 +163,40 @@ class LongHorizonEpisodes(EpisodeDataset):
             info={"geodesic_distance": float(sim.geodesic_distance(path[-1], path[0])), "style": self.pool.style,
                   "long_horizon": "stitched", "sources": [a.episode_id, b.episode_id]},
         )
+
+
+
+def _facing_path(path: np.ndarray, heading: float) -> float:
+    """``heading`` turned by half a turn when it faces away from ``path``'s first segment (by more than
+    90 degrees): on a path that later runs back past its start, the heading is what tells the expert
+    (``shortest_path`` with ``heading_weight``) the way out from the way back."""
+    first = path[1] - path[0]
+    if math.cos(math.atan2(first[1], first[0]) - heading) >= 0:
+        return heading
+    return float(math.atan2(math.sin(heading + math.pi), math.cos(heading + math.pi)))
+
+
+def join_path(first: np.ndarray, second: np.ndarray, sim: Simulator) -> np.ndarray:
+    """From ``first``'s end: the geodesic gap to ``second``'s start, then ``second``."""
+    gap = np.asarray(sim.shortest_path(first[-1], second[0]), dtype=np.float64)
+    return np.concatenate([gap, second]) if len(gap) >= 2 else second
+
+
+def drop_spurs(path: np.ndarray, reversal_deg: float = 150.0) -> np.ndarray:
+    """``path`` (``[N, 2]``) without the tips where it turns back on itself by more than
+    ``reversal_deg`` (where the gap to a second path meets it head-on): no one walks out and back."""
+    keep = [0] + [i for i in range(1, len(path)) if np.linalg.norm(path[i] - path[i - 1]) > 1e-9]
+    limit = math.cos(math.radians(reversal_deg))
+    changed = True
+    while changed and len(keep) > 2:
+        changed = False
+        for j in range(1, len(keep) - 1):
+            d1, d2 = path[keep[j]] - path[keep[j - 1]], path[keep[j + 1]] - path[keep[j]]
+            n1, n2 = float(np.linalg.norm(d1)), float(np.linalg.norm(d2))  # > 0: duplicates are dropped first
+            if float(d1 @ d2) / max(n1 * n2, 1e-18) < limit:
+                del keep[j]
+                if np.linalg.norm(path[keep[j]] - path[keep[j - 1]]) <= 1e-9:  # out and back to the same point
+                    del keep[j]
+                changed = True
+                break
+    return path[keep]

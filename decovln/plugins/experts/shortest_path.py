@@ -8,7 +8,11 @@ states the policy reached):
    (its corners kept). The agent is projected onto the nearest waypoint segment; the target is the
    first waypoint after that projection that is farther than ``waypoint_radius``, so the target
    advances waypoint by waypoint as the agent reaches them. A target that is unreachable falls
-   back to the goal.
+   back to the goal. With ``heading_weight`` > 0 a segment's distance counts ``heading_weight``
+   metres more when it points against the agent's heading (``(1 - cos)/2`` of the angle between
+   them): on a path that doubles back (the long-horizon split's stitched pairs) the position alone
+   cannot tell the way out from the way back, the heading can, so the expert walks the path in
+   order instead of stepping onto its later part where the two run side by side.
 3. **Direction.** The geodesic field of the target (``Simulator.geodesic_distance``) is sampled one
    forward step away in every turn direction. MOVE_FORWARD while a step ahead makes at least
    ``cos(heading_tolerance)`` of a step's progress along the field; else turn towards the steepest
@@ -36,10 +40,13 @@ from decovln.core.types import AgentState, Episode
 class ShortestPathExpert(Expert):
     def __init__(self, goal_radius: float = 0.5, waypoint_radius: float = 0.75, waypoint_spacing: float = 2.0,
                  forward_step: float = FORWARD_STEP_M, turn_angle: float = TURN_ANGLE_DEG,
-                 heading_tolerance: float = 30.0) -> None:
+                 heading_tolerance: float = 30.0, heading_weight: float = 0.0) -> None:
         if goal_radius <= 0 or waypoint_radius <= 0 or waypoint_spacing <= 0:
             raise ValueError("expert shortest_path: goal_radius, waypoint_radius and waypoint_spacing must be > 0, "
                              f"got {goal_radius}, {waypoint_radius}, {waypoint_spacing}")
+        if not heading_weight >= 0:
+            raise ValueError(f"expert shortest_path: heading_weight must be >= 0 m (0: the nearest segment), got {heading_weight}")
+        self.heading_weight = float(heading_weight)
         self.goal_radius = float(goal_radius)
         self.waypoint_radius = float(waypoint_radius)
         self.waypoint_spacing = float(waypoint_spacing)
@@ -69,7 +76,11 @@ class ShortestPathExpert(Expert):
         a, b = wps[:-1], wps[1:]
         ab = b - a
         t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12), 0, 1)
-        seg = int(np.argmin(np.linalg.norm(a + t[:, None] * ab - p, axis=1)))
+        cost = np.linalg.norm(a + t[:, None] * ab - p, axis=1)
+        if self.heading_weight > 0:
+            against = np.cos(np.arctan2(ab[:, 1], ab[:, 0]) - state.heading)
+            cost = cost + self.heading_weight * (1.0 - against) / 2.0
+        seg = int(np.argmin(cost))
         for k in range(seg + 1, len(wps)):
             if np.linalg.norm(wps[k] - p) > self.waypoint_radius or k == len(wps) - 1:
                 return wps[k]
