@@ -6,9 +6,8 @@ reset with the instruction), ``observe`` encodes and remembers streamed frames a
 ``decide`` selects the memory and asks the policy for one chunk at the robot's reported pose.
 Reference policies that need the expert (``policy=expert``) get it from a server-side simulator
 holding the episode's scene; the same simulator checks a robot's streamed episode as the dataset
-checks episode files (``decovln.core.episodes.check_episode``). Every method runs on the server's
-single compute thread, except that the event loop may read ``held_bytes`` of a session between its
-steps (sizes of that session's own caches, which only its steps change).
+checks episode files (``decovln.core.episodes.check_episode``). Every method, ``held_bytes``
+included, runs on the server's single compute thread.
 """
 
 from __future__ import annotations

@@ -102,6 +102,12 @@ class ServerOptions:
             raise ValueError(f"serve.host={self.host} is not a loopback address: set serve.token (or the "
                              "DECOVLN_SERVE_TOKEN environment variable) so that only robots holding it connect")
 
+    @property
+    def transport_bytes(self) -> int:
+        """The most the websocket transport buffers before the server reads it, outside ``max_bytes``:
+        ``transport_queue`` messages of up to ``TRANSPORT_SLACK × max_message_bytes`` per connection."""
+        return self.max_connections * self.transport_queue * TRANSPORT_SLACK * self.max_message_bytes
+
     @classmethod
     def from_config(cls, node: Mapping[str, Any], **overrides: Any) -> "ServerOptions":
         """The server's options out of the ``serve`` node (which also holds what the stage reads)."""
@@ -505,7 +511,7 @@ class PolicyServer:
                     ref = {"req": act.req} if act else {"seq": frames[-1].seq if frames else -1}
                     reply = ProtocolError("internal", f"{type(exc).__name__}: {exc}", ref=ref).reply()
                 finally:
-                    session.settle(self.engine.held_bytes(session.state))
+                    session.settle(await self._compute(self.engine.held_bytes, session.state))
                 if reply is not None:
                     await self._send(session, reply)
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import time
+from dataclasses import replace
 from collections.abc import Callable
 from typing import Any
 
@@ -22,7 +23,7 @@ from decovln.core.types import Episode, EpisodeError
 from decovln.serve import protocol
 from decovln.plugins.policies.vlm import VLMPolicy
 from decovln.serve.engine import PolicyEngine
-from decovln.serve.server import ServerOptions
+from decovln.serve.server import TRANSPORT_SLACK, ServerOptions
 from tests.policies.policy_helpers import TINY
 from tests.serve.conftest import CAMERA, act, forward_engine, frame, open_session, receive, send
 
@@ -91,6 +92,12 @@ def test_a_big_jpeg_is_decoded_at_the_fitted_size_and_checked_against_the_camera
 def test_bad_limits_are_named(options, names):
     with pytest.raises(ValueError, match=names):
         ServerOptions(**options)
+
+
+def test_the_transports_buffers_are_bounded_by_connections_queue_and_message_size():
+    options = ServerOptions(max_connections=5, max_sessions=2, transport_queue=3, max_message_bytes=1000)
+    assert options.transport_bytes == 5 * 3 * TRANSPORT_SLACK * 1000
+    assert replace(options, transport_queue=6).transport_bytes == 2 * options.transport_bytes
 
 
 def test_frames_of_a_camera_over_max_image_pixels_are_stored_downscaled(make_server):

@@ -12,7 +12,7 @@ from omegaconf import DictConfig
 
 from decovln.core.tasks import TASKS, RunContext
 from decovln.serve.assemble import build_engine
-from decovln.serve.server import PolicyServer, ServerOptions
+from decovln.serve.server import TRANSPORT_SLACK, PolicyServer, ServerOptions
 
 
 @TASKS.register("serve")
@@ -25,6 +25,9 @@ def serve_stage(cfg: DictConfig, ctx: RunContext) -> None:
         await server.start()
         print(f"serving policy={metadata['policy']} memory={metadata['memory']} on {server.url} "
               f"(health: http://{options.host}:{server.port}/health); Ctrl-C stops", flush=True)
+        print(f"memory: sessions within serve.max_bytes={options.max_bytes / 2**20:.0f} MiB; the transport buffers "
+              f"at most {options.transport_bytes / 2**20:.0f} MiB more (serve.max_connections x serve.transport_queue "
+              f"x {TRANSPORT_SLACK} x serve.max_message_bytes)", flush=True)
         try:
             await asyncio.Future()
         finally:
