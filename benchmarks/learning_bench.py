@@ -24,8 +24,15 @@ builds only what the ``vlm + AMR`` row needs (world, encoder, demos, its SFT; ab
         --variant "2 passes=trainer.max_epochs=2" \\
         --variant "the base alone=eval.checkpoint=decovln/bases/vlm_small"
 
-``--variant "NAME=OVERRIDE OVERRIDE ..."`` (overrides split on spaces). ``--out`` appends one JSON
-line per variant (its overrides, figures and minutes) for the learning log.
+``--variant "NAME=OVERRIDE OVERRIDE ..."`` (overrides split on spaces). Each variant's table row
+gives its SR difference from the baseline, paired by episode. ``--out`` appends one JSON line per
+variant (its overrides, figures, per-episode successes and minutes) for the learning log; after
+runs on several worlds into one file, ``--pooled FILE`` prints each variant's SR per world, its mean
+and its paired ΔSR over the worlds (episodes resampled within each world)::
+
+    python benchmarks/learning_bench.py --runs runs_seed1 --world seed=1 --swap --out bench.jsonl \
+        --variant "batch 1=sft.sequence_batch_size=1"                  # and again for seed=2, ...
+    python benchmarks/learning_bench.py --pooled bench.jsonl
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ import json
 import math
 import time
 from pathlib import Path
+from typing import Any
 
 import yaml
 from hydra import compose, initialize_config_dir
@@ -43,6 +51,7 @@ from decovln.core.config import register_configs
 from decovln.core.graph import sft
 from decovln.core.graph.eval import evaluate
 from decovln.core.loggers import NoLogger
+from decovln.core.metrics import paired_difference_over_seeds
 from decovln.core.progress import print_table
 from decovln.core.tasks import RunContext
 
@@ -69,7 +78,7 @@ def job_overrides(runs: Path, job: Path | None = None) -> list[str]:
     return [o for o in overrides if not o.lstrip("+~").startswith(("paths.", "logger", "hydra."))]
 
 
-def measure(runs: Path, world: list[str], overrides: list[str], swap: bool) -> dict[str, float]:
+def measure(runs: Path, world: list[str], overrides: list[str], swap: bool) -> dict[str, Any]:
     """Train (or read) the variant's SFT, evaluate it closed loop, and collect its figures."""
     started = time.time()
     common = [*world, f"paths.runs={runs}", "logger=none", *ROW, *overrides]
@@ -82,6 +91,7 @@ def measure(runs: Path, world: list[str], overrides: list[str], swap: bool) -> d
         "sr": summary["sr"]["mean"], "sr_low": summary["sr"]["ci_low"], "sr_high": summary["sr"]["ci_high"],
         "os": summary["os"]["mean"], "stop": summary["ended_by_stop"]["mean"],
         "own": math.nan, "swapped": math.nan, "majority": math.nan,
+        "episodes": {r["episode_id"]: r["sr"] for r in summary["records"]},
     }
     if cfg.eval.checkpoint is None:  # (a given checkpoint has no SFT of this world, so no held-out ablation)
         ablation = json.loads((sft.path(cfg, ctx) / sft.ABLATION_FILE).read_text())
@@ -89,9 +99,47 @@ def measure(runs: Path, world: list[str], overrides: list[str], swap: bool) -> d
                    majority=ablation["majority chunk (baseline)"]["chunk_accuracy"])
     if swapped_cfg is not None:
         swapped = evaluate(swapped_cfg, ctx, label="vlm + AMR, instruction swapped " + " ".join(overrides))
-        out.update(sr_swapped=swapped["sr"]["mean"], sr_swapped_low=swapped["sr"]["ci_low"], sr_swapped_high=swapped["sr"]["ci_high"])
+        out.update(sr_swapped=swapped["sr"]["mean"], sr_swapped_low=swapped["sr"]["ci_low"], sr_swapped_high=swapped["sr"]["ci_high"],
+                   episodes_swapped={r["episode_id"]: r["sr"] for r in swapped["records"]})
     out["minutes"] = (time.time() - started) / 60
     return out
+
+
+def _records(episodes: dict[str, float]) -> list[dict[str, Any]]:
+    return [{"episode_id": e, "sr": v} for e, v in episodes.items()]
+
+
+def paired_delta(baselines: dict[Any, dict[str, Any]], results: dict[Any, dict[str, Any]]) -> str:
+    """ΔSR of ``results`` against ``baselines`` (both: world -> bench result), paired by episode
+    within each world, mean over worlds [95 % CI, episodes resampled within each world]."""
+    d = paired_difference_over_seeds({w: _records(b["episodes"]) for w, b in baselines.items()},
+                                     {w: _records(r["episodes"]) for w, r in results.items()}, "sr")
+    return f"{100 * d['mean']:+.1f} [{100 * d['ci_low']:+.1f}, {100 * d['ci_high']:+.1f}]"
+
+
+def pooled(path: Path) -> None:
+    """Every variant of an ``--out`` file against the baseline of each world it ran on: SR per world,
+    the mean over worlds and the paired ΔSR (the same episodes, world by world)."""
+    lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    if not lines or any("episodes" not in r for r in lines):
+        raise SystemExit(f"--pooled {path}: needs the bench's --out lines with per-episode results (this version's)")
+    by_variant: dict[str, dict[str, dict[str, Any]]] = {}
+    for r in lines:  # the newest line of a variant on a world wins
+        by_variant.setdefault("baseline" if not r["overrides"] else r["variant"], {})[" ".join(r["world"]) or "defaults"] = r
+    baselines = by_variant.get("baseline", {})
+    worlds = sorted({w for runs in by_variant.values() for w in runs})
+    columns = ["variant", *[f"SR {w}" for w in worlds], "mean SR", "ΔSR vs baseline, paired [95 % CI]",
+               "SR swapped / own"]
+    rows = []
+    for name, runs in by_variant.items():
+        shared = {w: r for w, r in runs.items() if w in baselines}
+        delta = "—" if name == "baseline" or not shared else paired_delta({w: baselines[w] for w in shared}, shared)
+        own = [r["sr"] for r in runs.values()]
+        swapped = [r["sr_swapped"] for r in runs.values() if "sr_swapped" in r]
+        ratio = f"{sum(swapped) / sum(own):.2f}" if len(swapped) == len(own) and sum(own) > 0 else "—"
+        rows.append([name, *[f"{100 * runs[w]['sr']:.0f}" if w in runs else "—" for w in worlds],
+                     f"{100 * sum(own) / len(own):.1f}", delta, ratio])
+    print_table(f"learning bench, pooled over worlds ({path})", columns, rows)
 
 
 def _pct(value: float) -> str:
@@ -104,7 +152,7 @@ def _ci(r: dict[str, float], key: str) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=Path, required=True, help="the runs folder of a main job (paths.runs)")
+    parser.add_argument("--runs", type=Path, help="the runs folder of a main job (paths.runs)")
     parser.add_argument("--variant", type=parse_variant, action="append", default=[],
                         help="'NAME=OVERRIDE ...' (repeatable); the baseline without overrides always runs first")
     parser.add_argument("--job", type=Path, help="the job folder whose overrides choose the world (default: the newest "
@@ -113,7 +161,13 @@ def main() -> None:
                         "main job's: --runs may then be empty, and the baseline builds the vlm + AMR row's stages")
     parser.add_argument("--swap", action="store_true", help="also evaluate closed loop with another episode's instruction")
     parser.add_argument("--out", type=Path, help="append one JSON line per variant here")
+    parser.add_argument("--pooled", type=Path, help="print the variants of this --out file against each world's "
+                        "baseline (paired ΔSR over the worlds) and exit; runs nothing")
     args = parser.parse_args()
+    if args.pooled is not None:
+        return pooled(args.pooled)
+    if args.runs is None:
+        parser.error("--runs is required (unless --pooled)")
     if args.world is not None and args.job is not None:
         parser.error("--world and --job both choose the world: give one")
     if args.world is None and not (args.runs / "cache").is_dir():
@@ -138,6 +192,9 @@ def main() -> None:
         columns.append("SR, swapped")
         for row, r in zip(rows, results):
             row.append(_ci(r, "sr_swapped"))
+    columns.append("ΔSR vs baseline, paired")
+    for row, r in zip(rows, results):
+        row.append("—" if r is results[0] else paired_delta({0: results[0]}, {0: r}))
     columns.append("min")
     for row, r in zip(rows, results):
         row.append(f"{r['minutes']:.1f}")
