@@ -12,7 +12,5 @@ collect:
 sft:
   inflection_weight: 3.2   # VLN-CE's weight on actions that differ from the previous one: the learning bench's
                            #   vlm + AMR at seed 1 went SR 17 -> 31, and reads its instruction (swapped: 18)
-  sequence_batch_size: 1   # one episode a batch (900 optimizer steps a pass, not 450; the same minutes): the learning
-                           #   bench's vlm + AMR over seeds 0/1/2 went SR 21/31/29 -> 28/27/31 (paired +1.7 [-4.3, +7.3])
   optim:
     freeze_vision: true

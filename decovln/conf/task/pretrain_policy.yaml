@@ -17,4 +17,3 @@ recipe:
   - trainer.max_epochs=5
   - policy.packing=true
   - sft.inflection_weight=1.0   # the shipped base was trained unweighted (small's 3.2 came after it)
-  - sft.sequence_batch_size=2   # and two episodes a batch (small's 1 came after it)
