@@ -224,7 +224,8 @@ def test_jobs_of_different_code_are_noted(table_sweep):
     path = table_sweep / "2_seed=2" / "job.json"
     path.write_text(path.read_text().replace('"code": "', '"code": "0ld', 1))
     text = make_report(table_sweep).files[0].read_text()
-    assert "jobs ran different code (job.json's code): 0ld" in text and "(2 jobs)" in text
+    note = next(line for line in text.splitlines() if "jobs ran different code (job.json's code): " in line)
+    assert "0ld" in note and "(2 jobs)" in note and "(1 jobs)" in note  # codes in sorted order: any commit's
 
 
 def test_a_report_block_that_names_no_row_is_refused(table_sweep):
