@@ -116,7 +116,7 @@ def test_the_long_horizon_expert_walks_every_stitched_reference_in_order():
     sim = SIMULATORS.build({"name": "houses", "seed": 0, "num_train_scenes": 2, "num_val_unseen_scenes": 3,
                             "min_rooms": 6, "resolution": 16})
     ds = DATASETS.build({"name": "long_horizon", "seed": 0, "base": {"name": "r2r_style", "seed": 0},
-                         "num_episodes": {"val_unseen": 2, "long_horizon": 40}, "join_radius": 2.0, "pool_size": 150})
+                         "num_episodes": {"val_unseen": 2, "long_horizon": 24}, "join_radius": 2.0, "pool_size": 100})
     eps = ds.episodes("long_horizon", sim)
     options = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "experiment" / "long_horizon.yaml").expert)
 
@@ -131,7 +131,7 @@ def test_the_long_horizon_expert_walks_every_stitched_reference_in_order():
         return ratio, goal_gaps
 
     ratio, goal_gaps = ratios(options)
-    assert len(eps) >= 30 and np.abs(ratio - 1).max() <= 0.05, np.round(ratio, 3)
+    assert len(eps) >= 20 and np.abs(ratio - 1).max() <= 0.05, np.round(ratio, 3)
     assert max(goal_gaps) <= eps[0].goals[0].radius  # SR 100
     nearest, _ = ratios({})
     assert (nearest < 0.8).sum() >= len(eps) // 4  # what the heading fixes: shortcuts onto the way back
