@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import io
 import time
-from dataclasses import replace
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from decovln.core.geometry import heading_to_quaternion, position_to_xy, quaternion_to_heading, xy_to_position
+from decovln.core.geometry import heading_to_quaternion, position_to_xy, quaternion_to_heading, wrap_angle, xy_to_position
 from decovln.core.interfaces import DATASETS, EpisodeDataset, Simulator
 from decovln.core.types import Episode, Goal, Instruction
 from decovln.core.metrics import path_length as polyline_length
@@ -125,7 +125,7 @@ class LongHorizonEpisodes(EpisodeDataset):
                         continue
                     pa, pb = paths[a.episode_id], paths[b.episode_id]
                     if (np.linalg.norm(pb[0] - pa[-1]) <= self.join_radius
-                            and polyline_length(drop_spurs(np.concatenate([pa, join_path(pa, pb, sim)[1:]]))) > self.min_length
+                            and polyline_length(stitched_path(pa, join_path(pa, pb, sim))) > self.min_length
                             and self._clear_of_goal(pa, b, sim)):
                         pairs.append((a, b))
         return pairs
@@ -144,7 +144,7 @@ class LongHorizonEpisodes(EpisodeDataset):
                 writer: InstructionGenerator, rng: np.random.Generator) -> Episode:
         first = path_xy(a)
         join = join_path(first, path_xy(b), sim)
-        path = drop_spurs(np.concatenate([first, join[1:]]))
+        path = stitched_path(first, join)
         start_heading = _facing_path(first, quaternion_to_heading(a.start_rotation))
         text_a = writer.from_facts(analyse_path(writer.semantics, first, start_heading), rng, final=False)
         arrival = first[-1] - first[-2]
@@ -165,7 +165,6 @@ class LongHorizonEpisodes(EpisodeDataset):
         )
 
 
-
 def _facing_path(path: np.ndarray, heading: float) -> float:
     """``heading`` turned by half a turn when it faces away from ``path``'s first segment (by more than
     90 degrees): on a path that later runs back past its start, the heading is what tells the expert
@@ -173,13 +172,18 @@ def _facing_path(path: np.ndarray, heading: float) -> float:
     first = path[1] - path[0]
     if math.cos(math.atan2(first[1], first[0]) - heading) >= 0:
         return heading
-    return float(math.atan2(math.sin(heading + math.pi), math.cos(heading + math.pi)))
+    return wrap_angle(heading + math.pi)
 
 
 def join_path(first: np.ndarray, second: np.ndarray, sim: Simulator) -> np.ndarray:
     """From ``first``'s end: the geodesic gap to ``second``'s start, then ``second``."""
     gap = np.asarray(sim.shortest_path(first[-1], second[0]), dtype=np.float64)
     return np.concatenate([gap, second]) if len(gap) >= 2 else second
+
+
+def stitched_path(first: np.ndarray, join: np.ndarray) -> np.ndarray:
+    """``first`` then ``join`` (``join_path``, which starts at ``first``'s end), without spurs."""
+    return drop_spurs(np.concatenate([first, join[1:]]))
 
 
 def drop_spurs(path: np.ndarray, reversal_deg: float = 150.0) -> np.ndarray:
