@@ -12,7 +12,8 @@ Two tables, every row on the same episodes (smoke-scale houses, 64 px frames):
    split into network (round trip minus server time), queueing, encoding (frames still to observe),
    memory selection and generation, bytes per frame and dropped frames. Stop-and-go (``request_at=0``:
    ask at rest, wait, execute) and decoupled streaming (``request_at=0.5``) at each one-way delay
-   (``--delays`` ms, uniform jitter of ``--jitter`` times the delay) of a loopback proxy.
+   (``--delays`` ms, uniform jitter of ``--jitter`` times the delay) of a loopback proxy, each with
+   the server encoding frames between acts (``serve.prepare``, the default) and without.
 2. The ``expert`` policy (it stops, so SR / SPL mean something) at ``--time-scale`` simulated seconds
    per wall second: the core's discrete loop (teleporting steps) against the robot executing each
    chunk action by action and as one pose, stop-and-go and streaming.
@@ -55,15 +56,16 @@ def compose_config(overrides: list[str]):
 
 
 def robot_rows(sim, episodes, engine, metadata, options_for, delays_ms, jitter) -> tuple[list, list]:
+    """Per delay and mode, the server with ``serve.prepare`` (frames encoded between acts) and without."""
     summary, latency = [], []
-    with ServerThread(engine, ServerOptions(port=0), metadata) as server:
-        for delay in delays_ms:
-            for mode, request_at in MODES.items():
-                options = options_for(request_at)
-                start = time.perf_counter()
-                results = asyncio.run(run_robot(sim, episodes, LinkOptions(server.url), options,
-                                                delay_s=delay / 1e3, jitter_s=jitter * delay / 1e3))
-                label = f"{mode}, {delay:g} ms"
+    for delay in delays_ms:
+        for mode, request_at in MODES.items():
+            for prepare in (True, False):
+                with ServerThread(engine, ServerOptions(port=0, prepare=prepare), metadata) as server:
+                    start = time.perf_counter()
+                    results = asyncio.run(run_robot(sim, episodes, LinkOptions(server.url), options_for(request_at),
+                                                    delay_s=delay / 1e3, jitter_s=jitter * delay / 1e3))
+                label = f"{mode}, {delay:g} ms{'' if prepare else ', serve.prepare=false'}"
                 summary.append([label, *summary_row(results)])
                 latency.append([label, *latency_row(results)])
                 print(f"  {label}: {time.perf_counter() - start:.0f} s wall", flush=True)

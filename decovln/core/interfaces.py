@@ -320,6 +320,13 @@ class Policy(ABC):
         counted in a served session's byte budget; 0 (the default): nothing."""
         return 0
 
+    def prepare(self, contexts: Sequence[PolicyContext]) -> None:
+        """Called by a loop that has time between a frame and the next decision (the server, while
+        the robot moves), with each episode's context so far and no memory selection: the policy may
+        compute now what only the new frames and actions decide (encoded frames, their keys and
+        values), so the ``act`` that follows does less. ``act`` gives the same chunks either way;
+        the default does nothing."""
+
     @abstractmethod
     def act(self, contexts: Sequence[PolicyContext]) -> list[ActionChunk]: ...
 

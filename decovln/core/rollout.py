@@ -332,20 +332,7 @@ def decide(states: Sequence[SlotState], agent_states: Sequence[AgentState], poli
     for state, agent, selection, expert_action in zip(
             states, agent_states, selections, expert_actions or [None] * len(states)):
         state.selection = selection
-        contexts.append(
-            PolicyContext(
-                episode=state.episode,
-                t=state.t,
-                state=agent.copy(),
-                memory=[state.history[j] for j in selection.indices],
-                recent=state.history.recent(RECENT_FRAMES),
-                actions=tuple(state.actions),
-                memory_token_mask=selection.token_mask,
-                info=state.info,
-                expert_action=expert_action,
-                held_frames=None if state.keep_all_frames else state.history.held(),
-            )
-        )
+        contexts.append(_context(state, agent, selection, expert_action))
     chunks: list[ActionChunk] = policy.act(contexts)
     if timings is not None:
         timings["select_s"] = selected - start
@@ -354,6 +341,30 @@ def decide(states: Sequence[SlotState], agent_states: Sequence[AgentState], poli
         state.decisions += 1
         state.parse_failures += int(chunk.malformed)
     return chunks
+
+
+def prepare(states: Sequence[SlotState], agent_states: Sequence[AgentState], policy: Policy) -> None:
+    """Between decisions: ``policy.prepare`` on each state's context so far, without a memory
+    selection (the next ``decide`` selects), so the policy can encode the frames that arrived."""
+    policy.prepare([_context(state, agent, MemorySelection([])) for state, agent in zip(states, agent_states)])
+
+
+def _context(state: SlotState, agent: AgentState, selection: MemorySelection,
+             expert_action: Action | None = None) -> PolicyContext:
+    """What the policy sees of ``state`` at ``agent``: the selected and the recent frames, the
+    executed actions and the frames the loop still holds."""
+    return PolicyContext(
+        episode=state.episode,
+        t=state.t,
+        state=agent.copy(),
+        memory=[state.history[j] for j in selection.indices],
+        recent=state.history.recent(RECENT_FRAMES),
+        actions=tuple(state.actions),
+        memory_token_mask=selection.token_mask,
+        info=state.info,
+        expert_action=expert_action,
+        held_frames=None if state.keep_all_frames else state.history.held(),
+    )
 
 
 def _select(state: SlotState) -> MemorySelection:

@@ -22,7 +22,7 @@ import numpy as np
 from decovln.core.actions import Action, ActionChunk
 from decovln.core.episodes import check_episode
 from decovln.core.interfaces import Encoder, Expert, MemoryStrategy, Policy, Simulator
-from decovln.core.rollout import SlotState, begin, decide, observe
+from decovln.core.rollout import SlotState, begin, decide, observe, prepare
 from decovln.core.types import AgentState, Episode, Goal, Instruction
 
 
@@ -83,12 +83,17 @@ class PolicyEngine:
         state.info = {"collided": frames[-1].collided, "frame_seq": frames[-1].seq,
                       "odometry": frames[-1].odometry}
 
+    def prepare(self, state: SlotState) -> None:
+        """Between acts: let the policy encode the frames observed so far (``Policy.prepare``)."""
+        if state.history:
+            prepare([state], [self._agent(state)], self.policy)
+
     def decide(self, state: SlotState) -> Decision:
         """One chunk from the frames observed so far, at the newest frame's odometry."""
         if not state.history:
             raise LookupError("no frame observed yet: send a 'frame' before 'act'")
         odometry = state.info.get("odometry")
-        agent = AgentState(np.array(odometry[:2] if odometry else (0.0, 0.0)), float(odometry[2] if odometry else 0.0))
+        agent = self._agent(state)
         expert_action: Action | None = None
         timings: dict[str, float] = {}
         if self.policy.needs_expert:
@@ -103,6 +108,12 @@ class PolicyEngine:
             timings["generate_s"] += expert_s  # the reference policy's answer is the expert's
         state.actions.extend(int(a) for a in chunk.actions)
         return Decision(chunk, int(state.info["frame_seq"]), timings)
+
+    @staticmethod
+    def _agent(state: SlotState) -> AgentState:
+        """The agent at the newest frame's odometry (the origin without one)."""
+        odometry = state.info.get("odometry")
+        return AgentState(np.array(odometry[:2] if odometry else (0.0, 0.0)), float(odometry[2] if odometry else 0.0))
 
     def held_bytes(self, state: SlotState | None) -> int:
         """What an episode holds between its steps: the frames the loop keeps, the memory strategy's

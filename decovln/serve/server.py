@@ -2,8 +2,9 @@
 
 A session holds that robot's episode state (memory strategy, frame history, cached frame tokens in
 the policy) through ``PolicyEngine``. Frames go into a bounded per-session queue (the oldest is
-dropped and counted when the server falls behind) and are observed as they arrive; an ``act`` is
-answered after the frames received before it are observed. All model work runs on one compute
+dropped and counted when the server falls behind) and are observed as they arrive, and between acts
+the policy encodes them (``serve.prepare``); an ``act`` is answered after the frames received before
+it are observed. All model work runs on one compute
 thread, so sessions share the policy in arrival order while the event loop keeps every connection
 served. ``GET /health`` on the same port answers in plain HTTP.
 
@@ -72,6 +73,7 @@ class ServerOptions:
     max_bytes: int = 512 * 1024 * 1024
     max_connections: int = 16
     hello_timeout_s: float = 10.0
+    prepare: bool = True
 
     def __post_init__(self) -> None:
         for name in ("max_sessions", "max_queue_frames", "max_message_bytes", "transport_queue", "max_image_pixels",
@@ -521,6 +523,8 @@ class PolicyServer:
         self.engine.observe(session.state, frames)
         session.observed += len(frames)
         if act is None:
+            if self.options.prepare:
+                self.engine.prepare(session.state)
             return None
         encoded = time.perf_counter()
         decision = self.engine.decide(session.state)

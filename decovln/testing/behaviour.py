@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import tempfile
 from collections.abc import Callable
@@ -117,6 +118,14 @@ def check_policy(policy: Policy, contexts: list[PolicyContext]) -> None:
     for chunk in chunks:
         if not isinstance(chunk, ActionChunk) or not 1 <= len(chunk) <= CHUNK_SIZE:
             raise ContractError(f"policy {name}: {chunk!r} is not an ActionChunk of 1..{CHUNK_SIZE} actions")
+    if type(policy).prepare is not Policy.prepare:  # what prepare computes early must not change act
+        policy.reset(len(contexts))
+        policy.prepare([dataclasses.replace(c, memory=[], memory_token_mask=None) for c in contexts])
+        prepared = policy.act(contexts)
+        if [c.actions for c in prepared] != [c.actions for c in chunks]:
+            raise ContractError(f"policy {name}: act() after prepare() gave {[c.actions for c in prepared]}, "
+                                f"without it {[c.actions for c in chunks]}; prepare may only compute early what act "
+                                "would compute")
     for ctx in contexts:
         policy.end_episode(ctx.episode.episode_id)
         kept = [attr for attr, value in vars(policy).items()

@@ -64,6 +64,28 @@ def test_the_training_forward_equals_cached_inference(packed, stream):
     torch.testing.assert_close(streamed, trained, atol=1e-5, rtol=1e-4)
 
 
+def test_keys_prepared_as_frames_arrive_give_the_decisions_act_alone_gives(packed, stream):
+    """``prepare`` at every frame (as the server calls it while the robot moves) stores each frame's
+    and action's keys on arrival; the decisions then compute only their answers, and equal act's."""
+    history, actions, masks = stream
+    decisions = contexts(history, actions, masks)
+    packed.reset(1)
+    alone = torch.cat([packed.answer_logits([c]) for c in decisions])
+    packed.reset(1)
+    prepared, at = [], {c.t: c for c in decisions}
+    for t in range(STEPS + 1):
+        so_far = PolicyContext(episode("a", INSTRUCTIONS[0]), t, AgentState(np.zeros(2), 0.0), [], history[max(0, t - 3): t + 1],
+                               actions=actions[:t])
+        packed.prepare([so_far])
+        s = packed.streams.streams["a"]
+        assert s.frames() == set(range(t + 1)) and len(s.actions) == t and t in s.full
+        if t in at:
+            held = s.nbytes()
+            prepared.append(packed.answer_logits([at[t]]))
+            assert s.nbytes() == held  # nothing was left to store at the decision
+    torch.testing.assert_close(torch.cat(prepared), alone, atol=1e-5, rtol=1e-4)
+
+
 def test_a_frame_reaches_a_decision_only_through_its_selection_or_the_recent_window(packed, stream):
     history, actions, masks = stream
     before = first_answer_logits(packed, sequence(history, actions, masks))

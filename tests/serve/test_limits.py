@@ -150,6 +150,25 @@ def test_a_sessions_bytes_count_the_policys_caches_for_its_episode(make_server):
     assert server.call(lambda: policy.episode_nbytes(session.state.episode.episode_id)) == 0
 
 
+@pytest.mark.parametrize("prepare", [True, False])
+def test_frames_between_acts_are_encoded_before_the_act_when_serve_prepare(make_server, prepare):
+    policy = VLMPolicy(corpus=["walk to the kitchen"], packing=True, history=8, vocabulary="symbols", **TINY)
+    server = make_server(PolicyEngine(policy, memory_factory({"name": "recent", "k": 8})), max_image_pixels=PIXELS,
+                         prepare=prepare)
+    ws, _ = open_session(server.url)
+    for seq in range(3):
+        send(ws, frame(seq, "raw"))
+    session = server.call(lambda: next(iter(server.server.sessions.values())))
+    stored = lambda: server.call(lambda: policy.streams.streams.get(session.state.episode.episode_id))  # noqa: E731
+    wait_for(lambda: server.call(lambda: session.observed) == 3)
+    if prepare:  # the frames' keys, before any act
+        wait_for(lambda: stored() is not None and stored().frames() == {0, 1, 2})
+    else:
+        assert stored() is None
+    chunk, errors = stream(ws, range(3, 4), req=1)
+    assert not errors and chunk["frames_observed"] == 4 and len(chunk["actions"]) == 4
+
+
 def test_detached_sessions_give_their_bytes_to_live_robots_and_hear_session_expired(make_server):
     server = make_server(forward_engine(UNIFORM), max_image_pixels=PIXELS, max_session_bytes=8 * FRAME_BYTES,
                          max_bytes=12 * FRAME_BYTES)

@@ -21,5 +21,7 @@ max_session_bytes: 268435456 # 256 MiB per session: queued frames, the frames th
 max_bytes: 536870912         # 512 MiB for all sessions together; detached sessions are evicted (longest silent
                              #   first) before a live robot's frame gets over_budget
 transport_queue: 32          # incoming messages the websocket buffers per connection
+prepare: true                # between acts, the policy encodes the frames that arrived (the packed vlm: their keys
+                             #   and values), so an act computes only its answer; false: all of it at the act
 checkpoint: null             # a trained policy folder; null: the pipeline's cached SFT / ECF artifact (as task=eval)
 encode_frames: true          # encode each frame with the pipeline's encoder (false: memories that read no embeddings)

@@ -287,6 +287,17 @@ class VLMPolicy(TrainablePolicy):
         return self.frame_cache.nbytes(episode_id) + stream
 
     @torch.no_grad()
+    def prepare(self, contexts: Sequence[PolicyContext]) -> None:
+        """Encode the new frames now (packed: store their keys and values and the executed actions')."""
+        if not contexts:
+            return
+        self._model.eval()
+        if self.options["packing"]:
+            self.streams.prepare(contexts)
+        else:
+            self._cached_tokens(contexts)
+
+    @torch.no_grad()
     def act(self, contexts: Sequence[PolicyContext]) -> list[ActionChunk]:
         if not contexts:
             return []

@@ -94,9 +94,10 @@ class PackedStreams:
         stream.last_t = c.t
         return stream
 
-    def _ingest(self, contexts: Sequence[PolicyContext]) -> tuple[torch.Tensor, list[KV], list[int]]:
+    def _ingest(self, contexts: Sequence[PolicyContext], answer: bool = True) -> tuple[torch.Tensor, list[KV], list[int]] | None:
         """One forward pass over what is new; per context: the logits of its first answer token,
-        the keys and values its answer reads (``KV``) and the position of its next answer token."""
+        the keys and values its answer reads (``KV``) and the position of its next answer token.
+        ``answer=False``: only store the new tokens' keys and values (no memory, no answer; None)."""
         p, layout = self.policy, self.policy.layout
         b, ids, positions, frames, pending, answers = PlanBuilder(), [], [], [], [], []
         history = p.options["history"]
@@ -126,6 +127,16 @@ class PackedStreams:
                 frames.append(rec.rgb)
                 pending.append(_Pending(s, "frame", rows, rec.t))
                 new[rec.t] = rows
+            done = len(s.actions)
+            action_rows = []
+            for j, a in enumerate(c.actions[done:], start=done):
+                rows = add(p.action_ids(int(a)), layout.action_start(s.prefix_length, j))
+                action_rows.append(rows)
+                pending.append(_Pending(s, "action", rows, j))
+            if action_rows:
+                b.block("action", np.concatenate(action_rows), [prefix, *([b.external(torch.cat(s.actions, 3))] if s.actions else [])])
+            if not answer:
+                continue
             keys = [prefix]
             for i, rec in enumerate(c.memory):
                 keep = p.memory_keep_mask(None if c.memory_token_mask is None else c.memory_token_mask[i])
@@ -141,19 +152,15 @@ class PackedStreams:
                     keys.append(b.external(s.full[rec.t]))
                 else:
                     raise ValueError(f"policy 'vlm': episode {c.episode.episode_id}: frame t={rec.t} came back into the recent window")
-            done = len(s.actions)
-            action_rows = []
-            for j, a in enumerate(c.actions[done:], start=done):
-                rows = add(p.action_ids(int(a)), layout.action_start(s.prefix_length, j))
-                action_rows.append(rows)
-                pending.append(_Pending(s, "action", rows, j))
-            if action_rows:
-                b.block("action", np.concatenate(action_rows), [prefix, *([b.external(torch.cat(s.actions, 3))] if s.actions else [])])
             for j in range(history_start(c.t, history), min(c.t, len(c.actions))):
                 keys.append(action_rows[j - done] if j >= done else b.external(s.actions[j]))
             start = layout.action_start(s.prefix_length, c.t)
             tail = add(p.packed_tail, start)
             answers.append((b.block("answer", tail, keys), tail, start + len(tail)))
+        if not ids:  # prepared already: nothing new to store
+            for c in contexts:
+                self._evict(c)
+            return None
         visual = p.packed_visual(torch.from_numpy(np.stack(frames))) if frames else None
         plan = b.build(capture=True, device=p.device)
         hidden = p.packed_hidden(torch.tensor(ids, device=p.device), visual, torch.tensor(positions, device=p.device), plan)
@@ -168,6 +175,10 @@ class PackedStreams:
                     item.stream.pooled[item.t] = kv[:, :, :, layout.full:]
             else:
                 item.stream.actions.append(kv)
+        if not answer:
+            for c in contexts:
+                self._evict(c)
+            return None
         every = row_kv if plan.external is None else torch.cat([plan.external, row_kv], dim=3)
         reads = [every[:, :, :, torch.from_numpy(b.resolve(refs)).to(every.device)] for refs, _, _ in answers]
         logits = p.model.lm_head(hidden[torch.tensor([int(tail[-1]) for _, tail, _ in answers], device=p.device)]).float()
@@ -183,6 +194,12 @@ class PackedStreams:
                 s.pooled.pop(t, None)
             elif t < oldest_recent and self.policy.layout.pooled:
                 s.full.pop(t, None)
+
+    @torch.no_grad()
+    def prepare(self, contexts: Sequence[PolicyContext]) -> None:
+        """Store the keys and values of what arrived since each context's last call (its frames,
+        full and pooled, and executed actions), so its next decision computes only its answer."""
+        self._ingest(contexts, answer=False)
 
     @torch.no_grad()
     def first_logits(self, contexts: Sequence[PolicyContext]) -> torch.Tensor:
