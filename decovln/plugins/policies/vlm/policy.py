@@ -193,7 +193,7 @@ class VLMPolicy(TrainablePolicy):
     def frame_features(self, records: Sequence[FrameRecord]) -> np.ndarray:
         """The vision tower's features of the records' ``rgb`` (before the projector, which keeps
         training), float16 ``[N, grid**2, hidden]``, in batches."""
-        self._model.eval()
+        self._inference_mode()
         frames = np.stack([r.rgb for r in records]) if len(records) else np.zeros((0, self.image_size, self.image_size, 3), np.uint8)
         out = [self._vision(torch.from_numpy(np.array(frames[i: i + 256]))).float().cpu().numpy()
                for i in range(0, len(frames), 256)]
@@ -251,7 +251,7 @@ class VLMPolicy(TrainablePolicy):
     def answer_logits(self, contexts: Sequence[PolicyContext]) -> torch.Tensor:
         """Packed inference: the logits of each context's first answer token ``[B, vocab]``, with the
         streams' keys and values (as ``act`` computes them)."""
-        self._model.eval()
+        self._inference_mode()
         return self.streams.first_logits(contexts)
 
     def _cached_tokens(self, contexts: Sequence[PolicyContext]) -> list[list[torch.Tensor]]:
@@ -286,12 +286,17 @@ class VLMPolicy(TrainablePolicy):
         stream = self.streams.nbytes(episode_id) if self.options["packing"] else 0
         return self.frame_cache.nbytes(episode_id) + stream
 
+    def _inference_mode(self) -> None:
+        """``eval()`` once after training (it walks every module: a tenth of a small act)."""
+        if self._model.training:
+            self._model.eval()
+
     @torch.no_grad()
     def prepare(self, contexts: Sequence[PolicyContext]) -> None:
         """Encode the new frames now (packed: store their keys and values and the executed actions')."""
         if not contexts:
             return
-        self._model.eval()
+        self._inference_mode()
         if self.options["packing"]:
             self.streams.prepare(contexts)
         else:
@@ -301,7 +306,7 @@ class VLMPolicy(TrainablePolicy):
     def act(self, contexts: Sequence[PolicyContext]) -> list[ActionChunk]:
         if not contexts:
             return []
-        self._model.eval()
+        self._inference_mode()
         if self.options["packing"]:
             answers = self.streams.answers(contexts)
             return [parse_actions(self.prompt.decode(a), self.prompt.vocabulary) for a in answers]

@@ -162,8 +162,9 @@ class PackedStreams:
                 self._evict(c)
             return None
         visual = p.packed_visual(torch.from_numpy(np.stack(frames))) if frames else None
-        plan = b.build(capture=True, device=p.device)
-        hidden = p.packed_hidden(torch.tensor(ids, device=p.device), visual, torch.tensor(positions, device=p.device), plan)
+        device = p.device
+        plan = b.build(capture=True, device=device)
+        hidden = p.packed_hidden(torch.tensor(ids, device=device), visual, torch.tensor(positions, device=device), plan)
         row_kv = plan.captured_kv()
         for item in pending:
             kv = row_kv[:, :, :, torch.from_numpy(item.rows).to(row_kv.device)]
@@ -181,7 +182,7 @@ class PackedStreams:
             return None
         every = row_kv if plan.external is None else torch.cat([plan.external, row_kv], dim=3)
         reads = [every[:, :, :, torch.from_numpy(b.resolve(refs)).to(every.device)] for refs, _, _ in answers]
-        logits = p.model.lm_head(hidden[torch.tensor([int(tail[-1]) for _, tail, _ in answers], device=p.device)]).float()
+        logits = p.model.lm_head(hidden[torch.tensor([int(tail[-1]) for _, tail, _ in answers], device=device)]).float()
         for c in contexts:
             self._evict(c)
         return logits, reads, [nxt for _, _, nxt in answers]
@@ -211,7 +212,7 @@ class PackedStreams:
         """Greedy answers constrained to the answer trie; each token reads its decision's keys."""
         p, trie = self.policy, self.policy.trie
         logits, reads, nxt = self._ingest(contexts)
-        logits = logits.cpu()
+        logits, device = logits.cpu(), p.device
         nodes, answers, active = [0] * len(contexts), [[] for _ in contexts], set(range(len(contexts)))
         while True:
             queued: dict[int, list[int]] = {}
@@ -231,8 +232,8 @@ class PackedStreams:
                 positions.extend(range(nxt[i], nxt[i] + len(chain)))
                 b.block("answer", rows[i], [b.external(reads[i])])
                 nxt[i] += len(chain)
-            plan = b.build(capture=True, device=p.device)
-            hidden = p.packed_hidden(torch.tensor(ids, device=p.device), None, torch.tensor(positions, device=p.device), plan)
+            plan = b.build(capture=True, device=device)
+            hidden = p.packed_hidden(torch.tensor(ids, device=device), None, torch.tensor(positions, device=device), plan)
             row_kv = plan.captured_kv()
             active = set(queued)
             logits = torch.zeros(len(contexts), logits.shape[1])
