@@ -53,7 +53,7 @@ def test_ctrl_c_stops_the_workers_with_one_traceback_and_no_leaks(tmp_path):
     for _ in range(2):  # both workers are inside their task
         assert run.stdout.readline().strip() == "worker building"
     os.killpg(run.pid, signal.SIGINT)  # Ctrl-C reaches the whole process group
-    _, err = run.communicate(timeout=60)
+    _, err = run.communicate(timeout=180)  # spawned workers exit slowly on a loaded machine (60 s timed out beside a training job)
     assert run.returncode != 0
     assert err.count("KeyboardInterrupt") == 1 and err.rstrip().endswith("KeyboardInterrupt"), err  # the parent's only
     assert "SpawnPoolWorker" not in err and "leaked" not in err, err
