@@ -157,34 +157,29 @@ class PackedStreams:
             start = layout.action_start(s.prefix_length, c.t)
             tail = add(p.packed_tail, start)
             answers.append((b.block("answer", tail, keys), tail, start + len(tail)))
-        if not ids:  # prepared already: nothing new to store
-            for c in contexts:
-                self._evict(c)
-            return None
-        visual = p.packed_visual(torch.from_numpy(np.stack(frames))) if frames else None
-        device = p.device
-        plan = b.build(capture=True, device=device)
-        hidden = p.packed_hidden(torch.tensor(ids, device=device), visual, torch.tensor(positions, device=device), plan)
-        row_kv = plan.captured_kv()
-        for item in pending:
-            kv = row_kv[:, :, :, torch.from_numpy(item.rows).to(row_kv.device)]
-            if item.kind == "prefix":
-                item.stream.prefix = kv
-            elif item.kind == "frame":
-                item.stream.full[item.t] = kv[:, :, :, : layout.full]
-                if layout.pooled:
-                    item.stream.pooled[item.t] = kv[:, :, :, layout.full:]
-            else:
-                item.stream.actions.append(kv)
+        if ids:  # else prepared already: nothing new to store (an answer always adds its tail)
+            visual = p.packed_visual(torch.from_numpy(np.stack(frames))) if frames else None
+            device = p.device
+            plan = b.build(capture=True, device=device)
+            hidden = p.packed_hidden(torch.tensor(ids, device=device), visual, torch.tensor(positions, device=device), plan)
+            row_kv = plan.captured_kv()
+            for item in pending:
+                kv = row_kv[:, :, :, torch.from_numpy(item.rows).to(row_kv.device)]
+                if item.kind == "prefix":
+                    item.stream.prefix = kv
+                elif item.kind == "frame":
+                    item.stream.full[item.t] = kv[:, :, :, : layout.full]
+                    if layout.pooled:
+                        item.stream.pooled[item.t] = kv[:, :, :, layout.full:]
+                else:
+                    item.stream.actions.append(kv)
+        for c in contexts:  # the plan holds what the answers read: the streams may drop it now
+            self._evict(c)
         if not answer:
-            for c in contexts:
-                self._evict(c)
             return None
         every = row_kv if plan.external is None else torch.cat([plan.external, row_kv], dim=3)
         reads = [every[:, :, :, torch.from_numpy(b.resolve(refs)).to(every.device)] for refs, _, _ in answers]
         logits = p.model.lm_head(hidden[torch.tensor([int(tail[-1]) for _, tail, _ in answers], device=device)]).float()
-        for c in contexts:
-            self._evict(c)
         return logits, reads, [nxt for _, _, nxt in answers]
 
     def _evict(self, c: PolicyContext) -> None:
