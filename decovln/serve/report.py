@@ -1,4 +1,4 @@
-"""Tables of robot runs: waiting ratio, decision latency split, bandwidth, drops, SR / SPL."""
+"""Tables of robot runs: waiting ratio (and how much of it is the wait for the first chunk), decision latency split, bandwidth, drops, SR / SPL."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 from decovln.serve.robot import RobotEpisode
 
 LATENCY_PARTS = ("rtt_s", "network_s", "queue_s", "encode_s", "select_s", "generate_s")
-SUMMARY_COLUMNS = ["waiting ratio", "episode s (sim / wall)", "decisions", "bytes/frame", "frames dropped",
+SUMMARY_COLUMNS = ["waiting ratio", "first chunk s", "waiting after it", "episode s (sim / wall)", "decisions", "bytes/frame", "frames dropped",
                    "watchdog stops", "SR", "SPL"]
 LATENCY_COLUMNS = ["p50 / p95 ms"] + [p.removesuffix("_s") for p in LATENCY_PARTS]
 
@@ -18,8 +18,12 @@ def summary_row(results: Sequence[RobotEpisode]) -> list[str]:
     """One row of ``SUMMARY_COLUMNS`` over the episodes of one configuration."""
     duration = sum(r.duration_s for r in results)
     frames = sum(r.frames_sent for r in results)
+    started = [r for r in results if r.decisions]
+    after = sum(r.duration_s - r.first_chunk_s for r in started)
     return [
         f"{sum(r.waiting_s for r in results) / max(duration, 1e-9):.1%}",
+        f"{np.mean([r.first_chunk_s for r in started]):.2f}" if started else "-",
+        f"{sum(r.waiting_after_first_s for r in started) / after:.1%}" if after > 0 else "-",
         f"{np.mean([r.duration_s for r in results]):.1f} / {np.mean([r.wall_s for r in results]):.1f}",
         str(sum(len(r.decisions) for r in results)),
         f"{sum(r.frame_bytes for r in results) / max(1, frames):.0f}",

@@ -15,6 +15,7 @@ loop waits for the network: it only queues and polls (``Link``).
 from __future__ import annotations
 
 import asyncio
+import math
 from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
@@ -85,6 +86,7 @@ class RobotEpisode:
     duration_s: float
     wall_s: float
     waiting_s: float
+    first_chunk_s: float  # simulated time until the first chunk arrived (connect, hello, first decision); nan: none came
     decisions: list[dict[str, float]]
     frames_sent: int
     frame_bytes: int
@@ -99,10 +101,15 @@ class RobotEpisode:
     def waiting_ratio(self) -> float:
         return self.waiting_s / max(self.duration_s, 1e-9)
 
+    @property
+    def waiting_after_first_s(self) -> float:
+        """Waiting once the first chunk came: the stalls of streaming itself, without the start-up."""
+        return self.waiting_s - self.first_chunk_s if self.decisions else 0.0
+
     def record(self) -> dict[str, Any]:
         """The per-episode JSONL record (besides ``episode_id``)."""
         return {**self.metrics, "stopped": self.stopped, "duration_s": self.duration_s, "wall_s": self.wall_s,
-                "waiting_ratio": self.waiting_ratio, "decisions": len(self.decisions),
+                "waiting_ratio": self.waiting_ratio, "first_chunk_s": self.first_chunk_s, "decisions": len(self.decisions),
                 "frames_sent": self.frames_sent, "bytes_per_frame": self.frame_bytes / max(1, self.frames_sent),
                 "frames_dropped": self.frames_dropped, "watchdog_stops": self.watchdog_stops,
                 "reconnects": self.reconnects, "new_sessions": self.new_sessions, "stalls": self.stalls}
@@ -153,11 +160,14 @@ class _Episode:
         camera_every = max(1, round(opts.control_hz / opts.camera_hz))
         loop = asyncio.get_running_loop()
         wall_start, tick, t, waiting = loop.time(), 0, 0.0, 0.0
+        first_chunk = math.nan  # the base stands still until then: all of it is waiting
         trajectory = [self.sim.agent_state.position.copy()]
         collided = False
         self._send_frame(obs, t, collided)
         while True:
             self._read_replies(t)
+            if self.decisions and math.isnan(first_chunk):
+                first_chunk = t
             self._maybe_request(t)
             self._watchdog(t)
             if self.controller.target is None and self.targets and not self.controller.moving:
@@ -185,7 +195,7 @@ class _Episode:
         metrics = score_episode(self.episode, resample(dense, self.forward_step), self.sim, self.ending, self.actions)
         return RobotEpisode(
             episode_id=self.episode.episode_id, metrics=metrics, trajectory=dense, stopped=self.ending,
-            duration_s=t, wall_s=loop.time() - wall_start, waiting_s=waiting, decisions=self.decisions,
+            duration_s=t, wall_s=loop.time() - wall_start, waiting_s=waiting, first_chunk_s=first_chunk, decisions=self.decisions,
             frames_sent=self.link.frames_sent, frame_bytes=self.link.frame_bytes,
             frames_dropped=self.link.frames_dropped + self.link.frames_offline + self.server_dropped,
             watchdog_stops=self.watchdog_stops, reconnects=max(0, self.link.connects - 1),

@@ -49,6 +49,8 @@ def test_expert_robot_streams_to_an_inprocess_server_and_succeeds(make_cfg, tmp_
     assert result.stopped and result.metrics["sr"] == 1.0 and result.metrics["spl"] > 0.5, result
     assert len(result.decisions) > 5 and result.frames_sent > len(result.decisions)
     assert result.watchdog_stops == 0 and result.reconnects == 0 and 0 <= result.waiting_ratio < 1
+    # the base stands still until the first chunk: that wait is part of the waiting, the rest came later
+    assert 0 < result.first_chunk_s <= result.waiting_s + 1e-9 and result.waiting_after_first_s >= -1e-9
     _assert_continuous(result, RobotOptions.from_config(cfg.robot))
     assert (ctx.run_dir / "robot.jsonl").is_file() and list((ctx.run_dir / "episodes").glob("*.png"))
 
@@ -84,6 +86,7 @@ def test_watchdog_stops_the_base_when_chunks_come_late():
         result = _robot(server.url, options, delay_s=delay_s)
     assert result.stopped and len(result.decisions) >= 3, result  # moves, late chunks, then STOP
     assert result.watchdog_stops >= 1 and result.waiting_s >= late and result.waiting_ratio > 0.3, result
+    assert result.waiting_after_first_s >= late - options.watchdog_s, result  # the late chunks after the first one
     _assert_continuous(result, options)
     still = np.linalg.norm(np.diff(result.trajectory, axis=0), axis=1) < 1e-9
     moved = int(np.argmax(~still))  # the first motion; after it, the base stood still again for a while
