@@ -23,7 +23,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 README = REPO / "README.md"
 START, END = "<!-- main-table:start -->", "<!-- main-table:end -->"
-MACHINE = "this project's 2-core CPU machine, no GPU"
+MACHINE = "this project's 2-core CPU machine, no GPU"  # for a job.json that predates its "machine" field
 
 
 def shown(path: Path) -> str:
@@ -82,7 +82,7 @@ def render_block(job_dir: str | Path) -> str:
         "",
         *table,
         "",
-        f"Job folder `{shown(job_dir)}` · finished {date} (UTC) · commit {code} · machine: {MACHINE} · "
+        f"Job folder `{shown(job_dir)}` · finished {date} (UTC) · commit {code} · machine: {job.get('machine') or MACHINE} · "
         f"wall time {wall}. Written by `python docs/readme_table.py {shown(job_dir)}`.",
         END,
     ]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 import subprocess
 import time
 from collections.abc import Sequence
@@ -43,6 +44,7 @@ class JobResult:
     wall_s: float | None = None  # the job's wall time (None in a job.json written before it was kept)
     code: str | None = None  # the code_version() that ran it
     train_seed: int | None = None  # None: the seed (a job.json written before train_seed existed)
+    machine: str | None = None  # machine_description() of where it ran (None: a job.json written before it was kept)
 
     @property
     def repeat(self) -> int | str:
@@ -70,6 +72,23 @@ def code_version() -> str:
         from decovln import __version__
 
         return f"decovln {__version__}"
+
+
+def machine_description() -> str:
+    """The CPU model, the kernels torch picked for it, the threads and the torch build, and the GPUs.
+    The same code and seed are repeatable on one kind of machine; another CPU's kernels may round
+    SFT's sums otherwise, and closed-loop rows then move, so a job says where it ran."""
+    import torch
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        cpu = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                   if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    gpus = [torch.cuda.get_device_name(i) for i in range(torch.cuda.device_count())] if torch.cuda.is_available() else []
+    return (f"{cpu} ({torch.backends.cpu.get_cpu_capability()}, {torch.get_num_threads()} threads), torch {torch.__version__}, "
+            + (", ".join(gpus) if gpus else "no GPU"))
 
 
 def cache_name(cache: str | Path, cfg: DictConfig) -> str:
@@ -108,6 +127,7 @@ def write_job(
         "finished": now,
         "wall_s": None if started is None else now - started,
         "code": code_version(),
+        "machine": machine_description(),
         "rows": entries,
     }
     atomic_write_json(run_dir / JOB_FILE, job)
@@ -126,7 +146,8 @@ def read_job(folder: str | Path) -> JobResult | None:
         wall = job.get("wall_s")
         train = job.get("train_seed")
         return JobResult(folder, int(job["seed"]), float(job["finished"]), rows,
-                         None if wall is None else float(wall), job.get("code"), None if train is None else int(train))
+                         None if wall is None else float(wall), job.get("code"), None if train is None else int(train),
+                         job.get("machine"))
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ValueError(
             f"{path}: not a readable job record ({type(exc).__name__}: {exc}); "

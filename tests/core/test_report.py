@@ -5,6 +5,7 @@ the wandb summary run. ``test_sweep.py`` runs a real sweep."""
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -226,6 +227,17 @@ def test_jobs_of_different_code_are_noted(table_sweep):
     text = make_report(table_sweep).files[0].read_text()
     note = next(line for line in text.splitlines() if "jobs ran different code (job.json's code): " in line)
     assert "0ld" in note and "(2 jobs)" in note and "(1 jobs)" in note  # codes in sorted order: any commit's
+
+
+def test_jobs_on_different_machines_are_noted(table_sweep):
+    job = json.loads((table_sweep / "2_seed=2" / "job.json").read_text())
+    assert "threads), torch " in job["machine"]  # write_job recorded where it ran
+    assert "different machines" not in make_report(table_sweep).files[0].read_text()
+    job["machine"] = "Another CPU (AVX512, 2 threads), torch 2.13.0+cpu, no GPU"
+    (table_sweep / "2_seed=2" / "job.json").write_text(json.dumps(job))
+    text = make_report(table_sweep).files[0].read_text()
+    note = next(line for line in text.splitlines() if "jobs ran on different machines (job.json's machine): " in line)
+    assert "Another CPU (AVX512, 2 threads), torch 2.13.0+cpu, no GPU (1 jobs)" in note and "(2 jobs)" in note
 
 
 def test_a_report_block_that_names_no_row_is_refused(table_sweep):

@@ -239,6 +239,13 @@ def open_sweep(folder: str | Path) -> Sweep:
             + "; ".join(f"{c} ({n} jobs)" for c, n in sorted(codes.items()))
             + ": compare their rows only if the changes between them cannot move the metrics"
         )
+    machines = Counter(job.result.machine or "unrecorded" for job in sweep.jobs.values())
+    if len(machines) > 1:
+        sweep.notes.append(
+            "jobs ran on different machines (job.json's machine): "
+            + "; ".join(f"{m} ({n} jobs)" for m, n in sorted(machines.items()))
+            + ": another CPU's kernels may round training otherwise, so their rows may differ by more than the method"
+        )
     if len(extras) > 1:
         sweep.notes.append(
             "jobs differ in overrides outside the grid: "
