@@ -75,10 +75,12 @@ def code_version() -> str:
 
 
 def machine_description() -> str:
-    """The CPU model, the kernels torch picked for it, the threads and the torch build, and the GPUs.
-    The same code and seed are repeatable on one kind of machine; another CPU's kernels may round
-    SFT's sums otherwise, and closed-loop rows then move, so a job says where it ran."""
+    """The CPU model, the kernels torch picked for it, the threads, the torch and transformers builds
+    and the GPUs. The same code and seed are repeatable on one kind of machine and environment;
+    another CPU's kernels or another library release may round SFT's sums otherwise, and closed-loop
+    rows then move, so a job says where it ran."""
     import torch
+    import transformers
 
     cpu = platform.processor() or platform.machine()
     try:
@@ -88,7 +90,7 @@ def machine_description() -> str:
         pass
     gpus = [torch.cuda.get_device_name(i) for i in range(torch.cuda.device_count())] if torch.cuda.is_available() else []
     return (f"{cpu} ({torch.backends.cpu.get_cpu_capability()}, {torch.get_num_threads()} threads), torch {torch.__version__}, "
-            + (", ".join(gpus) if gpus else "no GPU"))
+            f"transformers {transformers.__version__}, " + (", ".join(gpus) if gpus else "no GPU"))
 
 
 def cache_name(cache: str | Path, cfg: DictConfig) -> str:

@@ -244,7 +244,7 @@ def open_sweep(folder: str | Path) -> Sweep:
         sweep.notes.append(
             "jobs ran on different machines (job.json's machine): "
             + "; ".join(f"{m} ({n} jobs)" for m, n in sorted(machines.items()))
-            + ": another CPU's kernels may round training otherwise, so their rows may differ by more than the method"
+            + ": another CPU's kernels or library release may round training otherwise, so their rows may differ by more than the method"
         )
     if len(extras) > 1:
         sweep.notes.append(
