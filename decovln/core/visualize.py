@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from decovln.core.artifacts import FILE_MODE
 from decovln.core.interfaces import SceneSemantics
 
 ROOM_COLORS = {
@@ -190,6 +191,7 @@ def save_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: int =
     same = itertools.chain([first], arrays)
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=out.suffix)
+    os.fchmod(fd, FILE_MODE)
     os.close(fd)
     try:
         if out.suffix.lower() == ".gif":

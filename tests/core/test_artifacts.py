@@ -43,6 +43,13 @@ def test_atomic_write_leaves_no_temp(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["x.json"]
 
 
+def test_atomic_write_gives_the_mode_open_gives(tmp_path):
+    """Not mkstemp's private 0600: a job.json on shared storage stays readable by the group, as Hydra's files."""
+    atomic_write_text(tmp_path / "job.json", "{}")
+    (tmp_path / "plain.json").write_text("{}")
+    assert (tmp_path / "job.json").stat().st_mode & 0o777 == (tmp_path / "plain.json").stat().st_mode & 0o777
+
+
 def _build_slowly(path, counter, holding) -> None:
     from decovln.core.artifacts import build_once
 
