@@ -166,6 +166,14 @@ def clean_cache(cache_root: str | os.PathLike) -> list[Path]:
     return [p for stage in stages for p in clean_stale(stage)]
 
 
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)  # read once, at import: os.umask can only be read by setting it
+FILE_MODE = 0o666 & ~_UMASK
+DIR_MODE = 0o777 & ~_UMASK
+"""The modes of a file and a folder written here: what ``open`` and ``mkdir`` give (``mkstemp`` and
+``mkdtemp`` make theirs private, 0600 and 0700: a shared cache or job.json unreadable by the group)."""
+
+
 @contextlib.contextmanager
 def building(path: str | os.PathLike, key: Any = None) -> Iterator[Path]:
     """Build a directory artifact atomically: write into the yielded temp dir; renamed on success.
@@ -181,18 +189,13 @@ def building(path: str | os.PathLike, key: Any = None) -> Iterator[Path]:
         yield tmp
         marker = {"key": _plain(key), "files": manifest(tmp)}
         (tmp / COMPLETE_MARKER).write_text(json.dumps(marker, indent=2, default=str))
+        tmp.chmod(DIR_MODE)
         if final.exists():
             shutil.rmtree(final)
         os.replace(tmp, final)
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
-
-
-_UMASK = os.umask(0o022)
-os.umask(_UMASK)  # read once, at import: os.umask can only be read by setting it
-FILE_MODE = 0o666 & ~_UMASK
-"""The mode of a file written here: what ``open`` would give (``mkstemp`` makes its files private, 0600)."""
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:

@@ -43,11 +43,15 @@ def test_atomic_write_leaves_no_temp(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["x.json"]
 
 
-def test_atomic_write_gives_the_mode_open_gives(tmp_path):
+def test_atomic_writes_give_the_modes_open_and_mkdir_give(tmp_path):
     """Not mkstemp's private 0600: a job.json on shared storage stays readable by the group, as Hydra's files."""
     atomic_write_text(tmp_path / "job.json", "{}")
     (tmp_path / "plain.json").write_text("{}")
     assert (tmp_path / "job.json").stat().st_mode & 0o777 == (tmp_path / "plain.json").stat().st_mode & 0o777
+    with building(tmp_path / "artifact") as tmp:
+        (tmp / "data.txt").write_text("x")
+    (tmp_path / "plain").mkdir()
+    assert (tmp_path / "artifact").stat().st_mode & 0o777 == (tmp_path / "plain").stat().st_mode & 0o777
 
 
 def _build_slowly(path, counter, holding) -> None:
