@@ -96,6 +96,7 @@ class RobotEpisode:
     new_sessions: int
     stalls: int
     actions: int
+    served_by: str = ""  # the server's policy and memory, from its welcome ("expert + recent")
 
     @property
     def waiting_ratio(self) -> float:
@@ -108,7 +109,7 @@ class RobotEpisode:
 
     def record(self) -> dict[str, Any]:
         """The per-episode JSONL record (besides ``episode_id``)."""
-        return {**self.metrics, "stopped": self.stopped, "duration_s": self.duration_s, "wall_s": self.wall_s,
+        return {**self.metrics, "served_by": self.served_by, "stopped": self.stopped, "duration_s": self.duration_s, "wall_s": self.wall_s,
                 "waiting_ratio": self.waiting_ratio, "first_chunk_s": self.first_chunk_s, "decisions": len(self.decisions),
                 "frames_sent": self.frames_sent, "bytes_per_frame": self.frame_bytes / max(1, self.frames_sent),
                 "frames_dropped": self.frames_dropped, "watchdog_stops": self.watchdog_stops,
@@ -129,7 +130,9 @@ async def drive(sim: Simulator, episode: Episode, link_options: LinkOptions, opt
     link = Link(link_options, protocol.hello(text, camera_of(obs, hfov), episode=episode.to_dict()))
     link.start()
     try:
-        return await _Episode(sim, episode, link, options, forward_step, turn_angle).run(obs)
+        result = await _Episode(sim, episode, link, options, forward_step, turn_angle).run(obs)
+        welcome = link.welcome
+        return replace(result, served_by=f"{welcome.get('policy', '?')} + {welcome.get('memory', '?')}" if welcome else "")
     finally:
         await link.close()
 

@@ -47,6 +47,7 @@ def test_expert_robot_streams_to_an_inprocess_server_and_succeeds(make_cfg, tmp_
     ctx = RunContext(tmp_path / "run", Path(cfg.paths.cache), NoLogger())
     (result,) = robot_stage(cfg, ctx)["results"]
     assert result.stopped and result.metrics["sr"] == 1.0 and result.metrics["spl"] > 0.5, result
+    assert result.served_by == "expert + recent"  # the server's welcome, not the robot's own config
     assert len(result.decisions) > 5 and result.frames_sent > len(result.decisions)
     assert result.watchdog_stops == 0 and result.reconnects == 0 and 0 <= result.waiting_ratio < 1
     # the base stands still until the first chunk: that wait is part of the waiting, the rest came later

@@ -69,7 +69,8 @@ def robot_stage(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
             hfov=float(cfg.simulator.hfov), forward_step=sim.forward_step,
             turn_angle=sim.turn_angle, instruction=instruction, on_result=done))
     sim.close()
-    label = f"{cfg.policy.name} + {cfg.memory.name}, {options.execution}, request_at={options.request_at}"
+    served = next((r.served_by for r in results if r.served_by), "a server that never welcomed the robot")
+    label = f"{served}, {options.execution}, request_at={options.request_at}"
     print_table(f"robot: {label}, {len(results)} episodes of {opts.split}", SUMMARY_COLUMNS, [summary_row(results)])
     print_table("decision latency (ms)", LATENCY_COLUMNS, [["p50 / p95", *latency_row(results)]])
     print(f"maps and robot.jsonl in {ctx.run_dir}")
