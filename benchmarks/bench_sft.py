@@ -6,7 +6,8 @@ Both recipes train the same model sizes (``conf/sizes/vlm/<scale>.yaml``, a fres
 encoder's sizes: cached frame features, as ``freeze_vision``) on the same synthetic demos: episodes
 of 40–110 steps, forward-heavy actions, uniform memory of 8 frames. Per-decision: one prompt per
 chunk boundary (``sft.sample_stride=4``, today's samples), ``sft.data.batch_size`` a batch. Packed:
-one sequence per episode with a decision at every step (``SequenceSamples``), 4 episodes a batch.
+one sequence per episode with a decision at every step (``SequenceSamples``), ``sft.sequence_batch_size``
+episodes a batch (2 at ``small``).
 Each timed step is forward, backward and an AdamW update, after one warm-up step.
 """
 
@@ -93,7 +94,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=48)
     parser.add_argument("--steps", type=int, default=12, help="timed optimizer steps per recipe")
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--packed-batch", type=int, default=4, help="episodes per packed batch")
+    parser.add_argument("--packed-batch", type=int, help="episodes per packed batch (default: the scale's sft.sequence_batch_size)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     register_configs()
@@ -106,10 +107,12 @@ def main() -> None:
         shape = (policy.frame_tokens, policy.model.config.vision_config.hidden_size)
         demos = synthetic_demos(args.episodes, shape)
         if packing:
-            per_s, tokens = rate(policy, sequences(demos), args.packed_batch, args.steps, lambda c: sum(len(s.decisions) for s in c))
+            batch = args.packed_batch or int(cfg.sft.sequence_batch_size)
+            per_s, tokens = rate(policy, sequences(demos), batch, args.steps, lambda c: sum(len(s.decisions) for s in c))
         else:
             per_s, tokens = rate(policy, chunk_samples(demos, 4), int(cfg.sft.data.batch_size), args.steps, len)
-        rows.append(["packed (every step)" if packing else "per-decision (chunk boundaries)", per_s, per_s * CHUNK_SIZE, tokens])
+        label = f"packed (every step), {batch} episodes a batch" if packing else f"per-decision (chunk boundaries), {cfg.sft.data.batch_size} a batch"
+        rows.append([label, per_s, per_s * CHUNK_SIZE, tokens])
     for row in rows:
         row.append(row[1] / rows[0][1])
     print_table(f"vlm SFT throughput, scale={args.scale}, {args.threads} thread(s)",
