@@ -21,7 +21,7 @@ import os
 import signal
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -123,6 +123,19 @@ def _run_batch(batch: list[tuple[int, Episode]],
     )
 
 
+def _polled(results: Any, poll_s: float = PARENT_POLL_S) -> Iterator[Any]:
+    """A pool's results, waited for ``poll_s`` at a time: a Ctrl-C that the kernel hands to another
+    thread of this process (the pool's, the progress bar's) only sets Python's flag, and a main
+    thread blocked without a timeout would raise it when the next result comes (a minute later)."""
+    while True:
+        try:
+            yield results.next(timeout=poll_s)
+        except StopIteration:
+            return
+        except mp.TimeoutError:
+            continue
+
+
 def run_rollouts(
     job: RolloutJob,
     episodes: Sequence[Episode],
@@ -151,7 +164,7 @@ def run_rollouts(
         ctx = mp.get_context("spawn")
         pool = _start_pool(ctx, num_workers, job)
         try:
-            for batch_results in track(pool.imap_unordered(_run_batch, batches), description, len(batches), "batch"):
+            for batch_results in track(_polled(pool.imap_unordered(_run_batch, batches)), description, len(batches), "batch"):
                 results.extend(batch_results)
                 for result in batch_results if on_result is not None else ():
                     on_result(result)
