@@ -200,6 +200,13 @@ def declared_sweep(cfg: DictConfig, overrides: Sequence[str], folder: Path, wher
     return Sweep(folder, str(cfg.get("experiment_name", "default")), spec, grid, axis, own)
 
 
+def _note_mixed(sweep: Sweep, what: str, values: list[str | None], caution: str) -> None:
+    """A note when the jobs' recorded ``values`` (None: not recorded) are not all one."""
+    counts = Counter(v or "unrecorded" for v in values)
+    if len(counts) > 1:
+        sweep.notes.append(f"{what}: " + "; ".join(f"{v} ({n} jobs)" for v, n in sorted(counts.items())) + f": {caution}")
+
+
 def open_sweep(folder: str | Path) -> Sweep:
     """Read the declared grid of ``folder`` and match the jobs found under it."""
     folder = Path(folder).expanduser().resolve()
@@ -232,20 +239,11 @@ def open_sweep(folder: str | Path) -> Sweep:
                 f"{point.describe(sweep.swept)}: {len(candidates)} finished jobs; the newest, "
                 f"{shown_path(newest.folder)}, is used (not {others})"
             )
-    codes = Counter(job.result.code or "unrecorded" for job in sweep.jobs.values())
-    if len(codes) > 1:
-        sweep.notes.append(
-            "jobs ran different code (job.json's code): "
-            + "; ".join(f"{c} ({n} jobs)" for c, n in sorted(codes.items()))
-            + ": compare their rows only if the changes between them cannot move the metrics"
-        )
-    machines = Counter(job.result.machine or "unrecorded" for job in sweep.jobs.values())
-    if len(machines) > 1:
-        sweep.notes.append(
-            "jobs ran on different machines (job.json's machine): "
-            + "; ".join(f"{m} ({n} jobs)" for m, n in sorted(machines.items()))
-            + ": another CPU's kernels or library release may round training otherwise, so their rows may differ by more than the method"
-        )
+    results = [job.result for job in sweep.jobs.values()]
+    _note_mixed(sweep, "jobs ran different code (job.json's code)", [r.code for r in results],
+                "compare their rows only if the changes between them cannot move the metrics")
+    _note_mixed(sweep, "jobs ran on different machines (job.json's machine)", [r.machine for r in results],
+                "another CPU's kernels or library release may round training otherwise, so their rows may differ by more than the method")
     if len(extras) > 1:
         sweep.notes.append(
             "jobs differ in overrides outside the grid: "
