@@ -48,7 +48,7 @@ import yaml
 from hydra import compose, initialize_config_dir
 
 from decovln.core.config import register_configs
-from decovln.core.graph import sft
+from decovln.core.graph import selection, sft
 from decovln.core.graph.eval import evaluate
 from decovln.core.loggers import NoLogger
 from decovln.core.metrics import paired_difference_over_seeds
@@ -97,6 +97,10 @@ def measure(runs: Path, world: list[str], overrides: list[str], swap: bool) -> d
         ablation = json.loads((sft.path(cfg, ctx) / sft.ABLATION_FILE).read_text())
         out.update(own=ablation["as recorded"]["chunk_accuracy"], swapped=ablation["instructions swapped"]["chunk_accuracy"],
                    majority=ablation["majority chunk (baseline)"]["chunk_accuracy"])
+        chosen = sft.path(cfg, ctx) / selection.SELECTION_FILE
+        if chosen.is_file():  # sft.select_episodes: which weights the SFT kept, and their held-out SR
+            record = json.loads(chosen.read_text())
+            out.update(kept=record["kept"], heldout_sr={k: c["sr"] for k, c in record["candidates"].items()})
     if swapped_cfg is not None:
         swapped = evaluate(swapped_cfg, ctx, label="vlm + AMR, instruction swapped " + " ".join(overrides))
         out.update(sr_swapped=swapped["sr"]["mean"], sr_swapped_low=swapped["sr"]["ci_low"], sr_swapped_high=swapped["sr"]["ci_high"],
@@ -150,6 +154,14 @@ def _ci(r: dict[str, float], key: str) -> str:
     return f"{100 * r[key]:.0f} [{100 * r[key + '_low']:.0f}, {100 * r[key + '_high']:.0f}]"
 
 
+def _kept(r: dict[str, Any]) -> str:
+    """Which weights ``sft.select_episodes`` kept, with the held-out SR of the start and the fine-tuned."""
+    if "kept" not in r:
+        return "—"
+    start, tuned = (100 * r["heldout_sr"][c] for c in selection.CANDIDATES)
+    return f"{r['kept']} ({start:.0f} / {tuned:.0f})"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=Path, help="the runs folder of a main job (paths.runs)")
@@ -192,6 +204,10 @@ def main() -> None:
         columns.append("SR, swapped")
         for row, r in zip(rows, results):
             row.append(_ci(r, "sr_swapped"))
+    if any("kept" in r for r in results):
+        columns.append("kept (held-out SR: start / tuned)")
+        for row, r in zip(rows, results):
+            row.append(_kept(r))
     columns.append("ΔSR vs baseline, paired")
     for row, r in zip(rows, results):
         row.append("—" if r is results[0] else paired_delta({0: results[0]}, {0: r}))

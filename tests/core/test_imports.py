@@ -9,8 +9,8 @@ from pathlib import Path
 import decovln
 
 ROOT = Path(decovln.__file__).parent
-# The artifact graph, upstream first (decovln/core/graph/__init__.py).
-GRAPH_ORDER = ("episodes", "encoder", "demos", "sft", "vlqa", "correction", "ecf", "policy", "eval")
+# The artifact graph, upstream first (decovln/core/graph/__init__.py); ``selection`` is part of sft's.
+GRAPH_ORDER = ("episodes", "encoder", "demos", "selection", "sft", "vlqa", "correction", "ecf", "policy", "eval")
 
 
 def module_name(path: Path) -> str:

@@ -224,7 +224,7 @@ def test_step_limit_ends_episodes_and_says_so(runs):
 
 
 def test_eval_step_limit_follows_the_longest_expert_path(runs):
-    from decovln.core.graph.eval import step_limit
+    from decovln.core.graph.episodes import step_limit
 
     cfg, ctx = setup(runs, "policy=forward", "eval.step_limit_factor=2")
     episodes = episodes_for(cfg, ctx, "val_unseen")

@@ -6,12 +6,20 @@ from __future__ import annotations
 import json
 import shutil
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
+import torch
 from safetensors.torch import load_file
 
 from decovln.core import bases
 from decovln.core.artifacts import COMPLETE_MARKER, config_hash
+from decovln.core.demos import EpisodeStore, SampleIndex
+from decovln.core.graph import demos, selection
+from decovln.core.graph.episodes import for_split
+from decovln.core.graph.sft import split_by_scene
+from decovln.core.loggers import NoLogger
+from decovln.core.tasks import RunContext
 from decovln.core.interfaces import POLICIES
 from decovln.core.graph.sft import key as sft_key
 from decovln.core.stages.pretrain_policy import recipe_config
@@ -86,3 +94,43 @@ def test_packaged_base_matches_its_recipe_and_loads(name):
     assert config_hash(sft_key(recipe_config(cfg))) == config_hash(bases.base_key(name))
     policy = POLICIES.build(compose_config([f"scale={info['scale']}", f"policy.pretrained=base:{name}"]).policy)
     assert policy.model.config.text_config.num_hidden_layers == bases.base_key(name)["policy"]["text_layers"]
+
+
+@pytest.mark.parametrize("kept", ["starting weights", "fine-tuned"])
+def test_selection_keeps_the_weights_that_succeed_on_the_held_out_houses(built_base, monkeypatch, kept):
+    """``sft.select_episodes``: both candidates are rolled out on train episodes of the held-out
+    houses only, and the artifact holds the kept candidate's weights."""
+
+    folder, root, _ = built_base
+    monkeypatch.setattr(bases, "BASES_DIR", folder)
+    monkeypatch.setattr(selection, "choose", lambda scores: kept)
+    n = 2 if kept == "fine-tuned" else 3  # one SFT artifact each
+    cfg = compose_config([*SMOKE, "task=sft", "policy.pretrained=base:tiny", f"sft.select_episodes={n}", "eval.num_workers=1"],
+                         runs_dir=root / "runs")
+    out = run_task(cfg, root / f"run-select-{kept}")
+    record = json.loads((Path(out["path"]) / selection.SELECTION_FILE).read_text())
+    assert record["kept"] == kept and set(record["candidates"]) == set(selection.CANDIDATES)
+    assert all(len(c["successes"]) == n for c in record["candidates"].values())
+    ctx = RunContext(root / "ctx", Path(cfg.paths.cache), NoLogger())
+    scene_of = {e.episode_id: e.scene_id for e in for_split(cfg, ctx, "train")}
+    store = EpisodeStore(demos.artifact(cfg, ctx))
+    recorded = [store.load(i) for i in range(len(store))]
+    by_demo = SimpleNamespace(scenes=[r.meta["scene_id"] for r in recorded],
+                              index=[SampleIndex(i, 0, [], None) for i in range(len(recorded))])
+    train, _ = split_by_scene(by_demo, float(cfg.sft.val_fraction))
+    trained_on = {by_demo.scenes[i] for i in train.indices}
+    assert len(record["episodes"]) == n and not {scene_of[i] for i in record["episodes"]} & trained_on
+    weights = load_file(Path(out["path"]) / "model.safetensors")
+    start = load_file(folder / "tiny" / "model.safetensors")
+    same = all(torch.equal(weights[k].half(), start[k]) for k in start)
+    assert same == (kept == "starting weights")
+
+
+def test_selection_enters_the_key_only_when_it_selects(built_base, monkeypatch):
+    folder, root, _ = built_base
+    monkeypatch.setattr(bases, "BASES_DIR", folder)
+    assert "select_episodes" not in sft_key(compose_config([*SMOKE, "policy.pretrained=base:tiny"]))["sft"]
+    assert "select_episodes" not in sft_key(compose_config([*SMOKE, "sft.select_episodes=5"]))["sft"]  # from scratch
+    assert sft_key(compose_config([*SMOKE, "policy.pretrained=base:tiny", "sft.select_episodes=5"]))["sft"]["select_episodes"] == 5
+    with pytest.raises(ValueError, match=r"sft.select_episodes=-1: must be a whole number >= 0"):
+        sft_key(compose_config([*SMOKE, "policy.pretrained=base:tiny", "sft.select_episodes=-1"]))

@@ -4,6 +4,7 @@
         │                               ▲          ▲                       ▲
         └───────────────────────────────┴── vlqa ──┴───────────────────────┘
     policy = eval.checkpoint | ecf | sft      eval = policy × memory × episodes
+    (``selection``: sft's choice between its starting and fine-tuned weights, ``sft.select_episodes``)
 
 Each module has the same two functions: ``key(cfg)``, the exact config that determines the artifact
 (its cache folder is ``<cache>/<stage>/<hash(key)>``), and ``artifact(cfg, ctx)``, which builds it

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -29,3 +30,16 @@ def for_split(cfg: DictConfig, ctx: RunContext, split: str) -> list[Episode]:
         if e.episode_id in ground_truth:
             e.info["gt_locations"] = ground_truth[e.episode_id]["locations"]
     return episodes
+
+
+def step_limit(cfg: DictConfig, split: list[Episode]) -> int | None:
+    """``eval.step_limit_factor`` times the longest expert trajectory of the split (its dense
+    ``gt_locations``, one per step), so failing episodes end early; ``None``: the simulator's limit."""
+    factor = cfg.eval.get("step_limit_factor")
+    if factor is None:
+        return None
+    lengths = [len(e.info.get("gt_locations") or ()) for e in split]
+    if not lengths or max(lengths) == 0:
+        raise ValueError(f"eval.step_limit_factor={factor}: the split's episodes have no expert trajectories "
+                         "(gt_locations); set eval.step_limit_factor=null")
+    return int(math.ceil(float(factor) * max(lengths)))

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import functools
 import logging
-import math
 import os
 from pathlib import Path
 from typing import Any
@@ -67,19 +66,6 @@ def merge_shards(folder: Path, count: int, expected_ids: list[str]) -> list[dict
     return sorted(records, key=lambda r: order[r["episode_id"]])
 
 
-def step_limit(cfg: DictConfig, split: list[Episode]) -> int | None:
-    """``eval.step_limit_factor`` times the longest expert trajectory of the split (its dense
-    ``gt_locations``, one per step), so failing episodes end early; ``None``: the simulator's limit."""
-    factor = cfg.eval.get("step_limit_factor")
-    if factor is None:
-        return None
-    lengths = [len(e.info.get("gt_locations") or ()) for e in split]
-    if not lengths or max(lengths) == 0:
-        raise ValueError(f"eval.step_limit_factor={factor}: the split's episodes have no expert trajectories "
-                         "(gt_locations); set eval.step_limit_factor=null")
-    return int(math.ceil(float(factor) * max(lengths)))
-
-
 def key(cfg: DictConfig, episode_ids: list[str], limit: int | None, ablate: str | None) -> dict[str, Any]:
     """Everything the numbers of an evaluation depend on, every node resolved (``${seed}`` enters
     as its value): the policy (its trained artifact's key), memory, simulator, expert, the episodes'
@@ -119,7 +105,7 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
     if ablate == "instruction":
         all_episodes = swap_instructions(all_episodes)
     mine = all_episodes[index::count]
-    limit = step_limit(cfg, all_episodes)
+    limit = episodes.step_limit(cfg, all_episodes)
     eval_key = key(cfg, [e.episode_id for e in all_episodes], limit, ablate)
     folder = ctx.cache_dir / "eval" / config_hash(eval_key)
     shard_path = folder / f"shard-{index}-of-{count}.jsonl"

@@ -10,6 +10,7 @@ give the input ablation (``input_ablation.json``). Lightning checkpoints live in
 from __future__ import annotations
 
 import os
+import tempfile
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -24,7 +25,7 @@ from decovln.core.bases import base_fingerprint
 from decovln.core.builders import memory_factory
 from decovln.core.config import resolved_dict, seed_key, train_seed
 from decovln.core.demos import ChunkSamples, EpisodeSamples, EpisodeStore, SequenceSamples, cached_frame_features
-from decovln.core.graph import demos, encoder, episodes
+from decovln.core.graph import demos, encoder, episodes, selection
 from decovln.core.interfaces import POLICIES, TrainablePolicy
 from decovln.core.progress import print_table
 from decovln.core.tasks import RunContext
@@ -40,8 +41,9 @@ def is_trainable(cfg: DictConfig) -> bool:
 
 
 def key(cfg: DictConfig) -> dict[str, Any]:
-    """Demos, memory, policy (``packing`` only when set), the SFT options, the trainer options that change the weights, the seeds; and
-    the packaged base the policy starts from (``policy.pretrained=base:<name>``), by its own key."""
+    """Demos, memory, policy (``packing`` only when set), the SFT options (``select_episodes`` only
+    when it selects), the trainer options that change the weights, the seeds; and the packaged base
+    the policy starts from (``policy.pretrained=base:<name>``), by its own key."""
     trainer = {k: v for k, v in resolved_dict(cfg.trainer).items() if k in TRAINING_OPTIONS}
     policy = resolved_dict(cfg.policy)
     if policy.get("packing") is False:  # the per-decision prompt: keys as before the option existed
@@ -49,6 +51,8 @@ def key(cfg: DictConfig) -> dict[str, Any]:
     sft = {k: v for k, v in resolved_dict(cfg.sft).items() if k != "resume"}
     if not policy.get("packing"):  # read only by a stream-packed policy
         sft.pop("sequence_batch_size", None)
+    if not selection.selects(cfg):  # no selection: keys as before the option existed
+        sft.pop("select_episodes", None)
     out = {"demos": demos.key(cfg), "memory": resolved_dict(cfg.memory), "policy": policy,
            "sft": sft, "trainer": trainer, **seed_key(cfg)}
     base = base_fingerprint(cfg.policy.get("pretrained"))
@@ -148,11 +152,31 @@ def train(cfg: DictConfig, ctx: RunContext, target: Path) -> None:
         fit(policy, train_set, val, cfg.trainer, cfg.sft.optim, data, **common)
         return
     with building(target, key(cfg)) as tmp:
-        fit(policy, train_set, val, cfg.trainer, cfg.sft.optim, data, save_dir=tmp, **common)
+        if selection.selects(cfg) and len(val):
+            policy = fit_and_select(cfg, ctx, policy, samples, train_set, val, data, common, tmp)
+        else:
+            fit(policy, train_set, val, cfg.trainer, cfg.sft.optim, data, save_dir=tmp, **common)
         if len(val):
             report = {**input_ablation(policy, val), "majority chunk (baseline)": majority_baseline(samples, train_set, val)}
             atomic_write_json(tmp / ABLATION_FILE, report)
             report_ablation(report, ctx)
+
+
+def fit_and_select(cfg: DictConfig, ctx: RunContext, policy: TrainablePolicy, samples: Samples, train_set: Subset,
+                   val: Subset, data: dict[str, Any], common: dict[str, Any], tmp: Path) -> TrainablePolicy:
+    """Fine-tune, then keep in ``tmp`` whichever of the starting and the fine-tuned weights succeeds
+    more often on the held-out houses (``decovln.core.graph.selection``); returns the policy kept."""
+    heldout = selection.heldout_episodes(cfg, ctx, samples, val)
+    with tempfile.TemporaryDirectory(dir=ctx.cache_dir, prefix=".sft-start-") as start:
+        policy.save(start)
+        fit(policy, train_set, val, cfg.trainer, cfg.sft.optim, data, save_dir=tmp, **common)
+        scores = selection.success_rates(cfg, ctx, dict(zip(selection.CANDIDATES, (Path(start), tmp))), heldout)
+        kept = selection.choose(scores)
+        if kept == selection.CANDIDATES[0]:
+            policy = type(policy).load(start)
+            policy.save(tmp)
+    selection.record(tmp, scores, kept, heldout, ctx)
+    return policy
 
 
 def data_options(cfg: DictConfig, policy: TrainablePolicy, data: DictConfig | None = None) -> dict[str, Any]:

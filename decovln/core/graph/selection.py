@@ -1,0 +1,86 @@
+"""Closed-loop weight selection on the SFT's held-out houses (``sft.select_episodes``).
+
+A fine-tuning that starts from pretrained weights (``policy.pretrained``) can end worse than it
+started. With ``sft.select_episodes=N`` the SFT rolls out both, the starting weights and the
+fine-tuned ones, through the one loop with its own memory strategy on ``N`` train-split episodes
+of the houses it held out (never ``eval.split``), and keeps the one with the higher success rate
+(a tie keeps the fine-tuned weights). ``selection.json`` in the artifact says what each scored and
+which was kept.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig
+from torch.utils.data import Subset
+
+from decovln.core.artifacts import atomic_write_json
+from decovln.core.builders import rollout_parts
+from decovln.core.config import resolved_dict
+from decovln.core.graph import encoder, episodes
+from decovln.core.parallel import RolloutJob, run_rollouts
+from decovln.core.progress import print_table
+from decovln.core.tasks import RunContext
+from decovln.core.types import Episode
+
+SELECTION_FILE = "selection.json"
+CANDIDATES = ("starting weights", "fine-tuned")
+
+
+def selection_episodes(cfg: DictConfig) -> int:
+    """``sft.select_episodes`` (0: no selection), checked."""
+    n = cfg.sft.get("select_episodes", 0)
+    if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+        raise ValueError(f"sft.select_episodes={n!r}: must be a whole number >= 0 (0 keeps the fine-tuned weights)")
+    return n
+
+
+def selects(cfg: DictConfig) -> bool:
+    """Whether the SFT of ``cfg`` chooses between its starting and fine-tuned weights: only a policy
+    that starts from pretrained weights has starting weights worth keeping."""
+    return selection_episodes(cfg) > 0 and cfg.policy.get("pretrained") is not None
+
+
+def heldout_episodes(cfg: DictConfig, ctx: RunContext, samples: Any, val: Subset) -> list[Episode]:
+    """The first ``sft.select_episodes`` train-split episodes whose demos ``val`` holds (its houses)."""
+    ids = list(dict.fromkeys(samples.store.load(samples.index[i].episode).episode_id for i in val.indices))
+    by_id = {e.episode_id: e for e in episodes.for_split(cfg, ctx, "train")}
+    missing = [i for i in ids if i not in by_id]
+    if missing:
+        raise ValueError(f"sft.select_episodes: demos {missing[:3]} name episodes the train split does not hold "
+                         "(demos of another world?); delete the demos' cache entry to collect them again")
+    return [by_id[i] for i in ids[: selection_episodes(cfg)]]
+
+
+def success_rates(cfg: DictConfig, ctx: RunContext, weights: dict[str, Path], split: list[Episode]) -> dict[str, dict[str, Any]]:
+    """Each candidate's per-episode successes and SR on ``split``, rolled out with ``cfg``'s memory."""
+    out: dict[str, dict[str, Any]] = {}
+    for name, folder in weights.items():
+        job = RolloutJob(rollout_parts, dict(
+            simulator=resolved_dict(cfg.simulator), memory=resolved_dict(cfg.memory), policy=resolved_dict(cfg.policy),
+            expert=resolved_dict(cfg.expert), num_envs=int(cfg.eval.num_envs), checkpoint=str(folder),
+            encoder_loader=encoder.loader(cfg, ctx), step_limit=episodes.step_limit(cfg, split)))
+        results = run_rollouts(job, split, int(cfg.eval.num_workers), description=f"sft: select, {name}")
+        successes = [float(r.metrics["sr"]) for r in results]
+        out[name] = {"sr": sum(successes) / max(1, len(successes)), "successes": successes}
+    return out
+
+
+def choose(scores: dict[str, dict[str, Any]]) -> str:
+    """The candidate with the higher SR; a tie keeps the fine-tuned weights."""
+    start, tuned = (scores[c]["sr"] for c in CANDIDATES)
+    return CANDIDATES[0] if start > tuned else CANDIDATES[1]
+
+
+def record(folder: Path, scores: dict[str, dict[str, Any]], kept: str, split: list[Episode], ctx: RunContext) -> None:
+    """Write ``selection.json`` into ``folder``, print the choice and log it."""
+    atomic_write_json(folder / SELECTION_FILE, {
+        "kept": kept, "episodes": [e.episode_id for e in split],
+        "split": "train episodes of the SFT's held-out houses",
+        "candidates": scores,
+    })
+    rows = [[name, len(split), 100 * s["sr"], "kept" if name == kept else ""] for name, s in scores.items()]
+    print_table("sft: weights chosen on the held-out houses", ["weights", "episodes", "SR", ""], rows)
+    ctx.logger.log_table("sft_selection", ["weights", "episodes", "sr", "kept"], rows)
