@@ -96,18 +96,18 @@ def test_packaged_base_matches_its_recipe_and_loads(name):
     assert policy.model.config.text_config.num_hidden_layers == bases.base_key(name)["policy"]["text_layers"]
 
 
-@pytest.mark.parametrize("kept", ["starting weights", "fine-tuned"])
-def test_selection_keeps_the_weights_that_succeed_on_the_held_out_houses(built_base, monkeypatch, kept):
+def test_selection_keeps_the_weights_that_succeed_on_the_held_out_houses(built_base, monkeypatch):
     """``sft.select_episodes``: both candidates are rolled out on train episodes of the held-out
-    houses only, and the artifact holds the kept candidate's weights."""
-
+    houses only, and the artifact holds the kept candidate's weights (here the starting ones: a
+    fine-tuning that ends worse than it started is undone)."""
+    kept = "starting weights"
     folder, root, _ = built_base
     monkeypatch.setattr(bases, "BASES_DIR", folder)
     monkeypatch.setattr(selection, "choose", lambda scores: kept)
-    n = 2 if kept == "fine-tuned" else 3  # one SFT artifact each
+    n = 3
     cfg = compose_config([*SMOKE, "task=sft", "policy.pretrained=base:tiny", f"sft.select_episodes={n}", "eval.num_workers=1"],
                          runs_dir=root / "runs")
-    out = run_task(cfg, root / f"run-select-{kept}")
+    out = run_task(cfg, root / "run-select")
     record = json.loads((Path(out["path"]) / selection.SELECTION_FILE).read_text())
     assert record["kept"] == kept and set(record["candidates"]) == set(selection.CANDIDATES)
     assert all(len(c["successes"]) == n for c in record["candidates"].values())
@@ -122,8 +122,16 @@ def test_selection_keeps_the_weights_that_succeed_on_the_held_out_houses(built_b
     assert len(record["episodes"]) == n and not {scene_of[i] for i in record["episodes"]} & trained_on
     weights = load_file(Path(out["path"]) / "model.safetensors")
     start = load_file(folder / "tiny" / "model.safetensors")
-    same = all(torch.equal(weights[k].half(), start[k]) for k in start)
-    assert same == (kept == "starting weights")
+    assert all(torch.equal(weights[k].half(), start[k]) for k in start)
+
+
+def test_selection_keeps_the_higher_success_rate_and_the_fine_tuned_weights_on_a_tie():
+    def scores(start: float, tuned: float) -> dict:
+        return {"starting weights": {"sr": start}, "fine-tuned": {"sr": tuned}}
+
+    assert selection.choose(scores(0.4, 0.3)) == "starting weights"
+    assert selection.choose(scores(0.3, 0.4)) == "fine-tuned"
+    assert selection.choose(scores(0.3, 0.3)) == "fine-tuned"
 
 
 def test_selection_enters_the_key_only_when_it_selects(built_base, monkeypatch):
