@@ -133,7 +133,7 @@ def pooled(path: Path) -> None:
     baselines = by_variant.get("baseline", {})
     worlds = sorted({w for runs in by_variant.values() for w in runs})
     columns = ["variant", *[f"SR {w}" for w in worlds], "mean SR", "ΔSR vs baseline, paired [95 % CI]",
-               "SR swapped / own"]
+               "SR swapped / own", "weights kept"]
     rows = []
     for name, runs in by_variant.items():
         shared = {w: r for w, r in runs.items() if w in baselines}
@@ -141,8 +141,9 @@ def pooled(path: Path) -> None:
         own = [r["sr"] for r in runs.values()]
         swapped = [r["sr_swapped"] for r in runs.values() if "sr_swapped" in r]
         ratio = f"{sum(swapped) / sum(own):.2f}" if len(swapped) == len(own) and sum(own) > 0 else "—"
+        kept = " / ".join(runs[w]["kept"] if "kept" in runs[w] else "—" for w in worlds if w in runs)
         rows.append([name, *[f"{100 * runs[w]['sr']:.0f}" if w in runs else "—" for w in worlds],
-                     f"{100 * sum(own) / len(own):.1f}", delta, ratio])
+                     f"{100 * sum(own) / len(own):.1f}", delta, ratio, kept])
     print_table(f"learning bench, pooled over worlds ({path})", columns, rows)
 
 
