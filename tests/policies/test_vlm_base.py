@@ -22,7 +22,7 @@ from decovln.core.loggers import NoLogger
 from decovln.core.tasks import RunContext
 from decovln.core.interfaces import POLICIES
 from decovln.core.graph.sft import key as sft_key
-from decovln.core.stages.pretrain_policy import recipe_config
+from decovln.core.stages.pretrain_policy import recipe, recipe_config
 from decovln.core.run import run_task
 from tests.conftest import compose_config
 
@@ -89,8 +89,7 @@ def test_packaged_base_matches_its_recipe_and_loads(name):
     the data and the code's defaults that enter the key are unchanged), and it loads."""
     info = bases.base_info(name)
     cfg = compose_config([f"scale={info['scale']}", "logger=none", "task=pretrain_policy", f"task.base={name}"])
-    recipe = [str(o) for o in cfg.task.recipe]
-    assert recipe == info["recipe"], "conf/task/pretrain_policy.yaml's recipe changed"
+    assert recipe(cfg) == info["recipe"], f"conf/task/pretrain_policy.yaml's recipe of {name} changed"
     assert config_hash(sft_key(recipe_config(cfg))) == config_hash(bases.base_key(name))
     policy = POLICIES.build(compose_config([f"scale={info['scale']}", f"policy.pretrained=base:{name}"]).policy)
     assert policy.model.config.text_config.num_hidden_layers == bases.base_key(name)["policy"]["text_layers"]
@@ -142,3 +141,14 @@ def test_selection_enters_the_key_only_when_it_selects(built_base, monkeypatch):
     assert sft_key(compose_config([*SMOKE, "policy.pretrained=base:tiny", "sft.select_episodes=5"]))["sft"]["select_episodes"] == 5
     with pytest.raises(ValueError, match=r"sft.select_episodes=-1: must be a whole number >= 0"):
         sft_key(compose_config([*SMOKE, "policy.pretrained=base:tiny", "sft.select_episodes=-1"]))
+
+
+def test_each_base_has_its_recipe_and_an_unknown_base_is_named():
+    def recipe_of(*overrides: str) -> list[str]:
+        return recipe(compose_config(["scale=small", "logger=none", "task=pretrain_policy", *overrides]))
+
+    assert "sft.inflection_weight=1.0" in recipe_of("task.base=vlm_small")
+    assert "sft.inflection_weight=3.2" in recipe_of("task.base=vlm_small_weighted")
+    assert recipe_of("task.base=mine", "task.recipe=['seed=5']") == ["seed=5"]
+    with pytest.raises(ValueError, match=r"task.base='nope': no recipe .*\(valid: vlm_small, vlm_small_weighted\)"):
+        recipe_of("task.base=nope")

@@ -1,6 +1,6 @@
 """``task=pretrain_policy``: build a packaged policy base (``policy.pretrained=base:<name>``).
 
-The base is the SFT artifact of ``task.recipe`` — overrides composed over this run's scale, by
+The base is the SFT artifact of its recipe (``task.recipes.<task.base>``, or ``task.recipe``) — overrides composed over this run's scale, by
 default a world the main job never sees (its own seed, so other houses and episodes), more houses
 and more passes than the main job can afford — trained from scratch through the ``sft`` stage and
 cache, then exported into ``decovln/bases/<task.base>`` (or ``task.output``) with its weights in
@@ -16,7 +16,8 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
+from omegaconf.errors import InterpolationKeyError
 from safetensors.torch import load_file, save_file
 
 from decovln.core.artifacts import COMPLETE_MARKER, building
@@ -29,13 +30,22 @@ from decovln.core.tasks import TASKS, RunContext
 WEIGHTS = "model.safetensors"
 
 
+def recipe(cfg: DictConfig) -> list[str]:
+    """``task.recipe``: by default the entry of ``task.base`` in ``task.recipes``."""
+    try:
+        return [str(o) for o in cfg.task.recipe]
+    except InterpolationKeyError:
+        valid = ", ".join(cfg.task.get("recipes") or {}) or "none"
+        raise ValueError(f"task.base={cfg.task.base!r}: no recipe for it in conf/task/pretrain_policy.yaml's "
+                         f"recipes (valid: {valid}); add one there, or give task.recipe='[...]'") from None
+
+
 def recipe_config(cfg: DictConfig) -> DictConfig:
-    """The config the base trains under: this run's scale and paths, then ``task.recipe``; always
+    """The config the base trains under: this run's scale and paths, then its recipe; always
     from scratch (``policy.pretrained=null``)."""
-    recipe = [str(o) for o in cfg.task.recipe]
     base = [f"scale={cfg.scale_name}", f"paths.runs={cfg.paths.runs}", f"paths.cache={cfg.paths.cache}",
             f"logger={cfg.logger.name}", "task=sft"]
-    return compose_config([*base, *recipe, "policy.pretrained=null"])
+    return compose_config([*base, *recipe(cfg), "policy.pretrained=null"])
 
 
 def export_base(artifact: Path, out: Path, key: dict[str, Any], info: dict[str, Any]) -> None:
@@ -59,7 +69,7 @@ def pretrain_policy(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     base_cfg = recipe_config(cfg)
     out = Path(cfg.task.output) if cfg.task.output else BASES_DIR / str(cfg.task.base)
     console.print(f"pretrain_policy: base {cfg.task.base!r} = policy {base_cfg.policy.name!r} trained with "
-                  f"{' '.join(map(str, cfg.task.recipe))} (scale={cfg.scale_name})")
+                  f"{' '.join(recipe(cfg))} (scale={cfg.scale_name})")
     started = time.time()
     artifact = sft.artifact(base_cfg, ctx)
     ablation = artifact / sft.ABLATION_FILE
@@ -68,7 +78,7 @@ def pretrain_policy(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
         sft.report_ablation(held_out, ctx)
     info = {
         "name": str(cfg.task.base), "policy": base_cfg.policy.name, "scale": cfg.scale_name,
-        "recipe": OmegaConf.to_container(cfg.task.recipe), "command": "python -m decovln task=pretrain_policy",
+        "recipe": recipe(cfg), "command": f"python -m decovln task=pretrain_policy task.base={cfg.task.base}",
         "built": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "build_seconds_this_run": round(time.time() - started, 1),
         "held_out_houses": held_out,
     }
