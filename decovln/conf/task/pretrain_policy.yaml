@@ -1,16 +1,16 @@
 # Build a packaged VLM base that scale=small's `vlm` can start from (policy.pretrained=base:<base>):
 # the sft stage on `recipe` (overrides over this run's scale), exported into decovln/bases/<base>.
-#   python -m decovln task=pretrain_policy task.base=vlm_small   # about 90 min on 2 CPU cores; cached like any SFT
+#   python -m decovln task=pretrain_policy task.base=vlm_small_weighted   # about 110 min on 2 CPU cores; cached like any SFT
 # Each recipe is a world the main job never sees (seed 1000: other houses, episodes and DART noise),
 # 3x its houses and episodes and 5 stream-packed passes (a decision at every expert step: 120,707 a
 # pass); uniform memory, so no memory strategy of the main table fine-tunes from a base trained on
 # its own selections.
 name: pretrain_policy
-base: vlm_small     # the base to build: one of `recipes` (or any name, with task.recipe given)
+base: vlm_small_weighted   # the base to build: one of `recipes` (or any name, with task.recipe given)
 output: null        # a folder to write instead of decovln/bases/<base>
 recipe: ${task.recipes.${task.base}}   # the overrides it trains under: its entry in `recipes` by default
 recipes:
-  vlm_small:        # scale=small's base since 2026-12-18: unweighted (small's inflection weight 3.2 came after it)
+  vlm_small:        # scale=small's base 2026-12-18 to 12-22: unweighted (small's inflection weight 3.2 came after it)
     - policy=vlm
     - memory=uniform
     - seed=1000
@@ -19,7 +19,7 @@ recipes:
     - trainer.max_epochs=5
     - policy.packing=true
     - sft.inflection_weight=1.0
-  vlm_small_weighted:   # the same with VLN-CE's inflection weight, as small's SFT uses it
+  vlm_small_weighted:   # scale=small's base: the same with VLN-CE's inflection weight, as small's SFT uses it
     - policy=vlm
     - memory=uniform
     - seed=1000

@@ -1,12 +1,14 @@
 # A 3-layer LM; the vision tower comes from the encoder (64 px, 16 px patches: 16 tokens per frame),
 # memory frames pooled to 4 tokens. Symbols: one token per action, in the answer and in the history of
 # the last 32 executed actions (the policy knows what it has already done, as StreamVLN's dialogue).
-# SFT starts from the packaged base (decovln/bases/vlm_small: this model after 5 stream-packed passes
-# over 3,000 demos of 150 houses of another seed; `task=pretrain_policy` rebuilds it), as the paper
-# fine-tunes a pretrained VLM: the main job's 30 minutes buy one pass, and instruction use needs several.
+# SFT starts from the packaged base (decovln/bases/vlm_small_weighted: this model after 5 stream-packed
+# passes over 3,000 demos of 150 houses of another seed, with the inflection weight 3.2;
+# `task=pretrain_policy task.base=vlm_small_weighted` rebuilds it), as the paper fine-tunes a pretrained
+# VLM: the main job's 30 minutes buy one pass, and instruction use needs several (scale=small's
+# sft.select_episodes keeps the base when the pass does worse on held-out houses).
 # policy.pretrained=null trains from scratch (tokenizer and vision tower from this run's encoder).
 # Stream-packed (policy.packing): one sequence per demo episode supervises a decision at every step.
-pretrained: base:vlm_small
+pretrained: base:vlm_small_weighted
 packing: true
 image_size: 64
 patch_size: 16
