@@ -10,7 +10,7 @@ import decovln
 
 ROOT = Path(decovln.__file__).parent
 # The artifact graph, upstream first (decovln/core/graph/__init__.py); ``selection`` is part of sft's.
-GRAPH_ORDER = ("episodes", "encoder", "demos", "selection", "sft", "vlqa", "correction", "ecf", "policy", "eval")
+GRAPH_ORDER = ("episodes", "encoder", "rollouts", "demos", "selection", "sft", "vlqa", "correction", "ecf", "policy", "eval")
 
 
 def module_name(path: Path) -> str:

@@ -29,8 +29,12 @@ def test_a_worker_that_cannot_build_its_parts_fails_the_run_with_its_message():
         run_rollouts(RolloutJob(broken_parts, {}), episodes, num_workers=1)
 
 
+# A run started in the background by a non-interactive shell (nohup, `&`, a queue script) inherits
+# SIGINT ignored, and Python then installs no KeyboardInterrupt handler: put it back first, as a
+# terminal's foreground job has it, or the test would see a run that Ctrl-C cannot reach.
 INTERRUPTED_RUN = """
-import time
+import signal
+signal.signal(signal.SIGINT, signal.default_int_handler)
 from decovln.core.parallel import RolloutJob, run_rollouts
 from decovln.core.types import Episode, Goal, Instruction
 import test_parallel

@@ -138,7 +138,13 @@ def test_selection_enters_the_key_only_when_it_selects(built_base, monkeypatch):
     monkeypatch.setattr(bases, "BASES_DIR", folder)
     assert "select_episodes" not in sft_key(compose_config([*SMOKE, "policy.pretrained=base:tiny"]))["sft"]
     assert "select_episodes" not in sft_key(compose_config([*SMOKE, "sft.select_episodes=5"]))["sft"]  # from scratch
-    assert sft_key(compose_config([*SMOKE, "policy.pretrained=base:tiny", "sft.select_episodes=5"]))["sft"]["select_episodes"] == 5
+    selecting = [*SMOKE, "policy.pretrained=base:tiny", "sft.select_episodes=5"]
+    assert sft_key(compose_config(selecting))["sft"]["select_episodes"] == 5
+    assert "selection" not in sft_key(compose_config([*SMOKE, "policy.pretrained=base:tiny"]))
+    # the selection rolls out under the evaluation's step limit and chunk execution: they key it
+    keys = [sft_key(compose_config([*selecting, *extra]))["selection"]
+            for extra in ([], ["eval.step_limit_factor=2.0"], ["eval.action_steps=2"])]
+    assert keys[0] != keys[1] != keys[2] != keys[0] and keys[2]["action_steps"] == 2
     with pytest.raises(ValueError, match=r"sft.select_episodes=-1: must be a whole number >= 0"):
         sft_key(compose_config([*SMOKE, "policy.pretrained=base:tiny", "sft.select_episodes=-1"]))
 

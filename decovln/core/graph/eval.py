@@ -21,10 +21,9 @@ import numpy as np
 from omegaconf import DictConfig
 
 from decovln.core.artifacts import artifact_lock, atomic_write_json, config_hash
-from decovln.core.builders import rollout_parts
 from decovln.core.config import resolved_dict, seed_key
 from decovln.core.geometry import position_to_xy
-from decovln.core.graph import encoder, episodes, policy
+from decovln.core.graph import episodes, policy, rollouts
 from decovln.core.input_ablation import check_ablation, swap_instructions
 from decovln.core.interfaces import SIMULATORS, SceneSemantics
 from decovln.core.metrics import METRIC_KEYS, MetricsWriter, aggregate, read_metrics
@@ -76,21 +75,10 @@ def key(cfg: DictConfig, episode_ids: list[str], limit: int | None, ablate: str 
            "expert": resolved_dict(cfg.expert), "episodes": episodes.key(cfg), "split": cfg.eval.split,
            "episode_ids": episode_ids, "step_limit": limit, "ablate": ablate, **seed_key(cfg),
            "records": RECORD_FORMAT}
-    steps = action_steps(cfg)
+    steps = rollouts.action_steps(cfg)
     if steps is not None:
         out["action_steps"] = steps
     return out
-
-
-def action_steps(cfg: DictConfig) -> int | None:
-    """``eval.action_steps``: the actions of each chunk executed before the policy decides again."""
-    n = cfg.eval.get("action_steps")
-    if n is None:
-        return None
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ValueError(f"eval.action_steps={n!r}: must be a whole number >= 1, or null to execute "
-                         "every action of each chunk")
-    return n
 
 
 def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict[str, Any]:
@@ -169,23 +157,9 @@ def _missing_records(path: Path, episodes: list[Episode]) -> list[str]:
 
 
 def rollout_job(cfg: DictConfig, ctx: RunContext, keep_frames: int = 0, step_limit: int | None = None) -> RolloutJob:
-    """The evaluation's rollouts: the configured policy (its artifact built when missing) and memory."""
-    return RolloutJob(
-        rollout_parts,
-        dict(
-            simulator=resolved_dict(cfg.simulator),
-            memory=resolved_dict(cfg.memory),
-            policy=resolved_dict(cfg.policy),
-            expert=resolved_dict(cfg.expert),
-            num_envs=int(cfg.eval.num_envs),
-            checkpoint=policy.artifact(cfg, ctx),
-            encoder_loader=encoder.loader(cfg, ctx),
-            step_limit=step_limit,
-            ablate=cfg.eval.get("ablate"),
-            action_steps=action_steps(cfg),
-        ),
-        keep_frames=keep_frames,
-    )
+    """The evaluation's rollouts: the configured policy (its artifact built when missing), memory and
+    ``eval.ablate``."""
+    return rollouts.policy_job(cfg, ctx, policy.artifact(cfg, ctx), step_limit, keep_frames, cfg.eval.get("ablate"))
 
 
 @functools.lru_cache(maxsize=4)

@@ -17,10 +17,8 @@ from omegaconf import DictConfig
 from torch.utils.data import Subset
 
 from decovln.core.artifacts import atomic_write_json
-from decovln.core.builders import rollout_parts
-from decovln.core.config import resolved_dict
-from decovln.core.graph import encoder, episodes
-from decovln.core.parallel import RolloutJob, run_rollouts
+from decovln.core.graph import episodes, rollouts
+from decovln.core.parallel import run_rollouts
 from decovln.core.progress import print_table
 from decovln.core.tasks import RunContext
 from decovln.core.types import Episode
@@ -43,6 +41,16 @@ def selects(cfg: DictConfig) -> bool:
     return selection_episodes(cfg) > 0 and cfg.policy.get("pretrained") is not None
 
 
+def key(cfg: DictConfig) -> dict[str, Any]:
+    """What the selection's rollouts read from ``eval`` (its step limit and chunk execution), for the
+    SFT's cache key: weights kept under one step limit are not reused under another."""
+    out: dict[str, Any] = {"step_limit_factor": cfg.eval.get("step_limit_factor")}
+    steps = rollouts.action_steps(cfg)
+    if steps is not None:
+        out["action_steps"] = steps
+    return out
+
+
 def heldout_episodes(cfg: DictConfig, ctx: RunContext, samples: Any, val: Subset) -> list[Episode]:
     """The first ``sft.select_episodes`` train-split episodes whose demos ``val`` holds (its houses)."""
     ids = list(dict.fromkeys(samples.store.load(samples.index[i].episode).episode_id for i in val.indices))
@@ -55,13 +63,11 @@ def heldout_episodes(cfg: DictConfig, ctx: RunContext, samples: Any, val: Subset
 
 
 def success_rates(cfg: DictConfig, ctx: RunContext, weights: dict[str, Path], split: list[Episode]) -> dict[str, dict[str, Any]]:
-    """Each candidate's per-episode successes and SR on ``split``, rolled out with ``cfg``'s memory."""
+    """Each candidate's per-episode successes and SR on ``split``, rolled out as the evaluation rolls
+    its policy out (``cfg``'s memory, step limit and ``eval.action_steps``; no input ablated)."""
     out: dict[str, dict[str, Any]] = {}
     for name, folder in weights.items():
-        job = RolloutJob(rollout_parts, dict(
-            simulator=resolved_dict(cfg.simulator), memory=resolved_dict(cfg.memory), policy=resolved_dict(cfg.policy),
-            expert=resolved_dict(cfg.expert), num_envs=int(cfg.eval.num_envs), checkpoint=str(folder),
-            encoder_loader=encoder.loader(cfg, ctx), step_limit=episodes.step_limit(cfg, split)))
+        job = rollouts.policy_job(cfg, ctx, folder, episodes.step_limit(cfg, split))
         results = run_rollouts(job, split, int(cfg.eval.num_workers), description=f"sft: select, {name}")
         successes = [float(r.metrics["sr"]) for r in results]
         out[name] = {"sr": sum(successes) / max(1, len(successes)), "successes": successes}

@@ -41,8 +41,8 @@ def is_trainable(cfg: DictConfig) -> bool:
 
 
 def key(cfg: DictConfig) -> dict[str, Any]:
-    """Demos, memory, policy (``packing`` only when set), the SFT options (``select_episodes`` only
-    when it selects), the trainer options that change the weights, the seeds; and the packaged base
+    """Demos, memory, policy (``packing`` only when set), the SFT options (``select_episodes`` and
+    the selection's rollout options only when it selects), the trainer options that change the weights, the seeds; and the packaged base
     the policy starts from (``policy.pretrained=base:<name>``), by its own key."""
     trainer = {k: v for k, v in resolved_dict(cfg.trainer).items() if k in TRAINING_OPTIONS}
     policy = resolved_dict(cfg.policy)
@@ -51,10 +51,12 @@ def key(cfg: DictConfig) -> dict[str, Any]:
     sft = {k: v for k, v in resolved_dict(cfg.sft).items() if k != "resume"}
     if not policy.get("packing"):  # read only by a stream-packed policy
         sft.pop("sequence_batch_size", None)
-    if not selection.selects(cfg):  # no selection: keys as before the option existed
-        sft.pop("select_episodes", None)
     out = {"demos": demos.key(cfg), "memory": resolved_dict(cfg.memory), "policy": policy,
            "sft": sft, "trainer": trainer, **seed_key(cfg)}
+    if selection.selects(cfg):
+        out["selection"] = selection.key(cfg)
+    else:  # no selection: keys as before the option existed
+        sft.pop("select_episodes", None)
     base = base_fingerprint(cfg.policy.get("pretrained"))
     return out if base is None else {**out, "base": base}
 
