@@ -1,4 +1,4 @@
-- +experiment=main_results
-- paths.runs=runs
 - dataset=r2r_style
 - seed=0
+- +experiment=main_results
+- paths.runs=runs

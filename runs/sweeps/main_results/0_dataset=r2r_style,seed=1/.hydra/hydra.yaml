@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: runs/sweeps/main_results/0_dataset=r2r_style,seed=1
+    dir: ${paths.runs}/${task.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:
     dir: ${paths.runs}/multirun/${experiment_name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
@@ -106,7 +106,7 @@ hydra:
       - file
     disable_existing_loggers: false
   env: {}
-  mode: RUN
+  mode: MULTIRUN
   searchpath: []
   callbacks:
     sweep_report:
@@ -114,19 +114,18 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir='runs/sweeps/main_results/0_dataset=r2r_style,seed=1'
-    - hydra.mode=RUN
+    - hydra.mode=MULTIRUN
     task:
-    - +experiment=main_results
     - dataset=r2r_style
     - seed=1
+    - +experiment=main_results
     - paths.runs=runs
   job:
     name: __main__
     chdir: false
     override_dirname: +experiment=main_results,dataset=r2r_style,seed=1
-    id: ???
-    num: ???
+    id: '0'
+    num: 0
     config_name: config
     env_set: {}
     env_copy: []
@@ -153,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/sweeps/main_results/0_dataset=r2r_style,seed=1
+    output_dir: runs/multirun/main_results/2026-12-22/08-22-34/0_+experiment=main_results,dataset=r2r_style,seed=1
     choices:
       experiment: main_results
       scale: small

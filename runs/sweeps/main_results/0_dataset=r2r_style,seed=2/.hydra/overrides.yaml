@@ -1,4 +1,4 @@
-- +experiment=main_results
 - dataset=r2r_style
 - seed=2
+- +experiment=main_results
 - paths.runs=runs

@@ -1,4 +1,0 @@
-- +experiment=main_results
-- dataset=rxr_style
-- seed=0
-- paths.runs=runs
