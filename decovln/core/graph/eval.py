@@ -75,10 +75,7 @@ def key(cfg: DictConfig, episode_ids: list[str], limit: int | None, ablate: str 
            "expert": resolved_dict(cfg.expert), "episodes": episodes.key(cfg), "split": cfg.eval.split,
            "episode_ids": episode_ids, "step_limit": limit, "ablate": ablate, **seed_key(cfg),
            "records": RECORD_FORMAT}
-    steps = rollouts.action_steps(cfg)
-    if steps is not None:
-        out["action_steps"] = steps
-    return out
+    return {**out, **rollouts.key(cfg)}
 
 
 def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict[str, Any]:

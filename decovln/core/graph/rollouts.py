@@ -26,6 +26,12 @@ def action_steps(cfg: DictConfig) -> int | None:
     return n
 
 
+def key(cfg: DictConfig) -> dict[str, int]:
+    """The rollout options for a cache key: ``action_steps`` only when set (keys as before it existed)."""
+    steps = action_steps(cfg)
+    return {} if steps is None else {"action_steps": steps}
+
+
 def policy_job(cfg: DictConfig, ctx: RunContext, checkpoint: str | Path | None, step_limit: int | None,
                keep_frames: int = 0, ablate: str | None = None) -> RolloutJob:
     """Rollouts of ``cfg``'s policy with the weights in ``checkpoint`` (None: untrained or none)

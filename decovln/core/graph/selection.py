@@ -44,11 +44,7 @@ def selects(cfg: DictConfig) -> bool:
 def key(cfg: DictConfig) -> dict[str, Any]:
     """What the selection's rollouts read from ``eval`` (its step limit and chunk execution), for the
     SFT's cache key: weights kept under one step limit are not reused under another."""
-    out: dict[str, Any] = {"step_limit_factor": cfg.eval.get("step_limit_factor")}
-    steps = rollouts.action_steps(cfg)
-    if steps is not None:
-        out["action_steps"] = steps
-    return out
+    return {"step_limit_factor": cfg.eval.get("step_limit_factor"), **rollouts.key(cfg)}
 
 
 def heldout_episodes(cfg: DictConfig, ctx: RunContext, samples: Any, val: Subset) -> list[Episode]:
