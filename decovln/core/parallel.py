@@ -1,21 +1,26 @@
-"""Rollouts over several processes: each worker builds its parts once and runs the one loop.
+"""Rollouts over several processes: each worker builds its parts once per call and runs the one loop.
 
 ``run_rollouts(job, episodes, num_workers)`` splits the episodes into small batches; a worker
 (``spawn``ed, one torch thread) takes batches from a shared queue and returns ``EpisodeResult``s,
 which the main process gathers under a progress bar. With ``num_workers <= 1`` everything runs
 in-process. Parts are described by a picklable ``RolloutJob`` whose ``build`` makes them. A worker
-builds them inside its first task, not in the pool's initializer, so a part that fails to build
-(a bad option, a corrupt checkpoint) raises its own error in the main process instead of the pool
-respawning the worker forever. A worker exits by itself within a second of its parent dying
-(``exit_with_parent``), so a killed run leaves no rollouts running, and it ignores Ctrl-C: the
-parent, interrupted, terminates the pool (one traceback, not one per worker). In a process whose default
-start method is not one of Python's own (a job of ``hydra/launcher=joblib`` runs in a loky worker,
-default ``loky``), the default is set to ``spawn`` first: a spawned worker restores its parent's
-default before anything else and knows no other.
+builds them inside its first batch of a call, not in the pool's initializer, so a part that fails to
+build (a bad option, a corrupt checkpoint) raises its own error in the main process instead of the
+pool respawning the worker forever. The pool outlives the call: the next call with as many workers
+sends its own job and each worker closes the previous parts and builds the new ones, so a job's many
+rollout phases (evaluations, weight selection, correction rounds) pay the workers' start and imports
+once (``shutdown`` ends it; so does any error or Ctrl-C, and the interpreter's exit). A worker exits
+by itself within a second of its parent dying (``exit_with_parent``), so a killed run leaves no
+rollouts running, and it ignores Ctrl-C: the parent, interrupted, terminates the pool (one
+traceback, not one per worker). In a process whose default start method is not one of Python's own
+(a job of ``hydra/launcher=joblib`` runs in a loky worker, default ``loky``), the default is set to
+``spawn`` first: a spawned worker restores its parent's default before anything else and knows no other.
 """
 
 from __future__ import annotations
 
+import atexit
+import itertools
 import multiprocessing as mp
 import os
 import signal
@@ -57,8 +62,9 @@ class RolloutJob:
         return self.builder(**self.kwargs)
 
 
-_JOB: RolloutJob | None = None
-_WORKER: tuple[RolloutJob, RolloutParts] | None = None
+_WORKER: tuple[int, RolloutJob, RolloutParts] | None = None  # a worker's (call, job, parts)
+_POOL: tuple[int, Any] | None = None  # the main process's (workers, pool)
+_CALLS = itertools.count()
 
 
 PARENT_POLL_S = 0.5
@@ -79,33 +85,69 @@ def exit_with_parent(poll_s: float = PARENT_POLL_S) -> threading.Thread:
     return thread
 
 
-def _init_worker(job: RolloutJob) -> None:
-    global _JOB
+def _init_worker() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     exit_with_parent()
     torch.set_num_threads(1)
-    _JOB = job
 
 
-def _start_pool(ctx: Any, num_workers: int, job: RolloutJob) -> Any:
+def _start_pool(ctx: Any, num_workers: int) -> Any:
     """The worker pool, its processes spawned with Ctrl-C ignored (an ignored signal stays ignored in
     a spawned process, so also while it imports); the parent's own handler is put back at once."""
     if threading.current_thread() is not threading.main_thread():  # only the main thread sets handlers
-        return ctx.Pool(num_workers, initializer=_init_worker, initargs=(job,))
+        return ctx.Pool(num_workers, initializer=_init_worker)
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        return ctx.Pool(num_workers, initializer=_init_worker, initargs=(job,))
+        return ctx.Pool(num_workers, initializer=_init_worker)
     finally:
         signal.signal(signal.SIGINT, previous)
 
 
+def _pool(num_workers: int) -> Any:
+    """The running pool of ``num_workers`` workers, started (spawned) if there is none of that size."""
+    global _POOL
+    if _POOL is None or _POOL[0] != num_workers:
+        shutdown()
+        if mp.get_start_method(allow_none=True) not in (None, *mp.get_all_start_methods()):
+            mp.set_start_method("spawn", force=True)
+        _POOL = (num_workers, _start_pool(mp.get_context("spawn"), num_workers))
+    return _POOL[1]
+
+
+def shutdown() -> None:
+    """End the worker pool, if one runs (the next ``run_rollouts`` with workers starts another)."""
+    global _POOL
+    if _POOL is not None:
+        pool, _POOL = _POOL[1], None
+        pool.terminate()
+        pool.join()
+
+
+atexit.register(shutdown)
+
+
+def _close(parts: RolloutParts) -> None:
+    for sim in parts.sims:
+        sim.close()
+
+
+def _worker_batch(task: tuple[int, RolloutJob, list[tuple[int, Episode]]]) -> list[EpisodeResult]:
+    """A pool worker's batch of call ``task[0]``: the parts of an earlier call are closed and this
+    call's built first."""
+    global _WORKER
+    call, job, batch = task
+    if _WORKER is None or _WORKER[0] != call:
+        if _WORKER is not None:
+            previous, _WORKER = _WORKER[2], None
+            _close(previous)
+        _WORKER = (call, job, job.build())
+    return _run_batch(batch)
+
+
 def _run_batch(batch: list[tuple[int, Episode]],
                on_result: Callable[[EpisodeResult], None] | None = None) -> list[EpisodeResult]:
-    global _WORKER
-    if _WORKER is None:
-        assert _JOB is not None
-        _WORKER = (_JOB, _JOB.build())
-    job, parts = _WORKER
+    assert _WORKER is not None
+    _, job, parts = _WORKER
     keep = {e.episode_id for i, e in batch if i < job.keep_frames}
     return rollout(
         parts.sims,
@@ -152,27 +194,23 @@ def run_rollouts(
     results: list[EpisodeResult] = []
     if num_workers <= 1:
         global _WORKER
-        _WORKER = (job, job.build())
+        _WORKER = (-1, job, job.build())
         try:
             for batch in track(batches, description, unit="batch"):
                 results.extend(_run_batch(batch, on_result))
         finally:
+            _close(_WORKER[2])
             _WORKER = None
     else:
-        if mp.get_start_method(allow_none=True) not in (None, *mp.get_all_start_methods()):
-            mp.set_start_method("spawn", force=True)
-        ctx = mp.get_context("spawn")
-        pool = _start_pool(ctx, num_workers, job)
+        pool, call = _pool(num_workers), next(_CALLS)
+        tasks = [(call, job, batch) for batch in batches]
         try:
-            for batch_results in track(_polled(pool.imap_unordered(_run_batch, batches)), description, len(batches), "batch"):
+            for batch_results in track(_polled(pool.imap_unordered(_worker_batch, tasks)), description, len(batches), "batch"):
                 results.extend(batch_results)
                 for result in batch_results if on_result is not None else ():
                     on_result(result)
-            pool.close()
         except BaseException:
-            pool.terminate()
+            shutdown()
             raise
-        finally:
-            pool.join()
     order = {e.episode_id: i for i, e in enumerate(episodes)}
     return sorted(results, key=lambda r: order[r.episode_id])

@@ -161,7 +161,7 @@ def busy(flag):
 
 
 if __name__ == "__main__":
-    pool = mp.get_context("spawn").Pool(1, initializer=parallel._init_worker, initargs=(None,))
+    pool = mp.get_context("spawn").Pool(1, initializer=parallel._init_worker)
     pool.apply_async(busy, (sys.argv[1],))  # the worker is busy when its parent dies
     while not os.path.exists(sys.argv[1]) or not open(sys.argv[1]).read():
         time.sleep(0.05)
