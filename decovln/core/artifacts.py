@@ -15,6 +15,11 @@ second job that needs the same entry waits for the lock, then loads what the fir
 holder refreshes the lock's time stamp every few seconds; a lock whose process is gone (same host)
 or that was not refreshed for ``DECOVLN_LOCK_STALE_S`` seconds (default 300, any host) is stale and
 taken over, with a warning naming it.
+
+Every entry's marker also records its ``build_s``: the seconds its build took, less those of the
+entries built inside it. A process keeps a ledger of the entries it built and of those it found
+complete (``ledger``; ``reset_ledger`` starts a job's), so a job can say which of its stages it ran
+and which another job had built, and what those cost then.
 """
 
 from __future__ import annotations
@@ -42,6 +47,9 @@ STALE_ENV = "DECOVLN_LOCK_STALE_S"
 DEFAULT_STALE_S = 300.0
 log = logging.getLogger(__name__)
 _verified: set[tuple[str, int]] = set()  # (entry, marker mtime) whose files matched their digests
+_built: dict[str, float] = {}  # entry id -> build_s, built by this process since reset_ledger
+_reused: dict[str, float | None] = {}  # entry id -> its recorded build_s (None: not recorded), found complete
+_nested: list[float] = []  # per open build, the seconds of the builds nested in it
 
 
 def _plain(obj: Any) -> Any:
@@ -186,16 +194,75 @@ def building(path: str | os.PathLike, key: Any = None) -> Iterator[Path]:
     clean_stale(final.parent)
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}{TMP_INFIX}{owner_tag()}-", dir=final.parent))
     try:
-        yield tmp
-        marker = {"key": _plain(key), "files": manifest(tmp)}
+        with timed_build() as own:
+            yield tmp
+        marker = {"key": _plain(key), "files": manifest(tmp), "build_s": own[0]}
         (tmp / COMPLETE_MARKER).write_text(json.dumps(marker, indent=2, default=str))
         tmp.chmod(DIR_MODE)
         if final.exists():
             shutil.rmtree(final)
         os.replace(tmp, final)
+        note_built(entry_id(final), own[0])
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def timed_build() -> Iterator[list[float]]:
+    """Time the build inside the block: when it ends without an error the yielded list holds its own
+    seconds, less those of the builds nested in it, and its whole time counts as nested in the
+    build around it (so the ledger's seconds add up without counting a build twice)."""
+    start, depth = time.perf_counter(), len(_nested)
+    _nested.append(0.0)
+    own: list[float] = []
+    try:
+        yield own
+        elapsed = time.perf_counter() - start
+        own.append(round(elapsed - _nested[depth], 3))
+        del _nested[depth:]
+        if _nested:
+            _nested[-1] += elapsed
+    finally:
+        del _nested[depth:]
+
+
+def entry_id(path: str | os.PathLike) -> str:
+    """A cache entry's name in the ledger and in ``job.json``: ``<stage>/<hash>``."""
+    path = Path(path)
+    return f"{path.parent.name}/{path.name}"
+
+
+def reset_ledger() -> None:
+    """Start a new ledger (a job's): no entry built or found complete yet."""
+    _built.clear()
+    _reused.clear()
+
+
+def ledger() -> dict[str, dict[str, float | None]]:
+    """``{"built": {entry: build_s}, "reused": {entry: build_s or None}}`` since ``reset_ledger``:
+    the entries this process built, and those it found complete (with the build time their
+    markers record; None for an entry written before markers kept it)."""
+    return {"built": dict(_built), "reused": {k: v for k, v in _reused.items() if k not in _built}}
+
+
+def note_built(entry: str, build_s: float) -> None:
+    """Enter ``entry`` in the ledger as built here in ``build_s`` seconds (added to any earlier part)."""
+    _built[entry] = round(_built.get(entry, 0.0) + build_s, 3)
+
+
+def note_reused(entry: str, build_s: float | None) -> None:
+    """Enter ``entry`` in the ledger as found complete, ``build_s`` the seconds its build took then."""
+    if entry not in _built:
+        _reused.setdefault(entry, build_s)
+
+
+def _note_reused(path: Path) -> None:
+    try:
+        build_s = json.loads((path / COMPLETE_MARKER).read_text()).get("build_s")
+    except (OSError, ValueError, AttributeError):
+        build_s = None
+    note_reused(entry_id(path), build_s)
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
@@ -356,8 +423,11 @@ def build_once(path: str | os.PathLike, build: Callable[[], object]) -> Path:
     waited for another job's lock finds the entry complete and loads it instead of building it."""
     path = Path(path)
     if is_complete(path):
+        _note_reused(path)
         return path
     with artifact_lock(path):
-        if not is_complete(path):
+        if is_complete(path):
+            _note_reused(path)
+        else:
             build()
     return path

@@ -20,7 +20,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from decovln.core.artifacts import atomic_write_json, atomic_write_text
+from decovln.core.artifacts import atomic_write_json, atomic_write_text, ledger
 from decovln.core.config import train_seed
 from decovln.core.metrics import read_metrics
 
@@ -45,6 +45,7 @@ class JobResult:
     code: str | None = None  # the code_version() that ran it
     train_seed: int | None = None  # None: the seed (a job.json written before train_seed existed)
     machine: str | None = None  # machine_description() of where it ran (None: a job.json written before it was kept)
+    cache: dict[str, dict[str, float | None]] | None = None  # artifacts.ledger() of the job (None: not kept then)
 
     @property
     def repeat(self) -> int | str:
@@ -110,7 +111,7 @@ def write_job(
 ) -> Path:
     """Write ``records/<i>.jsonl`` for each ``(label, records, eval cache folder)``, then ``job.json``
     (with the job's wall time when ``started``, a ``time.time()``, is given; the cache folder relative
-    to ``paths.cache``)."""
+    to ``paths.cache``; the cache entries the job built and those it found built, ``artifacts.ledger``)."""
     run_dir = Path(run_dir)
     entries = []
     for i, (label, records, cache) in enumerate(rows):
@@ -130,6 +131,7 @@ def write_job(
         "wall_s": None if started is None else now - started,
         "code": code_version(),
         "machine": machine_description(),
+        "cache": ledger(),
         "rows": entries,
     }
     atomic_write_json(run_dir / JOB_FILE, job)
@@ -149,7 +151,7 @@ def read_job(folder: str | Path) -> JobResult | None:
         train = job.get("train_seed")
         return JobResult(folder, int(job["seed"]), float(job["finished"]), rows,
                          None if wall is None else float(wall), job.get("code"), None if train is None else int(train),
-                         job.get("machine"))
+                         job.get("machine"), job.get("cache"))
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ValueError(
             f"{path}: not a readable job record ({type(exc).__name__}: {exc}); "

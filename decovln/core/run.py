@@ -13,7 +13,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
-from decovln.core.artifacts import clean_cache
+from decovln.core.artifacts import clean_cache, reset_ledger
 from decovln.core.checks import check_config
 from decovln.core.config import resolved_dict
 from decovln.core.loggers import LOGGERS, NoLogger, RunLogger
@@ -33,11 +33,13 @@ def build_logger(cfg: DictConfig) -> RunLogger:
 
 def run_task(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any] | None:
     """Check every option (``decovln.core.checks``), remove temporary folders that killed runs left
-    in the cache, build the logger, run the selected stage, and always finish the logger."""
+    in the cache, start the job's cache ledger, build the logger, run the selected stage, and always
+    finish the logger."""
     import_stages()
     stage = TASKS.get(cfg.task.name)
     check_config(cfg)
     clean_cache(cfg.paths.cache)
+    reset_ledger()
     logger = NoLogger() if getattr(stage, "own_logger", False) else build_logger(cfg)
     ctx = RunContext(Path(run_dir), Path(cfg.paths.cache), logger)
     try:

@@ -14,10 +14,14 @@ from decovln.core.artifacts import (
     artifact_lock,
     artifact_path,
     atomic_write_text,
+    build_once,
     building,
     config_hash,
+    entry_id,
     is_complete,
+    ledger,
     lock_path,
+    reset_ledger,
 )
 
 
@@ -36,6 +40,30 @@ def test_building_is_atomic(tmp_path):
     with building(target, key={"n": 1}) as tmp:
         (tmp / "part.bin").write_bytes(b"whole")
     assert is_complete(target) and (target / "part.bin").read_bytes() == b"whole"
+
+
+def test_the_ledger_names_what_was_built_and_what_was_found_built_with_own_build_times(tmp_path):
+    outer, inner = artifact_path(tmp_path, "sft", {"n": 1}), artifact_path(tmp_path, "demos", {"n": 1})
+
+    def build(path, seconds, inside=None):
+        with building(path, {"n": 1}) as tmp:
+            if inside is not None:
+                build_once(inside, lambda: build(inside, 0.5))
+            time.sleep(seconds)
+            (tmp / "data").write_text("x")
+
+    reset_ledger()
+    build_once(outer, lambda: build(outer, 0.1, inside=inner))
+    built = ledger()["built"]
+    assert set(built) == {entry_id(outer), entry_id(inner)} and ledger()["reused"] == {}
+    assert built[entry_id(inner)] >= 0.5 and 0.1 <= built[entry_id(outer)] < 0.45  # less the nested build
+    assert json.loads((outer / "_complete.json").read_text())["build_s"] == built[entry_id(outer)]
+    reset_ledger()
+    with pytest.raises(RuntimeError):  # a failed build is not entered and leaves no open nesting
+        with building(artifact_path(tmp_path, "ecf", {"n": 2})):
+            raise RuntimeError("boom")
+    build_once(outer, lambda: pytest.fail("a complete entry is not built again"))
+    assert ledger() == {"built": {}, "reused": {entry_id(outer): built[entry_id(outer)]}}
 
 
 def test_atomic_write_leaves_no_temp(tmp_path):

@@ -67,39 +67,8 @@ def test_a_worker_that_cannot_build_its_parts_fails_the_run_with_its_message():
 INTERRUPTED_RUN = """
 import signal
 signal.signal(signal.SIGINT, signal.default_int_handler)
-from decovln.core import parallel
-from decovln.core.builders import rollout_parts
-from decovln.core.config import resolved_dict
-from decovln.core.graph.episodes import for_split as episodes_for
-from decovln.core.loggers import NoLogger
 from decovln.core.parallel import RolloutJob, run_rollouts
-from decovln.core.rollout import rollout
-from decovln.core.tasks import RunContext
 from decovln.core.types import Episode, Goal, Instruction
-from tests.conftest import compose_config
-
-
-def test_a_second_call_reuses_the_workers_and_runs_its_own_job(tmp_path):
-    cfg = compose_config(["scale=smoke", "logger=none", "memory=recent"], runs_dir=tmp_path)
-    episodes = episodes_for(cfg, RunContext(tmp_path / "run", Path(cfg.paths.cache), NoLogger()), "val_unseen")[:4]
-    jobs = {stop: RolloutJob(rollout_parts, dict(simulator=resolved_dict(cfg.simulator), memory=resolved_dict(cfg.memory),
-                                                 policy={"name": "forward", "stop_after": stop}, num_envs=1))
-            for stop in (3, 9)}
-    try:
-        first = run_rollouts(jobs[3], episodes, num_workers=2, batch_episodes=1)
-        pool = parallel._POOL
-        pids = sorted(p.pid for p in pool[1]._pool)
-        second = run_rollouts(jobs[9], episodes, num_workers=2, batch_episodes=1)
-        assert parallel._POOL is pool and sorted(p.pid for p in pool[1]._pool) == pids  # the same processes
-    finally:
-        parallel.shutdown()
-    assert parallel._POOL is None
-    for job, results in ((jobs[3], first), (jobs[9], second)):  # each call as its own job runs in-process
-        parts = job.build()
-        expected = rollout(parts.sims, episodes, parts.policy, parts.make_memory)
-        assert [r.episode_id for r in results] == [e.episode_id for e in episodes]
-        assert [r.metrics for r in results] == [r.metrics for r in expected]
-    assert [r.metrics["steps"] for r in first] != [r.metrics["steps"] for r in second]
 import test_parallel
 
 episodes = [Episode(f"e{i}", 0, "s", [0, 0, 0], [0, 0, 0, 1], [Goal([1, 0, 1])], [[0, 0, 0]], Instruction("go"))

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
+from decovln.core.artifacts import reset_ledger
 from decovln.core.jobs import write_job
 from decovln.core.metrics import mean_ci_over_seeds
 from decovln.core.report.make import IncompleteSweep, make_report, summary_logger_options
@@ -53,6 +54,7 @@ def job(folder: Path, overrides: list[str], seed: int, rows: dict, dataset: str 
             **({} if train_seed is None else {"train_seed": train_seed}),
         }
     )
+    reset_ledger()  # a made-up job used no cache entry (not those of the tests before it)
     write_job(folder, cfg, [(label, recs, folder) for label, recs in rows.items()], started)
 
 
@@ -127,6 +129,20 @@ def test_cells_differences_paper_values_and_verdicts(table_sweep):
     assert "r2r_style,better,sr,3,100.0,0.0,50.0,base,50.0," in "\n".join(csv_lines)
     assert len(csv_lines) == 1 + 4 * len(METRICS)
     assert "wall time: 0.10 h over 3 job(s), 1.0 to 3.0 min each" in text
+
+
+def test_the_wall_time_names_cached_stages_built_outside_the_sweep_once_each(table_sweep):
+    ledgers = [  # seed 0 builds the demos the others read; all read an encoder, one an entry of unknown time
+        {"built": {"demos/a": 600.0}, "reused": {"encoder/e": 1800.0}},
+        {"built": {}, "reused": {"demos/a": 600.0, "encoder/e": 1800.0}},
+        {"built": {"eval/x": 60.0}, "reused": {"encoder/e": 1800.0, "episodes/p": None}},
+    ]
+    for seed, cache in enumerate(ledgers):
+        path = table_sweep / f"{seed}_seed={seed}" / "job.json"
+        path.write_text(json.dumps({**json.loads(path.read_text()), "cache": cache}))
+    text = make_report(table_sweep).files[0].read_text()
+    assert ("wall time: 0.10 h over 3 job(s), 1.0 to 3.0 min each; besides, they read 2 cached stage(s) built "
+            "outside the sweep (0.50 h to build where recorded (1 not))") in text
 
 
 def test_a_swept_axis_makes_labelled_rows_and_a_section_key_splits_the_table(tmp_path):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import os
 import shutil
 import signal
@@ -109,6 +110,16 @@ def test_the_resumed_sweep_recomputes_nothing_the_killed_one_finished(sweep):
     changed = [p for p, t in before.items() if not p.exists() or p.stat().st_mtime_ns != t]
     assert not changed, f"rebuilt: {changed[:3]}"
     assert len(list((runs / "cache" / "encoder").glob("*/_complete.json"))) == 2  # one per seed
+
+
+def test_each_job_records_the_stages_it_built_and_those_it_read_from_the_cache(sweep):
+    runs, _, _ = sweep
+    ledgers = {p.name[-6:]: json.loads((p / "job.json").read_text())["cache"] for p in (runs / "sweep").glob("*seed=*")}
+    again, fresh = ledgers["seed=0"], ledgers["seed=1"]  # seed 0 ran again on what the killed run had built
+    # (its evaluation cached, it needs no encoder)
+    assert again["built"] == {} and {e.split("/")[0] for e in again["reused"]} >= {"episodes", "eval"}
+    assert all(s is not None and s > 0 for s in again["reused"].values()), again  # the build times recorded then
+    assert any(e.startswith("eval/") for e in fresh["built"]) and not set(fresh["built"]) & set(again["reused"])
 
 
 def test_a_report_names_a_missing_job_and_a_job_run_elsewhere_completes_it(sweep, tmp_path):

@@ -20,7 +20,8 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig
 
-from decovln.core.artifacts import artifact_lock, atomic_write_json, config_hash
+from decovln.core.artifacts import (artifact_lock, atomic_write_json, atomic_write_text, config_hash, entry_id, note_built,
+                                    note_reused, timed_build)
 from decovln.core.config import resolved_dict, seed_key
 from decovln.core.geometry import position_to_xy
 from decovln.core.graph import episodes, policy, rollouts
@@ -36,6 +37,7 @@ from decovln.core.visualize import plot_topdown, save_video, topdown_video_frame
 log = logging.getLogger(__name__)
 ENDINGS = ("stop", "limit", "abort")  # how episodes end (EpisodeResult.ended_by)
 RECORD_FORMAT = 2  # 2: records carry memory_bytes, select_ms and reference_length
+SECONDS_SUFFIX = ".seconds"  # beside a shard: its rollout seconds when it was written
 
 
 def parse_shard(text: str) -> tuple[int, int]:
@@ -95,11 +97,18 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
     folder = ctx.cache_dir / "eval" / config_hash(eval_key)
     shard_path = folder / f"shard-{index}-of-{count}.jsonl"
     partial = shard_path.with_suffix(".jsonl.partial")
-    if not shard_path.exists():
+    if shard_path.exists():
+        note_reused(entry_id(folder), shard_seconds(shard_path))
+    else:
         with artifact_lock(shard_path):
-            if not shard_path.exists():
-                _run_shard(cfg, ctx, mine, all_episodes, limit, partial, label)
+            if shard_path.exists():
+                note_reused(entry_id(folder), shard_seconds(shard_path))
+            else:
+                with timed_build() as own:  # its rollouts, less a policy trained for them on the way
+                    _run_shard(cfg, ctx, mine, all_episodes, limit, partial, label)
+                atomic_write_text(shard_path.with_name(shard_path.name + SECONDS_SUFFIX), f"{own[0]:.3f}\n")
                 os.replace(partial, shard_path)
+                note_built(entry_id(folder), own[0])
     if not all((folder / f"shard-{i}-of-{count}.jsonl").exists() for i in range(count)):
         print(f"shard {index}/{count} written to {shard_path}; the merge waits for the other shards")
         return {"shard": shard_path}
@@ -113,6 +122,14 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
         summary[f"ended_by_{ending}"] = {"mean": sum(r.get("ended_by") == ending for r in records) / max(1, len(records))}
     atomic_write_json(folder / "summary.json", summary)
     return {**summary, "records": records, "folder": folder}
+
+
+def shard_seconds(shard: Path) -> float | None:
+    """The seconds the rollouts of ``shard`` took when it was written (None: not recorded)."""
+    try:
+        return float(shard.with_name(shard.name + SECONDS_SUFFIX).read_text())
+    except (OSError, ValueError):
+        return None
 
 
 def _run_shard(cfg: DictConfig, ctx: RunContext, mine: list[Episode], all_episodes: list[Episode],

@@ -161,7 +161,25 @@ def wall_time_line(table: Table) -> str | None:
     unknown = len(table.sweep.jobs) - len(walls)
     note = f" ({unknown} job(s) without a recorded wall time)" if unknown else ""
     return (f"wall time: {sum(walls) / 3600:.2f} h over {len(walls)} job(s), "
-            f"{walls[0] / 60:.1f} to {walls[-1] / 60:.1f} min each{note}")
+            f"{walls[0] / 60:.1f} to {walls[-1] / 60:.1f} min each{note}{cached_stages_note(table)}")
+
+
+def cached_stages_note(table: Table) -> str:
+    """``; besides, ...``: the cache entries the jobs read that none of them built (built by a job
+    outside the sweep, e.g. the main job whose demos and SFT an ablation reuses), each counted once,
+    with the build time their markers recorded; empty when there are none or no job.json keeps its ledger."""
+    ledgers = [j.result.cache for j in table.sweep.jobs.values() if j.result.cache is not None]
+    if not ledgers:
+        return ""
+    built = {entry for ledger in ledgers for entry in ledger.get("built", {})}
+    outside = {entry: seconds for ledger in ledgers for entry, seconds in ledger.get("reused", {}).items()
+               if entry not in built}
+    if not outside:
+        return ""
+    known = [s for s in outside.values() if s is not None]
+    unknown = len(outside) - len(known)
+    time_text = f"{sum(known) / 3600:.2f} h to build" + (f" where recorded ({unknown} not)" if unknown else "")
+    return f"; besides, they read {len(outside)} cached stage(s) built outside the sweep ({time_text})"
 
 
 def markdown_table(header: Sequence[str], body: Sequence[Sequence[str]]) -> str:
