@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: runs/sweeps/ablation_modules/0_seed=0
+    dir: ${paths.runs}/${task.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:
     dir: ${paths.runs}/multirun/${experiment_name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
@@ -105,7 +105,7 @@ hydra:
       - file
     disable_existing_loggers: false
   env: {}
-  mode: RUN
+  mode: MULTIRUN
   searchpath: []
   callbacks:
     sweep_report:
@@ -113,18 +113,17 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir='runs/sweeps/ablation_modules/0_seed=0'
-    - hydra.mode=RUN
+    - hydra.mode=MULTIRUN
     task:
+    - seed=0
     - +experiment=ablation_modules
     - paths.runs=runs
-    - seed=0
   job:
     name: __main__
     chdir: false
     override_dirname: +experiment=ablation_modules,seed=0
-    id: ???
-    num: ???
+    id: '0'
+    num: 0
     config_name: config
     env_set: {}
     env_copy: []
@@ -151,7 +150,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/sweeps/ablation_modules/0_seed=0
+    output_dir: runs/multirun/ablation_modules/2026-12-22/11-13-04/0_+experiment=ablation_modules,seed=0
     choices:
       experiment: ablation_modules
       scale: small

@@ -1,3 +1,3 @@
+- seed=0
 - +experiment=ablation_modules
 - paths.runs=runs
-- seed=0

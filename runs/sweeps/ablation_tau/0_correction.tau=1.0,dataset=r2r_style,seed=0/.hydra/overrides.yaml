@@ -1,5 +1,5 @@
-- +experiment=ablation_tau
-- paths.runs=runs
 - correction.tau=1.0
 - dataset=r2r_style
 - seed=0
+- +experiment=ablation_tau
+- paths.runs=runs

@@ -1,5 +1,5 @@
-- +experiment=ablation_tau
 - correction.tau=1.0
 - dataset=rxr_style
 - seed=0
+- +experiment=ablation_tau
 - paths.runs=runs

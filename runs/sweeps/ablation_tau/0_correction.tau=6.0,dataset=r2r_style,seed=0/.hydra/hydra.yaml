@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: runs/sweeps/ablation_tau/0_correction.tau=6.0,dataset=r2r_style,seed=0
+    dir: ${paths.runs}/${task.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:
     dir: ${paths.runs}/multirun/${experiment_name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
@@ -107,7 +107,7 @@ hydra:
       - file
     disable_existing_loggers: false
   env: {}
-  mode: RUN
+  mode: MULTIRUN
   searchpath: []
   callbacks:
     sweep_report:
@@ -115,20 +115,19 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir='runs/sweeps/ablation_tau/0_correction.tau=6.0,dataset=r2r_style,seed=0'
-    - hydra.mode=RUN
+    - hydra.mode=MULTIRUN
     task:
-    - +experiment=ablation_tau
-    - paths.runs=runs
     - correction.tau=6.0
     - dataset=r2r_style
     - seed=0
+    - +experiment=ablation_tau
+    - paths.runs=runs
   job:
     name: __main__
     chdir: false
     override_dirname: +experiment=ablation_tau,correction.tau=6.0,dataset=r2r_style,seed=0
-    id: ???
-    num: ???
+    id: '2'
+    num: 2
     config_name: config
     env_set: {}
     env_copy: []
@@ -155,7 +154,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/sweeps/ablation_tau/0_correction.tau=6.0,dataset=r2r_style,seed=0
+    output_dir: runs/multirun/ablation_tau/2026-12-22/11-15-07/2_+experiment=ablation_tau,correction.tau=6.0,dataset=r2r_style,seed=0
     choices:
       experiment: ablation_tau
       scale: small

@@ -1,4 +1,5 @@
 seed: 0
+train_seed: ${seed}
 experiment_name: ablation_tau
 scale_name: small
 sweep: null
@@ -137,13 +138,14 @@ memory:
   recent_window: 4
 policy:
   name: vlm
-  pretrained: base:vlm_small
+  pretrained: base:vlm_small_weighted
   vocabulary: symbols
   pool: 2
   history: 32
   instruction_position: before
   max_instruction_tokens: 512
   instruction_loss: 0.0
+  packing: true
   vision_init: encoder
   image_size: 64
   patch_size: 16
@@ -165,7 +167,7 @@ policy:
   - 0.5
   dtype: float32
   device: auto
-  seed: ${seed}
+  seed: ${train_seed}
 expert:
   name: shortest_path
   goal_radius: 0.5
@@ -220,9 +222,11 @@ sft:
     batch_size: 16
     num_workers: 0
     augment: true
-  inflection_weight: 1.0
+  inflection_weight: 3.2
   val_fraction: 0.1
+  select_episodes: 100
   sample_stride: 4
+  sequence_batch_size: 2
   resume: true
 eval:
   split: val_unseen
@@ -265,10 +269,16 @@ serve:
   port: 8765
   token: ${oc.env:DECOVLN_SERVE_TOKEN,null}
   max_sessions: 4
+  max_connections: 16
+  hello_timeout_s: 10.0
   max_queue_frames: 64
   max_message_bytes: 2097152
   idle_timeout_s: 60.0
+  max_image_pixels: 65536
+  max_session_bytes: 268435456
+  max_bytes: 536870912
   transport_queue: 32
+  prepare: true
   checkpoint: null
   encode_frames: true
 robot:

@@ -1,3 +1,0 @@
-- +experiment=ablation_modules
-- seed=1
-- paths.runs=runs

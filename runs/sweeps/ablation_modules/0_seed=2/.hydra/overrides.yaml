@@ -1,3 +1,0 @@
-- +experiment=ablation_modules
-- seed=2
-- paths.runs=runs

@@ -1,5 +1,0 @@
-- +experiment=ablation_tau
-- correction.tau=1.0
-- dataset=r2r_style
-- seed=2
-- paths.runs=runs

@@ -1,5 +1,0 @@
-- +experiment=ablation_tau
-- correction.tau=3.0
-- dataset=r2r_style
-- seed=1
-- paths.runs=runs

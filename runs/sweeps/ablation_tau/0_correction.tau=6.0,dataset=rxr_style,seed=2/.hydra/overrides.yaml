@@ -1,5 +1,0 @@
-- +experiment=ablation_tau
-- correction.tau=6.0
-- dataset=rxr_style
-- seed=2
-- paths.runs=runs
