@@ -6,10 +6,11 @@ which the main process gathers under a progress bar. With ``num_workers <= 1`` e
 in-process. Parts are described by a picklable ``RolloutJob`` whose ``build`` makes them. A worker
 builds them inside its first batch of a call, not in the pool's initializer, so a part that fails to
 build (a bad option, a corrupt checkpoint) raises its own error in the main process instead of the
-pool respawning the worker forever. The pool outlives the call: the next call with as many workers
-sends its own job and each worker closes the previous parts and builds the new ones, so a job's many
+pool respawning the worker forever. The pool outlives the call: each call sends its own job, and
+when it ends every worker closes and drops that call's parts (``release_parts``, run once on each
+worker by ``on_each_worker``), so idle workers hold no policy while the job trains, and a job's many
 rollout phases (evaluations, weight selection, correction rounds) pay the workers' start and imports
-once (``shutdown`` ends it; so does any error or Ctrl-C, and the interpreter's exit). A worker exits
+once (``shutdown`` ends the pool; so does any error or Ctrl-C, and the interpreter's exit). A worker exits
 by itself within a second of its parent dying (``exit_with_parent``), so a killed run leaves no
 rollouts running, and it ignores Ctrl-C: the parent, interrupted, terminates the pool (one
 traceback, not one per worker). In a process whose default start method is not one of Python's own
@@ -20,6 +21,7 @@ traceback, not one per worker). In a process whose default start method is not o
 from __future__ import annotations
 
 import atexit
+import gc
 import itertools
 import multiprocessing as mp
 import os
@@ -85,20 +87,60 @@ def exit_with_parent(poll_s: float = PARENT_POLL_S) -> threading.Thread:
     return thread
 
 
-def _init_worker() -> None:
+_BARRIER: Any = None  # a worker's barrier of all the pool's workers (``on_each_worker``)
+EACH_WORKER_TIMEOUT_S = 120.0
+
+
+def _init_worker(barrier: Any = None) -> None:
+    global _BARRIER
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     exit_with_parent()
     torch.set_num_threads(1)
+    _BARRIER = barrier
+
+
+def _each(fn: Callable[[], Any]) -> Any:
+    """A task of ``on_each_worker``: hold this worker until every worker holds one, so none takes two."""
+    try:
+        return fn()
+    finally:
+        _BARRIER.wait(EACH_WORKER_TIMEOUT_S)
+
+
+def on_each_worker(fn: Callable[[], Any]) -> list[Any]:
+    """``fn()`` (picklable) run once in each worker of the running pool; ``[]`` when none runs."""
+    if _POOL is None:
+        return []
+    num_workers, pool = _POOL
+    return pool.map(_each, [fn] * num_workers, chunksize=1)
+
+
+def holds_parts() -> bool:
+    """In a worker: whether it holds the built parts of a call."""
+    return _WORKER is not None
+
+
+def release_parts() -> None:
+    """In a worker: close and drop the parts of the last call (its simulators, its policy's memory)."""
+    global _WORKER
+    if _WORKER is not None:
+        parts, _WORKER = _WORKER[2], None
+        _close(parts)
+        del parts
+        gc.collect()
+        if torch.cuda.is_available():
+            torch.cuda.empty_cache()
 
 
 def _start_pool(ctx: Any, num_workers: int) -> Any:
     """The worker pool, its processes spawned with Ctrl-C ignored (an ignored signal stays ignored in
     a spawned process, so also while it imports); the parent's own handler is put back at once."""
+    options = dict(initializer=_init_worker, initargs=(ctx.Barrier(num_workers),))
     if threading.current_thread() is not threading.main_thread():  # only the main thread sets handlers
-        return ctx.Pool(num_workers, initializer=_init_worker)
+        return ctx.Pool(num_workers, **options)
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        return ctx.Pool(num_workers, initializer=_init_worker)
+        return ctx.Pool(num_workers, **options)
     finally:
         signal.signal(signal.SIGINT, previous)
 
@@ -209,6 +251,7 @@ def run_rollouts(
                 results.extend(batch_results)
                 for result in batch_results if on_result is not None else ():
                     on_result(result)
+            on_each_worker(release_parts)  # idle workers hold no policy (a GPU's memory) while the job trains
         except BaseException:
             shutdown()
             raise

@@ -46,10 +46,10 @@ def test_the_ledger_names_what_was_built_and_what_was_found_built_with_own_build
     outer, inner = artifact_path(tmp_path, "sft", {"n": 1}), artifact_path(tmp_path, "demos", {"n": 1})
 
     def build(path, seconds, inside=None):
+        time.sleep(seconds)  # work before the folder is written (an encoder trains, then saves) counts too
         with building(path, {"n": 1}) as tmp:
             if inside is not None:
                 build_once(inside, lambda: build(inside, 0.5))
-            time.sleep(seconds)
             (tmp / "data").write_text("x")
 
     reset_ledger()

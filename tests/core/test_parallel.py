@@ -34,9 +34,11 @@ def test_a_second_call_reuses_the_workers_and_runs_its_own_job(tmp_path):
     try:
         first = run_rollouts(jobs[3], episodes, num_workers=2, batch_episodes=1)
         pool = parallel._POOL
-        pids = sorted(p.pid for p in pool[1]._pool)
+        pids = sorted(parallel.on_each_worker(os.getpid))
+        assert parallel.on_each_worker(parallel.holds_parts) == [False, False]  # the call's parts dropped
         second = run_rollouts(jobs[9], episodes, num_workers=2, batch_episodes=1)
-        assert parallel._POOL is pool and sorted(p.pid for p in pool[1]._pool) == pids  # the same processes
+        assert parallel._POOL is pool and sorted(parallel.on_each_worker(os.getpid)) == pids  # the same processes
+        assert len(set(pids)) == 2 and os.getpid() not in pids
     finally:
         parallel.shutdown()
     assert parallel._POOL is None
