@@ -16,9 +16,9 @@ holder refreshes the lock's time stamp every few seconds; a lock whose process i
 or that was not refreshed for ``DECOVLN_LOCK_STALE_S`` seconds (default 300, any host) is stale and
 taken over, with a warning naming it.
 
-Every entry's marker also records its ``build_s``: the seconds its build took (with ``build_once``,
-the whole ``build()``), less those of the entries built inside it. A process keeps a ledger of the entries it built and of those it found
-complete (``ledger``; ``reset_ledger`` starts a job's), so a job can say which of its stages it ran
+An entry built by ``build_once`` also records in its marker its ``build_s``: the seconds of the
+whole ``build()``, less those of the entries built inside it. A process keeps a ledger of the
+entries it built and of those it found complete (``ledger``; ``reset_ledger`` starts a job's), so a job can say which of its stages it ran
 and which another job had built, and what those cost then.
 """
 
@@ -50,7 +50,6 @@ _verified: set[tuple[str, int]] = set()  # (entry, marker mtime) whose files mat
 _built: dict[str, float] = {}  # entry id -> build_s, built by this process since reset_ledger
 _reused: dict[str, float | None] = {}  # entry id -> its recorded build_s (None: not recorded), found complete
 _nested: list[float] = []  # per open build, the seconds of the builds nested in it
-_timed_here: set[str] = set()  # entries whose build ``build_once`` is timing (their ``building`` does not)
 
 
 def _plain(obj: Any) -> Any:
@@ -194,18 +193,14 @@ def building(path: str | os.PathLike, key: Any = None) -> Iterator[Path]:
     final.parent.mkdir(parents=True, exist_ok=True)
     clean_stale(final.parent)
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}{TMP_INFIX}{owner_tag()}-", dir=final.parent))
-    timed_by_build_once = entry_id(final) in _timed_here  # it times the whole build and records it
     try:
-        with contextlib.nullcontext([None]) if timed_by_build_once else timed_build() as own:
-            yield tmp
-        marker = {"key": _plain(key), "files": manifest(tmp), "build_s": own[0]}
+        yield tmp
+        marker = {"key": _plain(key), "files": manifest(tmp)}
         (tmp / COMPLETE_MARKER).write_text(json.dumps(marker, indent=2, default=str))
         tmp.chmod(DIR_MODE)
         if final.exists():
             shutil.rmtree(final)
         os.replace(tmp, final)
-        if not timed_by_build_once:
-            note_built(entry_id(final), own[0])
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
@@ -432,19 +427,15 @@ def build_once(path: str | os.PathLike, build: Callable[[], object]) -> Path:
         if is_complete(path):
             _note_reused(path)
         else:
-            _timed_here.add(entry_id(path))
-            try:
-                with timed_build() as own:
-                    build()
-            finally:
-                _timed_here.discard(entry_id(path))
+            with timed_build() as own:
+                build()
             _record_build_s(path, own[0])
     return path
 
 
 def _record_build_s(path: Path, build_s: float) -> None:
-    """Enter a finished ``build_once`` build in the ledger and in its marker (the whole build: what
-    ran before its ``building`` block, such as an encoder's training, counts too)."""
+    """Enter a finished ``build_once`` build in the ledger and in the marker its ``building`` wrote
+    (the whole build: what ran before that block, such as an encoder's training, counts too)."""
     note_built(entry_id(path), build_s)
     marker = path / COMPLETE_MARKER
     if marker.is_file():  # (the marker is not in its own manifest)

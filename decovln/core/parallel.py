@@ -121,7 +121,8 @@ def holds_parts() -> bool:
 
 
 def release_parts() -> None:
-    """In a worker: close and drop the parts of the last call (its simulators, its policy's memory)."""
+    """Close and drop the parts of the last call (its simulators, its policy's memory): in a worker
+    when a call ends, in-process when its rollouts end."""
     global _WORKER
     if _WORKER is not None:
         parts, _WORKER = _WORKER[2], None
@@ -174,14 +175,12 @@ def _close(parts: RolloutParts) -> None:
 
 
 def _worker_batch(task: tuple[int, RolloutJob, list[tuple[int, Episode]]]) -> list[EpisodeResult]:
-    """A pool worker's batch of call ``task[0]``: the parts of an earlier call are closed and this
-    call's built first."""
+    """A pool worker's batch of call ``task[0]``: the parts of an earlier call (if still held) are
+    released and this call's built first."""
     global _WORKER
     call, job, batch = task
     if _WORKER is None or _WORKER[0] != call:
-        if _WORKER is not None:
-            previous, _WORKER = _WORKER[2], None
-            _close(previous)
+        release_parts()
         _WORKER = (call, job, job.build())
     return _run_batch(batch)
 
@@ -241,8 +240,7 @@ def run_rollouts(
             for batch in track(batches, description, unit="batch"):
                 results.extend(_run_batch(batch, on_result))
         finally:
-            _close(_WORKER[2])
-            _WORKER = None
+            release_parts()
     else:
         pool, call = _pool(num_workers), next(_CALLS)
         tasks = [(call, job, batch) for batch in batches]

@@ -97,18 +97,15 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
     folder = ctx.cache_dir / "eval" / config_hash(eval_key)
     shard_path = folder / f"shard-{index}-of-{count}.jsonl"
     partial = shard_path.with_suffix(".jsonl.partial")
-    if shard_path.exists():
-        note_reused(entry_id(folder), shard_seconds(shard_path))
-    else:
+    if not shard_path.exists():
         with artifact_lock(shard_path):
-            if shard_path.exists():
-                note_reused(entry_id(folder), shard_seconds(shard_path))
-            else:
+            if not shard_path.exists():
                 with timed_build() as own:  # its rollouts, less a policy trained for them on the way
                     _run_shard(cfg, ctx, mine, all_episodes, limit, partial, label)
                 atomic_write_text(shard_path.with_name(shard_path.name + SECONDS_SUFFIX), f"{own[0]:.3f}\n")
                 os.replace(partial, shard_path)
                 note_built(entry_id(folder), own[0])
+    note_reused(entry_id(folder), shard_seconds(shard_path))  # (not when this job built it)
     if not all((folder / f"shard-{i}-of-{count}.jsonl").exists() for i in range(count)):
         print(f"shard {index}/{count} written to {shard_path}; the merge waits for the other shards")
         return {"shard": shard_path}
