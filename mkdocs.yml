@@ -59,6 +59,7 @@ nav:
       - ablation_memory_weights: experiments/ablation_memory_weights.md
       - ablation_tau: experiments/ablation_tau.md
       - compare_dagger: experiments/compare_dagger.md
+      - compare_dagger_vlm: experiments/compare_dagger_vlm.md
       - compare_streamvln: experiments/compare_streamvln.md
       - long_horizon: experiments/long_horizon.md
   - Learning log: learning_log.md
