@@ -24,6 +24,7 @@ NOISE_ACTIONS = (Action.MOVE_FORWARD, Action.TURN_LEFT, Action.TURN_RIGHT)
 
 class ExpertPolicy(Policy):
     needs_expert = True
+    blind = True
 
     def __init__(self, noise: float = 0.0, noise_length: int = 1, seed: int = 0) -> None:
         if not 0.0 <= noise < 1.0:

@@ -137,6 +137,10 @@ class Simulator(gym.Env, ABC):
     def render_frame(self, state: AgentState) -> dict[str, np.ndarray]:
         """Render ``rgb``, ``depth`` and ``segmentation`` at an arbitrary pose of the current scene."""
 
+    def set_observations(self, render: bool) -> None:
+        """Whether the observations from the next ``reset`` on carry rendered frames (``False``: frames
+        of the same shape left black, for a policy that reads none); the default renders always."""
+
     def set_step_noise(self, forward: float, turn: float) -> None:
         """Standard deviations of the noise added to each move from now on: ``forward`` metres per
         forward step, ``turn`` degrees per turn (``0, 0``: exact steps)."""
@@ -302,12 +306,16 @@ class Policy(ABC):
     """Maps a batch of contexts to one action chunk each.
 
     ``needs_expert``: the loop fills ``PolicyContext.expert_action`` (reference policies).
+    ``blind``: the policy reads no frame and no memory (random, forward, the expert): the loop has the
+    simulator render nothing, encodes nothing and runs no memory strategy for it, except in episodes
+    whose frames are kept (videos) or that a hook records.
     ``sees_every_frame``: the loop asks the policy at every step at which it would decide, also when a
     hook overrides the action there (DAgger's expert steps), so a recurrent policy reads every frame.
     """
 
     needs_expert: ClassVar[bool] = False
     sees_every_frame: ClassVar[bool] = False
+    blind: ClassVar[bool] = False
 
     def reset(self, batch_size: int) -> None:
         """Called before a batch of episodes starts."""

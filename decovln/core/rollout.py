@@ -154,6 +154,7 @@ class SlotState:
     aborted: bool = False
     done: bool = False
     selection: MemorySelection | None = None
+    encoded: bool = True  # False: the loop does not encode the episode's frames (a blind policy's)
 
     @property
     def t(self) -> int:
@@ -207,6 +208,7 @@ def rollout(
     if action_steps is not None and int(action_steps) < 1:
         raise ValueError(f"action_steps={action_steps}: must be >= 1 (or None for the whole chunk)")
     hooks_need_frames = keep_all_frames or any(h.needs_all_frames for h in hooks)
+    blind = policy.blind and not hooks_need_frames
     queue = deque(episodes)
     slots: list[SlotState | None] = [None] * len(sims)
     results: list[EpisodeResult] = []
@@ -217,9 +219,13 @@ def rollout(
             slots[i] = None
             return
         episode = queue.popleft()
-        obs, info = sims[i].reset(options={"episode": episode})
         keep_all = hooks_need_frames or keep_frames(episode)
-        state = begin(episode, make_memory() if make_memory is not None else None, encoder, info, keep_all)
+        sees = keep_all or not blind  # a blind policy's episode renders, encodes and remembers nothing
+        sims[i].set_observations(sees)
+        obs, info = sims[i].reset(options={"episode": episode})
+        memory = make_memory() if make_memory is not None and sees else None
+        state = begin(episode, memory, encoder if sees else None, info, keep_all)
+        state.encoded = sees
         slots[i] = state
         observe([state], [obs], encoder)
         state.trajectory.append(np.asarray(sims[i].agent_state.position, dtype=np.float64).copy())
@@ -303,10 +309,12 @@ def observe(states: Sequence[SlotState], observations: Sequence[dict[str, Any]],
     if not states:
         return
     embeddings, estimates = [None] * len(states), [None] * len(states)
-    if encoder is not None:
-        emb, est = encoder.encode_frames(np.stack([o["rgb"] for o in observations]))
-        embeddings = emb.cpu().numpy()
-        estimates = estimates if est is None else est.cpu().numpy()
+    encoded = [i for i, s in enumerate(states) if s.encoded]
+    if encoder is not None and encoded:
+        emb, est = encoder.encode_frames(np.stack([observations[i]["rgb"] for i in encoded]))
+        for j, i in enumerate(encoded):
+            embeddings[i] = emb[j].cpu().numpy()
+            estimates[i] = None if est is None else est[j].cpu().numpy()
     for state, obs, emb, est in zip(states, observations, embeddings, estimates):
         pose = tuple(float(v) for v in obs["pose"])
         record = FrameRecord(t=len(state.history), rgb=obs["rgb"], depth=obs.get("depth"), pose=pose, embedding=emb,

@@ -126,6 +126,14 @@ def check_policy(policy: Policy, contexts: list[PolicyContext]) -> None:
             raise ContractError(f"policy {name}: act() after prepare() gave {[c.actions for c in prepared]}, "
                                 f"without it {[c.actions for c in chunks]}; prepare may only compute early what act "
                                 "would compute")
+    if policy.blind:  # the loop gives a blind policy black frames and no memory: it must act the same
+        policy.reset(len(contexts))
+        dark = policy.act([dataclasses.replace(c, memory=[], memory_token_mask=None, recent=[_black(r) for r in c.recent])
+                           for c in contexts])
+        if [c.actions for c in dark] != [c.actions for c in chunks]:
+            raise ContractError(f"policy {name}: blind, yet act() with black frames and no memory gave "
+                                f"{[c.actions for c in dark]}, with its frames {[c.actions for c in chunks]}; "
+                                "set blind = False if it reads its observations")
     for ctx in contexts:
         policy.end_episode(ctx.episode.episode_id)
         kept = [attr for attr, value in vars(policy).items()
@@ -154,7 +162,26 @@ def check_simulator(make: Callable[[], Simulator]) -> None:
     if not _same_obs(first, replay):
         raise ContractError(f"simulator {name}: reset(options={{'episode': ...}}) of the seed-3 episode "
                             "observes differently from reset(seed=3)")
+    sim.set_observations(False)  # a blind policy's episode: same observation layout and geometry
+    blind, _ = sim.reset(options={"episode": episode})
+    sim.set_observations(True)
+    if blind.keys() != first.keys() or any(np.asarray(blind[k]).shape != np.asarray(first[k]).shape
+                                           or np.asarray(blind[k]).dtype != np.asarray(first[k]).dtype for k in first):
+        raise ContractError(f"simulator {name}: after set_observations(False) reset observes "
+                            f"{_layout(blind)}, not {_layout(first)}")
+    if not np.array_equal(blind["pose"], first["pose"]) or not _same_obs(first, sim.reset(options={"episode": episode})[0]):
+        raise ContractError(f"simulator {name}: set_observations changed the pose, or set_observations(True) "
+                            "did not bring the rendered frames back")
     sim.close()
+
+
+def _layout(obs: dict[str, Any]) -> dict[str, tuple]:
+    return {k: (np.asarray(v).shape, str(np.asarray(v).dtype)) for k, v in obs.items()}
+
+
+def _black(record: FrameRecord) -> FrameRecord:
+    return dataclasses.replace(record, rgb=np.zeros_like(record.rgb), embedding=None, depth_estimate=None,
+                               depth=None if record.depth is None else np.zeros_like(record.depth))
 
 
 def _same_obs(a: dict[str, Any], b: dict[str, Any]) -> bool:

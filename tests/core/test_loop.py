@@ -350,3 +350,40 @@ def test_a_stores_frame_features_are_computed_once_per_frozen_tower(runs, tmp_pa
     again = cached_frame_features(same, store)
     assert again is not features and same.frames_encoded == frames + 2
     assert not np.array_equal(again(0), features(0))
+
+
+class SeeingForward(ForwardPolicy):
+    """``forward`` told it reads its frames: the loop renders, encodes and remembers for it."""
+
+    blind = False
+
+    def __init__(self):
+        super().__init__()
+        self.frames: list[float] = []
+
+    def act(self, contexts):
+        self.frames += [float(ctx.recent[-1].rgb.mean()) for ctx in contexts]
+        return super().act(contexts)
+
+
+def test_a_blind_policy_renders_encodes_and_remembers_nothing_but_its_kept_episodes(runs):
+    cfg, ctx = setup(runs, "policy=forward", "memory=amr", "simulator.max_steps=40")
+    episodes = episodes_for(cfg, ctx, "val_unseen")[:3]
+    parts = evaluation_job(cfg, ctx).build()
+    renders = []
+    for sim in parts.sims:
+        real = sim.renderer.render
+        sim.renderer.render = lambda *a, _real=real, **k: renders.append(1) or _real(*a, **k)
+    seeing = SeeingForward()
+    seen = rollout(parts.sims, episodes, seeing, parts.make_memory, parts.encoder)
+    rendered_seeing, renders[:] = len(renders), []
+    kept = episodes[0].episode_id
+    blind = rollout(parts.sims, episodes, ForwardPolicy(), parts.make_memory, parts.encoder,
+                    keep_frames=lambda e: e.episode_id == kept)
+    by_id = {r.episode_id: r for r in blind}
+    assert [(r.actions, r.metrics) for r in sorted(seen, key=lambda r: r.episode_id)] == \
+        [(r.actions, r.metrics) for r in sorted(blind, key=lambda r: r.episode_id)]
+    assert len(renders) == len(by_id[kept].actions) + 1 < rendered_seeing  # only the kept episode rendered
+    assert by_id[kept].frames is not None and any(f.any() for f in by_id[kept].frames)
+    assert max(seeing.frames) > 0  # (the seeing run's frames were rendered)
+    assert all(r.select_s == 0 for r in blind if r.episode_id != kept) and all(r.select_s > 0 for r in seen)

@@ -17,6 +17,8 @@ TURNS = {"left": Action.TURN_LEFT, "right": Action.TURN_RIGHT}
 
 @POLICIES.register("forward")
 class ForwardPolicy(Policy):
+    blind = True
+
     def __init__(self, turn: str = "left", chunk_size: int = CHUNK_SIZE, stop_after: int | None = None) -> None:
         if turn not in TURNS:
             raise ValueError(f"policy 'forward': turn={turn!r}; valid: {', '.join(TURNS)}")

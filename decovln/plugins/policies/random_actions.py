@@ -19,6 +19,8 @@ from decovln.core.interfaces import POLICIES, Policy, PolicyContext
 class RandomPolicy(Policy):
     """``probabilities`` of ``[STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT]`` (default uniform)."""
 
+    blind = True
+
     def __init__(
         self, seed: int = 0, chunk_size: int = CHUNK_SIZE, probabilities: Sequence[float] = (0.25,) * 4
     ) -> None:

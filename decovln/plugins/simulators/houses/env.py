@@ -75,6 +75,7 @@ class HousesEnv(Simulator):
         self.set_step_noise(forward_noise, turn_noise)
         self.max_depth = float(max_depth)
         self.render_observations = bool(render_observations)
+        self._observing = True
         self.render_mode = render_mode
         self.renderer = HouseRenderer(resolution, hfov, camera_height, max_depth=max_depth)
         r = int(resolution)
@@ -418,12 +419,15 @@ class HousesEnv(Simulator):
         return self._observe()
 
     # ------------------------------------------------------------------ observations
+    def set_observations(self, render: bool) -> None:
+        self._observing = bool(render)  # (render_observations=False stays blind whatever is asked)
+
     def render_frame(self, state: AgentState) -> dict[str, np.ndarray]:
         self._current()
         return self.renderer.render(np.asarray(state.position), float(state.heading), segmentation=True)
 
     def _observe(self) -> dict[str, Any]:
-        if self.render_observations:
+        if self.render_observations and self._observing:
             frame = self.renderer.render(self._state.position, self._state.heading)
         else:
             space = self.observation_space
