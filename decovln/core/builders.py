@@ -60,7 +60,7 @@ def build_policy(policy_cfg: Mapping[str, Any] | Policy, checkpoint: str | None 
 
 def rollout_parts(
     simulator: Mapping[str, Any],
-    memory: Mapping[str, Any],
+    memory: Mapping[str, Any] | None,
     policy: Mapping[str, Any] | Policy,
     num_envs: int,
     expert: Mapping[str, Any] | None = None,
@@ -74,13 +74,14 @@ def rollout_parts(
     action_steps: int | None = None,
 ) -> RolloutParts:
     """Everything one rollout worker needs (module-level, so a spawned worker can call it);
-    ``policy``: its config node, or a policy instance (picklable); ``step_noise``: see ``build_simulators``;
+    ``memory``: its config node (``None``: no historical memory); ``policy``: its config node, or a
+    policy instance (picklable); ``step_noise``: see ``build_simulators``;
     ``ablate``: the policy is denied one input (``decovln.core.input_ablation``); ``action_steps``:
     the actions of each chunk executed before the policy decides again (``None``: all)."""
     return RolloutParts(
         sims=build_simulators(simulator, num_envs, step_noise),
         policy=ablated_policy(build_policy(policy, checkpoint), ablate),
-        make_memory=memory_factory(memory),
+        make_memory=memory_factory(memory) if memory is not None else None,
         encoder=encoder_loader() if encoder_loader is not None else None,
         expert=EXPERTS.build(expert) if expert is not None else None,
         hooks=list(hooks),

@@ -143,11 +143,32 @@ def expert_ground_truth(
     distinct locations (VLN-CE ``[x, y, z]``), actions and number of forward steps."""
     from decovln.core.rollout import rollout
 
-    out: dict[str, dict[str, Any]] = {}
-    by_id = {e.episode_id: e for e in episodes}
     with progress_bar(description, len(episodes), "ep") as advance:
         results = rollout([simulator], episodes, ExpertPolicy(), None, expert=expert,
                           on_result=lambda _: advance())
+    return ground_truth_of(results, episodes)
+
+
+def parallel_ground_truth(cfg: DictConfig, episodes: Sequence[Episode], num_workers: int,
+                          description: str = "expert ground truth") -> dict[str, dict[str, Any]]:
+    """``expert_ground_truth`` of ``cfg``'s simulator and expert, over ``num_workers`` rollout
+    processes (each its own simulator, noise off, no frames rendered): the same result."""
+    from decovln.core.builders import rollout_parts
+    from decovln.core.parallel import RolloutJob, run_rollouts
+
+    node = resolved_dict(cfg.simulator)
+    if "render_observations" in node:
+        node["render_observations"] = False
+    job = RolloutJob(rollout_parts, dict(simulator=node, memory=None, policy={"name": "expert"},
+                                         expert=resolved_dict(cfg.expert), num_envs=1, step_noise=(0.0, 0.0)))
+    return ground_truth_of(run_rollouts(job, episodes, num_workers, description=description), episodes)
+
+
+def ground_truth_of(results: Sequence[Any], episodes: Sequence[Episode]) -> dict[str, dict[str, Any]]:
+    """The expert's rollouts (``EpisodeResult``s) as ground truth: per episode its distinct
+    locations (VLN-CE ``[x, y, z]``), actions and number of forward steps."""
+    out: dict[str, dict[str, Any]] = {}
+    by_id = {e.episode_id: e for e in episodes}
     for result in results:
         height = by_id[result.episode_id].start_position[1]
         locations = [xy_to_position(p, height) for p in dedupe_locations(result.trajectory)]
@@ -319,11 +340,14 @@ def _generate(cfg: DictConfig, target: Path, ground_truth: bool) -> None:
                   for split in dataset_splits(cfg)}
         vocab = build_vocab(e.instruction.instruction_text for eps in splits.values() for e in eps)
         expert = EXPERTS.build(cfg.expert) if ground_truth else None
+        workers = int(cfg.collect.num_workers)  # the ground truth's rollouts run as the demos' do
         with building(target, episodes_key(cfg, ground_truth)) as tmp:
             for split, eps in splits.items():
                 tokenize_episodes(eps, vocab)
                 gt = None
-                if expert is not None:
+                if expert is not None and workers > 1:
+                    gt = parallel_ground_truth(cfg, eps, workers, f"expert ground truth {split}")
+                elif expert is not None:
                     gt = expert_ground_truth(simulator, expert, eps, f"expert ground truth {split}")
                 write_split(tmp, split, eps, vocab, gt)
     finally:

@@ -4,13 +4,15 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from decovln.core.episodes import expert_ground_truth, load_episodes, load_ground_truth, split_statistics
+from decovln.core.episodes import (
+    build_simulator, dataset_options, expert_ground_truth, load_episodes, load_ground_truth, parallel_ground_truth, split_statistics,
+)
 from decovln.core.geometry import position_to_xy
 from decovln.core.interfaces import DATASETS, EXPERTS, SIMULATORS
 from decovln.core.metrics import path_length
 from decovln.core.run import run_task
 from decovln.plugins.datasets.instructions import count_words
-from tests.conftest import CONF_DIR
+from tests.conftest import CONF_DIR, compose_config
 
 
 @pytest.fixture(scope="module")
@@ -203,3 +205,12 @@ def test_a_goal_outside_the_house_is_rejected_or_skipped_with_a_count(sim, caplo
     assert "skipped 1 of 3 invalid episodes" in caplog.text and good[0].episode_id in caplog.text
     with pytest.raises(EpisodeError, match="every one of its 1 episodes is invalid"):
         validate_split(sim, "train", [outside], "test", invalid="skip")
+
+
+def test_ground_truth_over_two_workers_is_the_in_process_one():
+    cfg = compose_config(["scale=smoke"])
+    sim = build_simulator(cfg)
+    episodes = DATASETS.build(dataset_options(cfg)).episodes("val_unseen", sim)[:12]
+    expected = expert_ground_truth(sim, EXPERTS.build(cfg.expert), episodes)
+    sim.close()
+    assert len(expected) == len(episodes) >= 4 and parallel_ground_truth(cfg, episodes, num_workers=2) == expected
