@@ -33,6 +33,10 @@ and its paired ΔSR over the worlds (episodes resampled within each world)::
     python benchmarks/learning_bench.py --runs runs_seed1 --world seed=1 --swap --out bench.jsonl \
         --variant "batch 1=sft.sequence_batch_size=1"                  # and again for seed=2, ...
     python benchmarks/learning_bench.py --pooled bench.jsonl
+    python benchmarks/learning_bench.py --pooled bench.jsonl --against "batch 1"   # pair with a variant instead
+
+A variant may set ``correction=...`` (and ``ecf.*``): it is then the ``vlm + AMR`` row's corrective
+fine-tuning, evaluated the same way (its held-out cells are those of the SFT it starts from).
 """
 
 from __future__ import annotations
@@ -121,23 +125,27 @@ def paired_delta(baselines: dict[Any, dict[str, Any]], results: dict[Any, dict[s
     return f"{100 * d['mean']:+.1f} [{100 * d['ci_low']:+.1f}, {100 * d['ci_high']:+.1f}]"
 
 
-def pooled(path: Path) -> None:
-    """Every variant of an ``--out`` file against the baseline of each world it ran on: SR per world,
-    the mean over worlds and the paired ΔSR (the same episodes, world by world)."""
+def pooled(path: Path, against: str | None = None) -> None:
+    """Every variant of an ``--out`` file against the baseline of each world it ran on (or against
+    the variant named ``against``): SR per world, the mean over worlds and the paired ΔSR (the same
+    episodes, world by world)."""
     lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
     if not lines or any("episodes" not in r for r in lines):
         raise SystemExit(f"--pooled {path}: needs the bench's --out lines with per-episode results (this version's)")
     by_variant: dict[str, dict[str, dict[str, Any]]] = {}
     for r in lines:  # the newest line of a variant on a world wins
         by_variant.setdefault("baseline" if not r["overrides"] else r["variant"], {})[" ".join(r["world"]) or "defaults"] = r
-    baselines = by_variant.get("baseline", {})
+    reference = against or "baseline"
+    if reference not in by_variant:
+        raise SystemExit(f"--against {against!r}: no such variant in {path}; its variants: {', '.join(by_variant)}")
+    baselines = by_variant[reference]
     worlds = sorted({w for runs in by_variant.values() for w in runs})
-    columns = ["variant", *[f"SR {w}" for w in worlds], "mean SR", "ΔSR vs baseline, paired [95 % CI]",
+    columns = ["variant", *[f"SR {w}" for w in worlds], "mean SR", f"ΔSR vs {reference}, paired [95 % CI]",
                "SR swapped / own", "weights kept"]
     rows = []
     for name, runs in by_variant.items():
         shared = {w: r for w, r in runs.items() if w in baselines}
-        delta = "—" if name == "baseline" or not shared else paired_delta({w: baselines[w] for w in shared}, shared)
+        delta = "—" if name == reference or not shared else paired_delta({w: baselines[w] for w in shared}, shared)
         own = [r["sr"] for r in runs.values()]
         swapped = [r["sr_swapped"] for r in runs.values() if "sr_swapped" in r]
         ratio = f"{sum(swapped) / sum(own):.2f}" if len(swapped) == len(own) and sum(own) > 0 else "—"
@@ -176,9 +184,10 @@ def main() -> None:
     parser.add_argument("--out", type=Path, help="append one JSON line per variant here")
     parser.add_argument("--pooled", type=Path, help="print the variants of this --out file against each world's "
                         "baseline (paired ΔSR over the worlds) and exit; runs nothing")
+    parser.add_argument("--against", help="with --pooled: pair every variant with this one instead of the baseline")
     args = parser.parse_args()
     if args.pooled is not None:
-        return pooled(args.pooled)
+        return pooled(args.pooled, args.against)
     if args.runs is None:
         parser.error("--runs is required (unless --pooled)")
     if args.world is not None and args.job is not None:
