@@ -60,6 +60,7 @@ CHANGES: dict[str, tuple[str, ...]] = {
     "correction.tau=1.0": ("correction", "ecf", "eval"),
     "ecf.budget=10": ("correction", "ecf", "eval"),
     "ecf.mix.replay=0.1": ("ecf", "eval"),
+    "ecf.lr_scale=0.5": ("ecf", "eval"),
     "ecf.vlqa_frames_per_scene=5": ("vlqa", "ecf", "eval"),
     "eval.split=val_seen": ("eval",),
     # how a run goes, not what it computes
@@ -122,3 +123,15 @@ def test_keys_hold_no_interpolation_text(base):
     tmp, cfg = base
     for name, fn in KEYS.items():
         assert "${" not in str(fn(cfg, tmp)), name
+
+
+def test_ecf_lr_scale_1_keeps_the_keys_from_before_it_and_scales_both_rates(base):
+    tmp, cfg = base
+    without = copy.deepcopy(cfg)
+    OmegaConf.set_struct(without, False)
+    del without.ecf["lr_scale"]
+    assert cfg.ecf.lr_scale == 1.0 and ecf.key(without) == ecf.key(cfg)
+    scaled = ecf.optim(with_override(cfg, tmp, "ecf.lr_scale=0.1"))
+    assert scaled["lr_lm"] == cfg.sft.optim.lr_lm * 0.1 and scaled["lr_vision"] == cfg.sft.optim.lr_vision * 0.1
+    with pytest.raises(ValueError, match="ecf.lr_scale=0"):
+        ecf.optim(with_override(cfg, tmp, "ecf.lr_scale=0"))

@@ -20,6 +20,7 @@ vlqa_frames_per_scene: 200
 probe_samples: 64         # fixed mixture samples whose loss is reported before / after fine-tuning
 trainer: {}               # Lightning options of the fine-tuning that differ from the trainer group
 optim: ${sft.optim}
+lr_scale: 1.0             # ECF's learning rates (optim.lr_lm, optim.lr_vision) as a share of those of optim
 data:
   batch_size: ${sft.data.batch_size}
   num_workers: 0

@@ -43,10 +43,23 @@ def trainer(cfg: DictConfig) -> dict[str, Any]:
     return {**resolved_dict(cfg.trainer), **resolved_dict(cfg.ecf.trainer)}
 
 
+def optim(cfg: DictConfig) -> dict[str, Any]:
+    """``ecf.optim`` with its learning rates times ``ecf.lr_scale`` (fine-tuning a trained policy
+    gently: at ``lr_scale: 1`` the SFT's own rates)."""
+    scale = cfg.ecf.get("lr_scale", 1.0)
+    if isinstance(scale, bool) or not isinstance(scale, int | float) or not scale > 0:
+        raise ValueError(f"ecf.lr_scale={scale!r}: must be a number > 0 (1: the SFT's learning rates)")
+    out = resolved_dict(cfg.ecf.optim)
+    for name in ("lr_lm", "lr_vision"):
+        if out.get(name) is not None:
+            out[name] = out[name] * float(scale)
+    return out
+
+
 def key(cfg: DictConfig, iteration: int | None = None) -> dict[str, Any]:
     iteration = correction.strategy(cfg).iterations if iteration is None else iteration
     weights = {k: v for k, v in trainer(cfg).items() if k in sft.TRAINING_OPTIONS}
-    options = resolved_dict(cfg.ecf)
+    options = {**resolved_dict(cfg.ecf), "optim": optim(cfg)}  # (lr_scale 1: the keys as before it existed)
     return {"format": FORMAT, "sft": sft.key(cfg), "data": [correction_key(cfg, j) for j in range(1, iteration + 1)],
             "replay": demos.key(cfg), "train": {k: options[k] for k in TRAIN_OPTIONS},
             "trainer": weights, **seed_key(cfg)}
@@ -123,7 +136,7 @@ def train(cfg: DictConfig, ctx: RunContext, iteration: int, path: Path) -> None:
     before = probe_loss(policy, probe)
     round_key = key(cfg, iteration)
     with building(path, round_key) as tmp:
-        fit(policy, train_set, None, trainer(cfg), cfg.ecf.optim, sft.data_options(cfg, policy, cfg.ecf.data),
+        fit(policy, train_set, None, trainer(cfg), optim(cfg), sft.data_options(cfg, policy, cfg.ecf.data),
             logger=ctx.logger, ckpt_dir=ctx.cache_dir / "ecf-checkpoints" / config_hash(round_key),
             resume=bool(cfg.ecf.resume), resume_option="ecf.resume", save_dir=tmp)
         after = probe_loss(policy, probe)
