@@ -24,6 +24,7 @@ ecf:
     vlqa: 0.0
   trainer:
     max_epochs: 3
+  lr_scale: 1.0             # the SFT's own rates (as these rows were measured; the VLM's CF at small uses 0.25)
 
 task:
   baseline: SFT
