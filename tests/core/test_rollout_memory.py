@@ -14,10 +14,17 @@ from decovln.core.graph.eval import rollout_job as evaluation_job
 from decovln.core.rollout import FrameHistory, RolloutHook, rollout
 from decovln.core.tasks import RunContext
 from decovln.core.types import FrameRecord
+from decovln.plugins.policies.forward import ForwardPolicy
 from tests.conftest import compose_config
 
 STEPS = 24
 K = 2
+
+
+class Walker(ForwardPolicy):
+    """``forward`` that is not ``blind``: the loop observes and remembers for it."""
+
+    blind = False
 
 
 class Held(RolloutHook):
@@ -46,7 +53,7 @@ def loop(tmp_path_factory):
 def run(loop, memory: dict, keep_all_frames: bool = False):
     parts, episodes = loop
     hook = Held()
-    results = rollout(parts.sims, episodes, parts.policy, memory_factory({"k": K, **memory}), parts.encoder,
+    results = rollout(parts.sims, episodes, Walker(), memory_factory({"k": K, **memory}), parts.encoder,
                       hooks=[hook], per_step=True, step_limit=STEPS, keep_all_frames=keep_all_frames)
     return hook.held, results
 

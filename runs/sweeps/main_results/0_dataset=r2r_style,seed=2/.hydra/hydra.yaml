@@ -141,7 +141,7 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: .
+    cwd: .2
     config_sources:
     - path: hydra.conf
       schema: pkg
@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/main_results/2026-12-22/08-41-53/0_+experiment=main_results,dataset=r2r_style,seed=2
+    output_dir: runs/multirun/main_results/2026-12-22/15-02-12/0_+experiment=main_results,dataset=r2r_style,seed=2
     choices:
       experiment: main_results
       scale: small

@@ -141,7 +141,7 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: .
+    cwd: .2
     config_sources:
     - path: hydra.conf
       schema: pkg
@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/main_results/2026-12-22/11-29-21/0_+experiment=main_results,dataset=rxr_style,seed=0
+    output_dir: runs/multirun/main_results/2026-12-22/15-07-26/0_+experiment=main_results,dataset=rxr_style,seed=0
     choices:
       experiment: main_results
       scale: small
