@@ -152,15 +152,14 @@ def expert_ground_truth(
 def parallel_ground_truth(cfg: DictConfig, episodes: Sequence[Episode], num_workers: int,
                           description: str = "expert ground truth") -> dict[str, dict[str, Any]]:
     """``expert_ground_truth`` of ``cfg``'s simulator and expert, over ``num_workers`` rollout
-    processes (each its own simulator, noise off, no frames rendered): the same result."""
+    processes (each its own simulator, noise off; the expert policy is blind, so nothing is
+    rendered): the same result."""
     from decovln.core.builders import rollout_parts
     from decovln.core.parallel import RolloutJob, run_rollouts
 
-    node = resolved_dict(cfg.simulator)
-    if "render_observations" in node:
-        node["render_observations"] = False
-    job = RolloutJob(rollout_parts, dict(simulator=node, memory=None, policy={"name": "expert"},
-                                         expert=resolved_dict(cfg.expert), num_envs=1, step_noise=(0.0, 0.0)))
+    job = RolloutJob(rollout_parts, dict(simulator=resolved_dict(cfg.simulator), memory=None,
+                                         policy={"name": "expert"}, expert=resolved_dict(cfg.expert),
+                                         num_envs=1, step_noise=(0.0, 0.0)))
     return ground_truth_of(run_rollouts(job, episodes, num_workers, description=description), episodes)
 
 

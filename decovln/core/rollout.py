@@ -312,9 +312,9 @@ def observe(states: Sequence[SlotState], observations: Sequence[dict[str, Any]],
     encoded = [i for i, s in enumerate(states) if s.encoded]
     if encoder is not None and encoded:
         emb, est = encoder.encode_frames(np.stack([observations[i]["rgb"] for i in encoded]))
+        emb, est = emb.cpu().numpy(), None if est is None else est.cpu().numpy()
         for j, i in enumerate(encoded):
-            embeddings[i] = emb[j].cpu().numpy()
-            estimates[i] = None if est is None else est[j].cpu().numpy()
+            embeddings[i], estimates[i] = emb[j], None if est is None else est[j]
     for state, obs, emb, est in zip(states, observations, embeddings, estimates):
         pose = tuple(float(v) for v in obs["pose"])
         record = FrameRecord(t=len(state.history), rgb=obs["rgb"], depth=obs.get("depth"), pose=pose, embedding=emb,

@@ -105,14 +105,13 @@ def set_aside_unreadable(path: Path, resume_option: str) -> Path | None:
 @torch.no_grad()
 def score_samples(policy: TrainablePolicy, samples: Dataset | Sequence, batch_size: int = 8) -> dict[str, float]:
     """Sample-weighted mean ``loss`` and ``chunk_accuracy`` of ``policy`` on ``samples`` (no
-    augmentation), in eval mode and without gradients, batches moved to the model's device."""
+    augmentation), in eval mode, batches moved to the model's device."""
     policy.model.eval()
     device = policy.device
     loss = accuracy = 0.0
     for start in range(0, len(samples), batch_size):
         batch = [samples[i] for i in range(start, min(len(samples), start + batch_size))]
-        with torch.no_grad():
-            l, a = policy.loss({k: v.to(device) for k, v in policy.collate(batch).items()})
+        l, a = policy.loss({k: v.to(device) for k, v in policy.collate(batch).items()})
         loss, accuracy = loss + float(l) * len(batch), accuracy + float(a) * len(batch)
     count = max(1, len(samples))
     return {"loss": loss / count, "chunk_accuracy": accuracy / count}
