@@ -1,8 +1,10 @@
-"""Memory strategies: per-decision cost and bytes held against the episode length.
+"""Memory strategies: per-decision cost and bytes held against the episode length, and training's replay.
 
 A decision = the 4 ``observe`` calls of one action chunk + one ``select``. Frames carry random
 unit-norm embeddings (``--dim``) and random depth maps (``--res``), as the loop would pass them.
-Prints one table per measure plus the goal ratios (amr_streaming vs voxel; amr_streaming 400 vs 50).
+Prints one table per measure plus the goal ratios (amr_streaming vs voxel; amr_streaming 400 vs 50),
+then the replay of one episode with a selection at every step (how the stream-packed SFT reads a
+demo): observe-and-select frame by frame beside the strategy's own ``replay``, side by side.
 
     python benchmarks/bench_memory.py [--lengths 50 100 200 400 1000] [--repeats 30]
 """
@@ -15,7 +17,7 @@ import time
 import numpy as np
 import torch
 
-from decovln.core.interfaces import MEMORY
+from decovln.core.interfaces import MEMORY, MemoryStrategy
 from decovln.core.progress import print_table
 from decovln.core.types import FrameRecord
 
@@ -52,6 +54,20 @@ def measure(name: str, stream: list[FrameRecord], instruction: torch.Tensor, rep
             "bytes": float(memory.nbytes)}
 
 
+def replay_ms(name: str, stream: list[FrameRecord], instruction: torch.Tensor, own: bool, repeats: int = 3) -> float:
+    """Milliseconds (best of ``repeats``) to replay ``stream`` with a selection after every frame:
+    the strategy's own ``replay`` (``own``) or the interface's frame-by-frame one."""
+    best = float("inf")
+    for _ in range(repeats):
+        memory = MEMORY.build({"name": name})
+        memory.reset(instruction)
+        replay = memory.replay if own else lambda frames, steps: MemoryStrategy.replay(memory, frames, steps)
+        start = time.perf_counter()
+        replay(stream, range(len(stream)))
+        best = min(best, 1e3 * (time.perf_counter() - start))
+    return best
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--lengths", type=int, nargs="+", default=[50, 100, 200, 400, 1000])
@@ -74,6 +90,14 @@ def main() -> None:
         v, s = results["voxel", n]["decision_us"], results["amr_streaming", n]["decision_us"]
         ratio_rows.append([f"{n} frames", f"{v / s:.1f}x"])
     print_table("voxel / amr_streaming per decision (goal >= 10x)", ["length", "ratio"], ratio_rows)
+    rows = []
+    for name in STRATEGIES:
+        cells = []
+        for n in args.lengths:
+            step, own = replay_ms(name, stream[:n], instruction, False), replay_ms(name, stream[:n], instruction, True)
+            cells.append(f"{step:.1f} / {own:.1f} ({step / own:.1f}x)")
+        rows.append([name, *cells])
+    print_table("replay, a selection at every step: frame by frame / the strategy's replay, ms", header, rows)
     if 50 in args.lengths and 400 in args.lengths:
         flat = results["amr_streaming", 400]["decision_us"] / results["amr_streaming", 50]["decision_us"]
         print_table("amr_streaming flatness (goal <= 1.2x)", ["measure", "400 / 50 frames"], [["per decision", f"{flat:.2f}x"]])

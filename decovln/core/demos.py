@@ -176,17 +176,12 @@ def replay_selections(
     instruction_embedding: torch.Tensor | None,
     steps: Sequence[int],
 ) -> dict[int, tuple[list[int], np.ndarray | None]]:
-    """Feed the stored frames to a fresh memory strategy and take its selection at ``steps``."""
+    """Feed the stored frames to a fresh memory strategy and take its selection at ``steps``
+    (``MemoryStrategy.replay``)."""
     memory = make_memory()
     memory.reset(instruction_embedding)
-    wanted = set(steps)
-    out: dict[int, tuple[list[int], np.ndarray | None]] = {}
-    for t in range(max(steps) + 1):
-        memory.observe(episode.frame(t))
-        if t in wanted:
-            selection = memory.select()
-            out[t] = (list(selection.indices), selection.token_mask)
-    return out
+    frames = [episode.frame(t) for t in range(max(steps) + 1)]
+    return {t: (list(selection.indices), selection.token_mask) for t, selection in sorted(memory.replay(frames, steps).items())}
 
 
 def inflection_weights(actions: Sequence[int], t: int, count: int, weight: float) -> np.ndarray:
@@ -212,13 +207,30 @@ FrameFeatures = Callable[[int], np.ndarray]
 """Cached per-frame features of the ``e``-th stored episode, ``[T+1, ...]`` (``frame_features``)."""
 
 
-FEATURE_MEMO_STORES = 3
-"""How many stores' frame features a process keeps for reuse (the main job's VLM rows, its ECF and
-their replayed demos read the same demos through the same frozen tower; ECF rounds add their own)."""
-_FEATURE_MEMO: OrderedDict[tuple[str, str], FrameFeatures] = OrderedDict()
+class StoreMemo:
+    """What a process computed from an episode store, kept for the next caller with the same store
+    contents and ``key`` (the ``capacity`` most recently used): the main job's VLM rows, its ECF and
+    their replayed demos read the same demos through the same frozen tower and memory strategy."""
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = capacity
+        self.values: OrderedDict[tuple[str, str], Any] = OrderedDict()
+
+    def get(self, store: EpisodeStore, key: str | None, build: Callable[[], Any]) -> Any:
+        """The value kept for ``(store, key)``, else ``build()`` (kept unless ``key`` is ``None``)."""
+        if key is None:
+            return build()
+        memo = (store_identity(store), key)
+        if memo in self.values:
+            self.values.move_to_end(memo)
+            return self.values[memo]
+        value = self.values[memo] = build()
+        while len(self.values) > self.capacity:
+            self.values.popitem(last=False)
+        return value
 
 
-def _store_identity(store: EpisodeStore) -> str:
+def store_identity(store: EpisodeStore) -> str:
     """The store's folder and contents: each episode's ``meta.json`` by size and modification time
     (a store rebuilt at the same path differs), and the completion marker of the store or of the
     artifact that holds it (checksums of every file)."""
@@ -232,24 +244,22 @@ def _store_identity(store: EpisodeStore) -> str:
     return digest.hexdigest()
 
 
+FRAME_FEATURES = StoreMemo(capacity=3)  # ECF rounds add stores of their own
+
+
 def cached_frame_features(policy: TrainablePolicy, store: EpisodeStore) -> FrameFeatures | None:
     """Every stored frame's ``policy.frame_features``, held in memory (``None``: the policy does not
-    cache). Kept for the next call with the same store and a policy of the same
-    ``frame_features_key`` (the last ``FEATURE_MEMO_STORES`` stores)."""
+    cache); kept in ``FRAME_FEATURES`` for a policy of the same ``frame_features_key``."""
     if not len(store) or policy.frame_features(store.load(0).frames()[:1]) is None:
         return None
     encoder_key = policy.frame_features_key()
-    memo = None if encoder_key is None else (_store_identity(store), f"{type(policy).__qualname__}:{encoder_key}")
-    if memo in _FEATURE_MEMO:
-        _FEATURE_MEMO.move_to_end(memo)
-        return _FEATURE_MEMO[memo]
-    arrays = [policy.frame_features(store.load(e).frames()) for e in track(range(len(store)), "frame features", unit="episode")]
-    features = arrays.__getitem__
-    if memo is not None:
-        _FEATURE_MEMO[memo] = features
-        while len(_FEATURE_MEMO) > FEATURE_MEMO_STORES:
-            _FEATURE_MEMO.popitem(last=False)
-    return features
+    key = None if encoder_key is None else f"{type(policy).__qualname__}:{encoder_key}"
+
+    def build() -> FrameFeatures:
+        arrays = [policy.frame_features(store.load(e).frames()) for e in track(range(len(store)), "frame features", unit="episode")]
+        return arrays.__getitem__
+
+    return FRAME_FEATURES.get(store, key, build)
 
 
 class ChunkSamples(Dataset):

@@ -278,6 +278,19 @@ class MemoryStrategy(ABC):
         ``observe`` when ``needs_all_frames`` is ``False``."""
         raise NotImplementedError(f"{type(self).__name__} sets needs_all_frames = False but has no live_frames()")
 
+    def replay(self, frames: Sequence[FrameRecord], steps: Iterable[int]) -> dict[int, MemorySelection]:
+        """The selection after frame ``t`` for each ``t`` of ``steps``, with ``frames`` (``frames[t].t
+        == t``) arriving from the reset the caller made: how training replays a recorded episode.
+        Observes and selects frame by frame; a strategy may compute the selections at once, but must
+        return what that loop returns (``decovln.testing.check_memory`` compares)."""
+        wanted = set(steps)
+        out: dict[int, MemorySelection] = {}
+        for record in frames[: max(wanted, default=-1) + 1]:
+            self.observe(record)
+            if record.t in wanted:
+                out[record.t] = self.select()
+        return out
+
 
 # --------------------------------------------------------------------------- policies
 @dataclass

@@ -43,7 +43,7 @@ from decovln.core.interfaces import (
     Simulator,
 )
 from decovln.core.parallel import RolloutJob
-from decovln.core.types import FrameRecord
+from decovln.core.types import FrameRecord, MemorySelection
 from decovln.testing.configs import NO_PLUGIN, ContractError
 
 CORRECTION_POLICY = {"name": "forward", "stop_after": 48}
@@ -72,9 +72,10 @@ def check_memory(make: Callable[[], MemoryStrategy], lengths: tuple[int, ...] = 
         if memory.select().indices:
             raise ContractError(f"memory {name}: select() right after reset returned {memory.select().indices}; "
                                 "reset must clear the episode")
-        for record in synthetic_frames(n, dim, seed=episode):
+        frames, selections = synthetic_frames(n, dim, seed=episode), {}
+        for record in frames:
             memory.observe(record)
-            selection = memory.select()
+            selection = selections[record.t] = memory.select()
             indices, eligible = list(selection.indices), max(0, record.t + 1 - memory.recent_window)
             where = f"memory {name}, episode {episode}, after frame t={record.t}: select() = {indices}"
             if any(not isinstance(i, int | np.integer) for i in indices):
@@ -92,6 +93,26 @@ def check_memory(make: Callable[[], MemoryStrategy], lengths: tuple[int, ...] = 
                 raise ContractError(f"{where}: outside live_frames() {sorted(memory.live_frames())}")
             if not isinstance(memory.nbytes, int | np.integer) or memory.nbytes < 0:
                 raise ContractError(f"memory {name}: nbytes = {memory.nbytes!r} must be a non-negative int")
+        check_replay(make, instruction, frames, selections, f"memory {name}, episode {episode}")
+
+
+def check_replay(make: Callable[[], MemoryStrategy], instruction: torch.Tensor, frames: list[FrameRecord],
+                 selections: dict[int, MemorySelection], where: str) -> None:
+    """``replay`` of every step, and of every third, gives what observe-and-select gave step by step."""
+    for steps in (sorted(selections), sorted(selections)[::3]):
+        memory = make()
+        memory.reset(instruction)
+        replayed = memory.replay(frames, steps)
+        if sorted(replayed) != steps:
+            raise ContractError(f"{where}: replay(frames, steps) answered steps {sorted(replayed)}, asked {steps}")
+        for t in steps:
+            got, want = replayed[t], selections[t]
+            same_mask = (got.token_mask is None) == (want.token_mask is None) and (
+                got.token_mask is None or np.array_equal(got.token_mask, want.token_mask))
+            if list(got.indices) != list(want.indices) or not same_mask:
+                raise ContractError(f"{where}: replay gave {list(got.indices)} at t={t}, observe-and-select gave "
+                                    f"{list(want.indices)} (and token masks must match); replay must return what "
+                                    "the step-by-step loop returns")
 
 
 def contexts_for(simulator: Simulator, dim: int, episodes: int = 2) -> list[PolicyContext]:

@@ -13,6 +13,7 @@ from decovln.core.interfaces import MEMORY, POLICIES, Policy
 from decovln.core.loggers import NoLogger
 from decovln.core.metrics import MetricsWriter, read_metrics
 from decovln.core.parallel import run_rollouts
+from decovln.core.graph import sft
 from decovln.core.graph.demos import artifact as demos_artifact
 from decovln.core.graph.episodes import for_split as episodes_for
 from decovln.core.graph.eval import evaluate, merge_shards, rollout_job as evaluation_job
@@ -193,6 +194,16 @@ def test_packed_sequences_hold_exactly_the_stride_1_chunk_samples(runs):
         assert seq.history == tuple(int(a) for a in episode.actions[: got[-1][0]])
         assert len(seq.rgb) == got[-1][0] + 1 and seq.features is None
         assert sequences.decisions(i) == [tuple(t) for _, t, _, _ in got]
+
+
+def test_replayed_samples_are_kept_for_the_next_stage_that_replays_the_same_demos(runs):
+    cfg, ctx = setup(runs, "memory=amr")
+    store_dir = demos_artifact(cfg, ctx)
+    samples = sft.chunk_samples(cfg, ctx, store_dir)
+    assert sft.chunk_samples(cfg, ctx, store_dir) is samples  # the row's ECF replays nothing again
+    for other in ("memory=uniform", "memory.k=3", "sft.sample_stride=2"):
+        changed, _ = setup(runs, "memory=amr", other)
+        assert sft.chunk_samples(changed, ctx, store_dir) is not samples, other
 
 
 def test_episode_samples_label_every_expert_step(runs):

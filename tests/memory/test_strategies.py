@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -60,6 +62,23 @@ def test_amr_bounded_pool_matches_reference(seed: int) -> None:
             pool = list(range(max(0, eligible - 20), eligible))
             assert memory.select().indices == reference.greedy_amr(emb.tolist(), instr.tolist(), pool, 6, 0.5, 0.5, 1e-6)
     assert memory.bank.emb.shape[0] <= 4 * (20 + WINDOW)  # storage bounded by the pool
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("lam,w_v", [(0.5, 0.5), (0.8, 0.2)])
+def test_amr_replay_of_an_episode_is_its_step_by_step_selection(seed: int, lam: float, w_v: float) -> None:
+    records, emb, instr = random_episode(150, seed)
+    records[60:75] = [dataclasses.replace(r, embedding=emb[60]) for r in records[60:75]]  # a static view: exact ties
+    options = {"name": "amr", "k": 8, "lambda_r": lam, "w_v": w_v}
+    memory = MEMORY.build(options)
+    memory.reset(torch.from_numpy(instr))
+    stepwise = {}
+    for r in records:
+        memory.observe(r)
+        stepwise[r.t] = memory.select().indices
+    replayer = MEMORY.build(options)
+    replayer.reset(torch.from_numpy(instr))
+    assert {t: s.indices for t, s in replayer.replay(records, range(150)).items()} == stepwise  # float for float
 
 
 @pytest.mark.parametrize("seed", range(4))

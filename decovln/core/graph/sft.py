@@ -24,7 +24,7 @@ from decovln.core.artifacts import artifact_path, atomic_write_json, build_once,
 from decovln.core.bases import base_fingerprint
 from decovln.core.builders import memory_factory
 from decovln.core.config import resolved_dict, seed_key, train_seed
-from decovln.core.demos import ChunkSamples, EpisodeSamples, EpisodeStore, SequenceSamples, cached_frame_features
+from decovln.core.demos import ChunkSamples, EpisodeSamples, EpisodeStore, SequenceSamples, StoreMemo, cached_frame_features
 from decovln.core.graph import demos, encoder, episodes, selection
 from decovln.core.interfaces import POLICIES, TrainablePolicy
 from decovln.core.progress import print_table
@@ -75,30 +75,47 @@ def artifact(cfg: DictConfig, ctx: RunContext) -> Path:
 Samples = ChunkSamples | EpisodeSamples | SequenceSamples
 
 
+REPLAYED = StoreMemo(capacity=2)
+"""Replayed samples kept in the process: the ECF of a VLM row replays the demos its SFT replayed."""
+
+
 def chunk_samples(cfg: DictConfig, ctx: RunContext, store_dir: Path, policy: TrainablePolicy | None = None) -> Samples:
     """The SFT samples of the demos in ``store_dir``: chunk decisions, whole episodes for a policy
     that ``trains_on`` them, or stream-packed sequences (every step a decision) for one that trains
     on sequences. With ``sft.optim.freeze_vision`` (always, for episodes) and a policy
     that caches frame features, every frame goes through its frame encoder once, here, instead of
-    at every step."""
+    at every step. Replayed samples (the memory's selection at every sample step) are kept in
+    ``REPLAYED`` for the next call with the same demos, memory, text encoder and features."""
     store = EpisodeStore(store_dir)
     if policy is not None and policy.trains_on == "episodes":
         features = cached_frame_features(policy, store)
         if features is None:
             raise ValueError(f"policy {type(policy).__name__} trains on episodes but gives no frame_features")
         return EpisodeSamples(store, features)
-    text_encoder = encoder.loader(cfg, ctx)()
     features = None
     if policy is not None and bool(cfg.sft.optim.freeze_vision):
         features = cached_frame_features(policy, store)
-    if policy is not None and policy.trains_on == "sequences":
-        return SequenceSamples(store, memory_factory(resolved_dict(cfg.memory)), lambda t: text_encoder.encode_texts([t])[0],
-                               inflection_weight=float(cfg.sft.inflection_weight), features=features)
-    return ChunkSamples(
-        store, memory_factory(resolved_dict(cfg.memory)), lambda t: text_encoder.encode_texts([t])[0],
-        inflection_weight=float(cfg.sft.inflection_weight), stride=int(cfg.sft.sample_stride),
-        features=features,
-    )
+    sequences = policy is not None and policy.trains_on == "sequences"
+    memory = memory_factory(resolved_dict(cfg.memory))
+    options = {"memory": resolved_dict(cfg.memory), "encoder": encoder.key(cfg), "sequences": sequences,
+               "inflection_weight": float(cfg.sft.inflection_weight), "stride": None if sequences else int(cfg.sft.sample_stride)}
+
+    def replay() -> Samples:
+        text_encoder = encoder.loader(cfg, ctx)()
+        encode = lambda t: text_encoder.encode_texts([t])[0]  # noqa: E731
+        if sequences:
+            return SequenceSamples(store, memory, encode, inflection_weight=options["inflection_weight"], features=features)
+        return ChunkSamples(store, memory, encode, inflection_weight=options["inflection_weight"],
+                            stride=options["stride"], features=features)
+
+    if features is None:
+        key = config_hash(options)
+    else:  # features of a policy that names its frame encoder (else not kept: they could differ)
+        features_key = policy.frame_features_key()
+        key = None if features_key is None else config_hash({**options, "features": f"{type(policy).__qualname__}:{features_key}"})
+    return REPLAYED.get(store, key, replay)
+
+
 def split_by_scene(samples: Samples, val_fraction: float) -> tuple[Subset, Subset]:
     """Hold out whole houses: ``val_fraction`` of the demos' scenes (at least one when there are
     two or more), spread evenly over the sorted scene ids, so validation is on unseen houses."""

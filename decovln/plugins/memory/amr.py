@@ -12,6 +12,8 @@ each pick, so one decision costs O(K · pool · d).
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
+
 import torch
 
 from decovln.core.interfaces import MEMORY, MemoryStrategy
@@ -64,6 +66,41 @@ def greedy_amr(
     return picks
 
 
+def greedy_amr_prefixes(
+    emb: torch.Tensor, rel: torch.Tensor, pools: list[int], k: int, lambda_r: float, w_v: float, eps: float
+) -> list[list[int]]:
+    """``greedy_amr`` over the prefix pools ``[0, P)`` of one bank, for every ``P > 0`` of ``pools`` at
+    once: entry ``s`` is ``greedy_amr(emb[:P_s], rel[:P_s], arange(P_s), ...)``, float for float (the
+    elementwise terms are batched over the pools; each pick's similarities are the same
+    matrix-vector product ``emb[:P_s] @ emb[j]``)."""
+    rows, width = len(pools), max(pools)
+    w_t = 1.0 - w_v
+    score = lambda_r * rel[:width]
+    times = torch.arange(width, dtype=torch.float32)
+    blocked = torch.arange(width)[None, :] >= torch.tensor(pools)[:, None]  # outside the pool, or taken
+    max_sim = torch.full((rows, width), -torch.inf)
+    min_dt = torch.full((rows, width), torch.inf)
+    row_sims = [(max_sim[s, :pool], emb[:pool]) for s, pool in enumerate(pools)]  # views, updated in place
+    frames = emb.unbind(0)
+    picks: list[list[int]] = [[] for _ in pools]
+    for i in range(min(k, width)):
+        if i == 0:
+            objective = score.expand(rows, width).clone()
+        else:
+            objective = score - (1.0 - lambda_r) * (w_v * max_sim + w_t / (min_dt + eps))
+        objective[blocked] = -torch.inf
+        best = torch.argmax(objective, dim=1)
+        active = [s for s, pool in enumerate(pools) if pool > i]
+        for s, j in zip(active, best[active].tolist()):
+            picks[s].append(j)
+            sims, pool_emb = row_sims[s]
+            torch.maximum(sims, torch.mv(pool_emb, frames[j]), out=sims)
+        rows_i = torch.tensor(active)
+        min_dt[rows_i] = torch.minimum(min_dt[rows_i], (times[None, :] - times[best[rows_i], None]).abs())
+        blocked[rows_i, best[rows_i]] = True
+    return picks
+
+
 @MEMORY.register("amr")
 class AMRMemory(MemoryStrategy):
     """Equation-1 greedy memory over all eligible past frames (or the ``pool_size`` most recent)."""
@@ -108,6 +145,23 @@ class AMRMemory(MemoryStrategy):
         times = torch.arange(t_from, t_to, dtype=torch.float32)
         picks = greedy_amr(emb, rel, times, self.k, self.lambda_r, self.w_v, self.eps)
         return MemorySelection(sorted(t_from + int(p) for p in picks))
+
+    def replay(self, frames: Sequence[FrameRecord], steps: Iterable[int]) -> dict[int, MemorySelection]:
+        """Every step's selection from one pass over the frames (``greedy_amr_prefixes``); with a
+        ``pool_size`` the bank drops old frames, so step by step."""
+        wanted = sorted(set(steps))
+        if self.pool_size is not None or not wanted:
+            return super().replay(frames, wanted)
+        for record in frames[: wanted[-1] + 1]:
+            self.observe(record)
+        pools = [max(0, t + 1 - self.recent_window) for t in wanted]
+        out = {t: MemorySelection([]) for t, pool in zip(wanted, pools) if pool == 0}
+        chosen = [(t, pool) for t, pool in zip(wanted, pools) if pool > 0]
+        if chosen:
+            emb, rel = self.bank.rows(0, max(pool for _, pool in chosen))
+            picks = greedy_amr_prefixes(emb, rel, [pool for _, pool in chosen], self.k, self.lambda_r, self.w_v, self.eps)
+            out.update({t: MemorySelection(sorted(p)) for (t, _), p in zip(chosen, picks)})
+        return out
 
     def live_frames(self) -> range:
         return range(self.pool_range()[0], self.clock.count)

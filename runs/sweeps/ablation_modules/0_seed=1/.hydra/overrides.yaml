@@ -1,0 +1,3 @@
+- seed=1
+- +experiment=ablation_modules
+- paths.runs=runs

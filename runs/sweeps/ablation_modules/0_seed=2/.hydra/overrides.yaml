@@ -1,0 +1,3 @@
+- seed=2
+- +experiment=ablation_modules
+- paths.runs=runs
