@@ -92,6 +92,7 @@ class CorrectionHook(RolloutHook):
     """
 
     needs_all_frames = True
+    needs_memory = True  # each stored pair keeps the memory's selection
 
     def __init__(self, strategy: CorrectionStrategy, iteration: int, root: str | Path,
                  expert_cfg: Mapping[str, Any], max_pairs_per_episode: int | None = None) -> None:

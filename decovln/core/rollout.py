@@ -165,9 +165,12 @@ class RolloutHook:
     """Watches episodes; ``on_decision`` returning ``False`` aborts the episode (e.g. trust region),
     and setting ``state.override`` makes the agent execute that action next instead of the policy's
     (the rest of the policy's chunk is dropped). A hook that reads every frame of an episode
-    (``state.history.all()``, e.g. to record it) sets ``needs_all_frames``."""
+    (``state.history.all()``, e.g. to record it) sets ``needs_all_frames``; one that reads the
+    slot's memory strategy (``state.memory``) sets ``needs_memory`` (a blind policy's episode has a
+    memory only then, or when its frames are kept for a video)."""
 
     needs_all_frames: ClassVar[bool] = False
+    needs_memory: ClassVar[bool] = False
 
     def on_start(self, slot: int, state: SlotState, sim: Simulator) -> None:
         """After reset, with the first frame observed."""
@@ -208,6 +211,7 @@ def rollout(
     if action_steps is not None and int(action_steps) < 1:
         raise ValueError(f"action_steps={action_steps}: must be >= 1 (or None for the whole chunk)")
     hooks_need_frames = keep_all_frames or any(h.needs_all_frames for h in hooks)
+    hooks_need_memory = any(h.needs_memory for h in hooks)
     blind = policy.blind and not hooks_need_frames
     queue = deque(episodes)
     slots: list[SlotState | None] = [None] * len(sims)
@@ -219,11 +223,13 @@ def rollout(
             slots[i] = None
             return
         episode = queue.popleft()
-        keep_all = hooks_need_frames or keep_frames(episode)
+        video = keep_frames(episode)
+        keep_all = hooks_need_frames or video
         sees = keep_all or not blind  # a blind policy's episode renders, encodes and remembers nothing
+        remembers = sees and (not policy.blind or video or hooks_need_memory)  # recorded demos: no memory
         sims[i].set_observations(sees)
         obs, info = sims[i].reset(options={"episode": episode})
-        memory = make_memory() if make_memory is not None and sees else None
+        memory = make_memory() if make_memory is not None and remembers else None
         state = begin(episode, memory, encoder if sees else None, info, keep_all)
         state.encoded = sees
         slots[i] = state

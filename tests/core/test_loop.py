@@ -398,3 +398,30 @@ def test_a_blind_policy_renders_encodes_and_remembers_nothing_but_its_kept_episo
     assert by_id[kept].frames is not None and any(f.any() for f in by_id[kept].frames)
     assert max(seeing.frames) > 0  # (the seeing run's frames were rendered)
     assert all(r.select_s == 0 for r in blind if r.episode_id != kept) and all(r.select_s > 0 for r in seen)
+
+
+class Memories(RolloutHook):
+    """Records whole episodes (as the demo writer does); notes whether each had a memory and embeddings."""
+
+    needs_all_frames = True
+
+    def __init__(self):
+        self.had_memory, self.embedded = [], []
+
+    def on_end(self, slot, state, result, sim):
+        self.had_memory.append(state.memory is not None)
+        self.embedded.append(all(f.embedding is not None for f in state.history.all()))
+
+
+class ReadsMemory(Memories):
+    needs_memory = True
+
+
+def test_a_blind_policy_recorded_by_a_hook_is_encoded_but_gets_a_memory_only_for_a_hook_that_reads_it(runs):
+    cfg, ctx = setup(runs, "policy=forward", "memory=amr", "simulator.max_steps=20")
+    episodes = episodes_for(cfg, ctx, "val_unseen")[:2]
+    parts = evaluation_job(cfg, ctx).build()
+    for hook, memory in ((Memories(), False), (ReadsMemory(), True)):
+        rollout(parts.sims, episodes, ForwardPolicy(), parts.make_memory, parts.encoder, hooks=[hook])
+        assert hook.had_memory == [memory] * len(episodes) and all(hook.embedded)
+

@@ -202,7 +202,9 @@ class TinyClipEncoder(TrainableEncoder):
     def _over_images(self, images: np.ndarray, features: Callable[[torch.Tensor], torch.Tensor],
                      empty: tuple[int, ...]) -> torch.Tensor:
         """``features(pixels)`` over batches of ``images`` in inference mode, concatenated on the CPU."""
-        self._ready().eval()
+        model = self._ready()
+        if model.training:  # (eval() walks every module: 5 % of a demo collection when called per batch)
+            model.eval()
         with torch.inference_mode():
             out = [features(self._pixels(images[i : i + self.batch_size]))
                    for i in range(0, len(images), self.batch_size)]
@@ -244,7 +246,8 @@ class TinyClipEncoder(TrainableEncoder):
 
     def encode_texts(self, texts: Sequence[str]) -> torch.Tensor:
         model = self._ready()
-        model.eval()
+        if model.training:
+            model.eval()
         texts = list(texts)
         with torch.inference_mode():
             out = [self._text_features(texts[i : i + self.batch_size]) for i in range(0, len(texts), self.batch_size)]
