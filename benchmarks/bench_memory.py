@@ -5,8 +5,11 @@ unit-norm embeddings (``--dim``) and random depth maps (``--res``), as the loop 
 Prints one table per measure plus the goal ratios (amr_streaming vs voxel; amr_streaming 400 vs 50),
 then the replay of one episode with a selection at every step (how the stream-packed SFT reads a
 demo): observe-and-select frame by frame beside the strategy's own ``replay``, side by side.
+``--store`` replays a recorded demo store (e.g. a main job's ``<cache>/demos/<hash>``) both ways
+at every expert step, as the packed SFT does (a random instruction embedding), and counts the
+selections that differ (the strategy's ``replay`` must return exactly the frame-by-frame ones).
 
-    python benchmarks/bench_memory.py [--lengths 50 100 200 400 1000] [--repeats 30]
+    python benchmarks/bench_memory.py [--lengths 50 100 200 400 1000] [--repeats 30] [--store DIR]
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import numpy as np
 import torch
 
 from decovln.core.interfaces import MEMORY, MemoryStrategy
-from decovln.core.progress import print_table
+from decovln.core.progress import print_table, track
 from decovln.core.types import FrameRecord
 
 STRATEGIES = ["uniform", "recent", "voxel", "amr", "amr_streaming"]
@@ -68,6 +71,34 @@ def replay_ms(name: str, stream: list[FrameRecord], instruction: torch.Tensor, o
     return best
 
 
+def replay_store(root: str, name: str) -> None:
+    """Replay every episode of the demo store at ``root`` both ways; print the times and differences."""
+    from decovln.core.demos import EpisodeStore, expert_steps
+
+    store = EpisodeStore(root)
+    times, steps_total, differ = {"frame by frame": 0.0, "replay": 0.0}, 0, 0
+    for e in track(range(len(store)), f"replay {name}", unit="episode"):
+        episode = store.load(e)
+        steps = expert_steps(episode, 1, CHUNK)
+        if not steps:
+            continue
+        frames = [episode.frame(t) for t in range(max(steps) + 1)]
+        instruction = torch.nn.functional.normalize(torch.randn(frames[0].embedding.shape[0]), dim=0)
+        got = {}
+        for way in times:
+            memory = MEMORY.build({"name": name})
+            memory.reset(instruction)
+            start = time.perf_counter()
+            got[way] = (memory.replay(frames, steps) if way == "replay" else MemoryStrategy.replay(memory, frames, steps))
+            times[way] += time.perf_counter() - start
+        steps_total += len(steps)
+        differ += sum(got["replay"][t].indices != got["frame by frame"][t].indices for t in steps)
+    print_table(f"{name}: replay of {len(store)} recorded episodes, a selection at every expert step",
+                ["selections", "frame by frame, s", "replay, s", "ratio", "selections that differ"],
+                [[f"{steps_total:,}", f"{times['frame by frame']:.1f}", f"{times['replay']:.1f}",
+                  f"{times['frame by frame'] / max(times['replay'], 1e-9):.1f}x", str(differ)]])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--lengths", type=int, nargs="+", default=[50, 100, 200, 400, 1000])
@@ -75,8 +106,13 @@ def main() -> None:
     parser.add_argument("--dim", type=int, default=128)
     parser.add_argument("--res", type=int, default=64)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--store", help="a recorded demo store to replay both ways (see above)")
+    parser.add_argument("--store-memory", default="amr", help="the strategy --store replays with")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    if args.store:
+        replay_store(args.store, args.store_memory)
+        return
     instruction = torch.nn.functional.normalize(torch.randn(args.dim), dim=0)
     stream = frames(max(args.lengths), args.dim, args.res)
     results = {(name, n): measure(name, stream[:n], instruction, args.repeats) for name in STRATEGIES for n in args.lengths}
