@@ -72,6 +72,7 @@ def measure(runs: str, resolution: int, memory: str, steps: int, mode: str) -> d
     ctx = RunContext(Path(runs) / "run", Path(cfg.paths.cache), NoLogger())
     episode = episodes_for(cfg, ctx, "val_unseen")[0]
     parts = evaluation_job(cfg, ctx, step_limit=steps).build()
+    parts.policy.blind = False  # a walker that sees: the loop renders, encodes and remembers as for the vlm
     hook = LastHeld()
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     [result] = rollout(parts.sims, [episode], parts.policy, parts.make_memory, parts.encoder, hooks=[hook],

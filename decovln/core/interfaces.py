@@ -239,6 +239,13 @@ RECENT_FRAMES = 4
 """The newest frames (the current one included) the loop gives the policy apart from the memory."""
 
 
+def check_replay_steps(steps: Iterable[int], frames: Sequence[FrameRecord]) -> None:
+    """``MemoryStrategy.replay``'s steps must name frames it is given."""
+    bad = sorted(t for t in steps if not 0 <= t < len(frames))
+    if bad:
+        raise ValueError(f"replay: steps {bad[:5]} are not frames of the {len(frames)} given (t = 0..{len(frames) - 1})")
+
+
 class MemoryStrategy(ABC):
     """Chooses the historical memory frames of one episode.
 
@@ -284,6 +291,7 @@ class MemoryStrategy(ABC):
         Observes and selects frame by frame; a strategy may compute the selections at once, but must
         return what that loop returns (``decovln.testing.check_memory`` compares)."""
         wanted = set(steps)
+        check_replay_steps(wanted, frames)
         out: dict[int, MemorySelection] = {}
         for record in frames[: max(wanted, default=-1) + 1]:
             self.observe(record)
@@ -321,7 +329,8 @@ class Policy(ABC):
     ``needs_expert``: the loop fills ``PolicyContext.expert_action`` (reference policies).
     ``blind``: the policy reads no frame and no memory (random, forward, the expert): the loop has the
     simulator render nothing, encodes nothing and runs no memory strategy for it, except in episodes
-    whose frames are kept (videos) or that a hook records.
+    whose frames are kept (videos) or that a hook records (rendered and encoded; a memory only for a
+    hook that ``needs_memory``).
     ``sees_every_frame``: the loop asks the policy at every step at which it would decide, also when a
     hook overrides the action there (DAgger's expert steps), so a recurrent policy reads every frame.
     """

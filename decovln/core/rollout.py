@@ -212,7 +212,7 @@ def rollout(
         raise ValueError(f"action_steps={action_steps}: must be >= 1 (or None for the whole chunk)")
     hooks_need_frames = keep_all_frames or any(h.needs_all_frames for h in hooks)
     hooks_need_memory = any(h.needs_memory for h in hooks)
-    blind = policy.blind and not hooks_need_frames
+    blind = policy.blind and not (hooks_need_frames or hooks_need_memory)
     queue = deque(episodes)
     slots: list[SlotState | None] = [None] * len(sims)
     results: list[EpisodeResult] = []

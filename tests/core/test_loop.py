@@ -417,6 +417,18 @@ class ReadsMemory(Memories):
     needs_memory = True
 
 
+class OnlyReadsMemory(RolloutHook):
+    """Reads the memory, records no frame."""
+
+    needs_memory = True
+
+    def __init__(self):
+        self.selected = []
+
+    def on_end(self, slot, state, result, sim):
+        self.selected.append(state.memory is not None and bool(state.memory.select().indices))
+
+
 def test_a_blind_policy_recorded_by_a_hook_is_encoded_but_gets_a_memory_only_for_a_hook_that_reads_it(runs):
     cfg, ctx = setup(runs, "policy=forward", "memory=amr", "simulator.max_steps=20")
     episodes = episodes_for(cfg, ctx, "val_unseen")[:2]
@@ -424,4 +436,7 @@ def test_a_blind_policy_recorded_by_a_hook_is_encoded_but_gets_a_memory_only_for
     for hook, memory in ((Memories(), False), (ReadsMemory(), True)):
         rollout(parts.sims, episodes, ForwardPolicy(), parts.make_memory, parts.encoder, hooks=[hook])
         assert hook.had_memory == [memory] * len(episodes) and all(hook.embedded)
+    reader = OnlyReadsMemory()
+    rollout(parts.sims, episodes, ForwardPolicy(), parts.make_memory, parts.encoder, hooks=[reader])
+    assert reader.selected == [True] * len(episodes)  # encoded frames reached the memory
 

@@ -67,7 +67,7 @@ def test_amr_bounded_pool_matches_reference(seed: int) -> None:
 @pytest.mark.parametrize("seed", range(3))
 @pytest.mark.parametrize("lam,w_v", [(0.5, 0.5), (0.8, 0.2)])
 def test_amr_replay_of_an_episode_is_its_step_by_step_selection(seed: int, lam: float, w_v: float) -> None:
-    records, emb, instr = random_episode(150, seed)
+    records, emb, instr = random_episode(300, seed)  # more steps than one replay block
     records[60:75] = [dataclasses.replace(r, embedding=emb[60]) for r in records[60:75]]  # a static view: exact ties
     options = {"name": "amr", "k": 8, "lambda_r": lam, "w_v": w_v}
     memory = MEMORY.build(options)
@@ -78,7 +78,16 @@ def test_amr_replay_of_an_episode_is_its_step_by_step_selection(seed: int, lam: 
         stepwise[r.t] = memory.select().indices
     replayer = MEMORY.build(options)
     replayer.reset(torch.from_numpy(instr))
-    assert {t: s.indices for t, s in replayer.replay(records, range(150)).items()} == stepwise  # float for float
+    assert {t: s.indices for t, s in replayer.replay(records, range(300)).items()} == stepwise  # float for float
+
+
+@pytest.mark.parametrize("name", ["amr", "uniform"])
+def test_replay_of_steps_past_the_frames_is_refused_by_name(name: str) -> None:
+    records, _, instr = random_episode(10, 0)
+    memory = MEMORY.build({"name": name})
+    memory.reset(torch.from_numpy(instr))
+    with pytest.raises(ValueError, match=r"steps \[20\] are not frames of the 10 given"):
+        memory.replay(records, [5, 20])
 
 
 @pytest.mark.parametrize("seed", range(4))

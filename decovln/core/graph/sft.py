@@ -108,11 +108,9 @@ def chunk_samples(cfg: DictConfig, ctx: RunContext, store_dir: Path, policy: Tra
         return ChunkSamples(store, memory, encode, inflection_weight=options["inflection_weight"],
                             stride=options["stride"], features=features)
 
-    if features is None:
-        key = config_hash(options)
-    else:  # features of a policy that names its frame encoder (else not kept: they could differ)
-        features_key = policy.frame_features_key()
-        key = None if features_key is None else config_hash({**options, "features": f"{type(policy).__qualname__}:{features_key}"})
+    # the features by identity: FRAME_FEATURES hands the same object to a policy of the same frame
+    # encoder, and the kept samples hold it, so its id names no other features meanwhile
+    key = config_hash({**options, "features": None if features is None else id(features)})
     return REPLAYED.get(store, key, replay)
 
 

@@ -16,7 +16,7 @@ from collections.abc import Iterable, Sequence
 
 import torch
 
-from decovln.core.interfaces import MEMORY, MemoryStrategy
+from decovln.core.interfaces import MEMORY, MemoryStrategy, check_replay_steps
 from decovln.core.types import FrameRecord, MemorySelection
 from decovln.plugins.memory.bank import (
     EmbeddingBank,
@@ -25,6 +25,10 @@ from decovln.plugins.memory.bank import (
     check_positive_int,
     check_unit_interval,
 )
+
+
+REPLAY_BLOCK = 256
+"""Steps ``replay`` selects at once (its work arrays are ``REPLAY_BLOCK`` x the pool)."""
 
 
 def check_amr_options(strategy: str, k: int, lambda_r: float, w_v: float, eps: float) -> tuple[int, float, float, float]:
@@ -152,15 +156,17 @@ class AMRMemory(MemoryStrategy):
         wanted = sorted(set(steps))
         if self.pool_size is not None or not wanted:
             return super().replay(frames, wanted)
+        check_replay_steps(wanted, frames)
         for record in frames[: wanted[-1] + 1]:
             self.observe(record)
         pools = [max(0, t + 1 - self.recent_window) for t in wanted]
         out = {t: MemorySelection([]) for t, pool in zip(wanted, pools) if pool == 0}
         chosen = [(t, pool) for t, pool in zip(wanted, pools) if pool > 0]
-        if chosen:
-            emb, rel = self.bank.rows(0, max(pool for _, pool in chosen))
-            picks = greedy_amr_prefixes(emb, rel, [pool for _, pool in chosen], self.k, self.lambda_r, self.w_v, self.eps)
-            out.update({t: MemorySelection(sorted(p)) for (t, _), p in zip(chosen, picks)})
+        for block in range(0, len(chosen), REPLAY_BLOCK):  # [steps, pool] work arrays, bounded
+            part = chosen[block: block + REPLAY_BLOCK]
+            emb, rel = self.bank.rows(0, part[-1][1])
+            picks = greedy_amr_prefixes(emb, rel, [pool for _, pool in part], self.k, self.lambda_r, self.w_v, self.eps)
+            out.update({t: MemorySelection(sorted(p)) for (t, _), p in zip(part, picks)})
         return out
 
     def live_frames(self) -> range:

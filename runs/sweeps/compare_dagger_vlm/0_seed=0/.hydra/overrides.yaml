@@ -1,0 +1,3 @@
+- seed=0
+- +experiment=compare_dagger_vlm
+- paths.runs=runs
