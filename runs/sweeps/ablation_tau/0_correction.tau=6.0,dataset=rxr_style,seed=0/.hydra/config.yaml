@@ -259,6 +259,7 @@ ecf:
   trainer:
     max_epochs: 1
   optim: ${sft.optim}
+  lr_scale: 0.25
   data:
     batch_size: ${sft.data.batch_size}
     num_workers: 0

@@ -1,0 +1,5 @@
+- correction.tau=1.0
+- dataset=r2r_style
+- seed=1
+- +experiment=ablation_tau
+- paths.runs=runs

@@ -1,0 +1,5 @@
+- correction.tau=1.0
+- dataset=r2r_style
+- seed=2
+- +experiment=ablation_tau
+- paths.runs=runs

@@ -1,0 +1,3 @@
+- seed=1
+- +experiment=compare_dagger_vlm
+- paths.runs=runs

@@ -1,0 +1,3 @@
+- seed=2
+- +experiment=compare_dagger_vlm
+- paths.runs=runs
