@@ -1,0 +1,5 @@
+- correction.tau=1.0
+- dataset=rxr_style
+- seed=1
+- +experiment=ablation_tau
+- paths.runs=runs

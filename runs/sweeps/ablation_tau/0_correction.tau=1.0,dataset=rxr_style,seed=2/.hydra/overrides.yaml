@@ -1,0 +1,5 @@
+- correction.tau=1.0
+- dataset=rxr_style
+- seed=2
+- +experiment=ablation_tau
+- paths.runs=runs
