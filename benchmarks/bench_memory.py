@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Iterable
 
 import numpy as np
 import torch
 
 from decovln.core.interfaces import MEMORY, MemoryStrategy
 from decovln.core.progress import print_table, track
-from decovln.core.types import FrameRecord
+from decovln.core.types import FrameRecord, MemorySelection
 
 STRATEGIES = ["uniform", "recent", "voxel", "amr", "amr_streaming"]
 CHUNK = 4
@@ -57,18 +58,20 @@ def measure(name: str, stream: list[FrameRecord], instruction: torch.Tensor, rep
             "bytes": float(memory.nbytes)}
 
 
+def timed_replay(name: str, instruction: torch.Tensor, frames: list[FrameRecord], steps: Iterable[int],
+                 own: bool) -> tuple[dict[int, MemorySelection], float]:
+    """A fresh strategy's selections at ``steps`` and the seconds they took: its own ``replay``
+    (``own``) or the interface's frame-by-frame one."""
+    memory = MEMORY.build({"name": name})
+    memory.reset(instruction)
+    start = time.perf_counter()
+    out = memory.replay(frames, steps) if own else MemoryStrategy.replay(memory, frames, steps)
+    return out, time.perf_counter() - start
+
+
 def replay_ms(name: str, stream: list[FrameRecord], instruction: torch.Tensor, own: bool, repeats: int = 3) -> float:
-    """Milliseconds (best of ``repeats``) to replay ``stream`` with a selection after every frame:
-    the strategy's own ``replay`` (``own``) or the interface's frame-by-frame one."""
-    best = float("inf")
-    for _ in range(repeats):
-        memory = MEMORY.build({"name": name})
-        memory.reset(instruction)
-        replay = memory.replay if own else lambda frames, steps: MemoryStrategy.replay(memory, frames, steps)
-        start = time.perf_counter()
-        replay(stream, range(len(stream)))
-        best = min(best, 1e3 * (time.perf_counter() - start))
-    return best
+    """Milliseconds (best of ``repeats``) to replay ``stream`` with a selection after every frame."""
+    return 1e3 * min(timed_replay(name, instruction, stream, range(len(stream)), own)[1] for _ in range(repeats))
 
 
 def replay_store(root: str, name: str) -> None:
@@ -76,7 +79,7 @@ def replay_store(root: str, name: str) -> None:
     from decovln.core.demos import EpisodeStore, expert_steps
 
     store = EpisodeStore(root)
-    times, steps_total, differ = {"frame by frame": 0.0, "replay": 0.0}, 0, 0
+    seconds, steps_total, differ = {False: 0.0, True: 0.0}, 0, 0  # own replay?
     for e in track(range(len(store)), f"replay {name}", unit="episode"):
         episode = store.load(e)
         steps = expert_steps(episode, 1, CHUNK)
@@ -85,18 +88,15 @@ def replay_store(root: str, name: str) -> None:
         frames = [episode.frame(t) for t in range(max(steps) + 1)]
         instruction = torch.nn.functional.normalize(torch.randn(frames[0].embedding.shape[0]), dim=0)
         got = {}
-        for way in times:
-            memory = MEMORY.build({"name": name})
-            memory.reset(instruction)
-            start = time.perf_counter()
-            got[way] = (memory.replay(frames, steps) if way == "replay" else MemoryStrategy.replay(memory, frames, steps))
-            times[way] += time.perf_counter() - start
+        for own in seconds:
+            got[own], took = timed_replay(name, instruction, frames, steps, own)
+            seconds[own] += took
         steps_total += len(steps)
-        differ += sum(got["replay"][t].indices != got["frame by frame"][t].indices for t in steps)
+        differ += sum(got[True][t].indices != got[False][t].indices for t in steps)
     print_table(f"{name}: replay of {len(store)} recorded episodes, a selection at every expert step",
                 ["selections", "frame by frame, s", "replay, s", "ratio", "selections that differ"],
-                [[f"{steps_total:,}", f"{times['frame by frame']:.1f}", f"{times['replay']:.1f}",
-                  f"{times['frame by frame'] / max(times['replay'], 1e-9):.1f}x", str(differ)]])
+                [[f"{steps_total:,}", f"{seconds[False]:.1f}", f"{seconds[True]:.1f}",
+                  f"{seconds[False] / max(seconds[True], 1e-9):.1f}x", str(differ)]])
 
 
 def main() -> None:

@@ -226,7 +226,7 @@ def rollout(
         video = keep_frames(episode)
         keep_all = hooks_need_frames or video
         sees = keep_all or not blind  # a blind policy's episode renders, encodes and remembers nothing
-        remembers = sees and (not policy.blind or video or hooks_need_memory)  # recorded demos: no memory
+        remembers = not policy.blind or video or hooks_need_memory  # (each implies sees) recorded demos: no memory
         sims[i].set_observations(sees)
         obs, info = sims[i].reset(options={"episode": episode})
         memory = make_memory() if make_memory is not None and remembers else None

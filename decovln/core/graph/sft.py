@@ -96,8 +96,9 @@ def chunk_samples(cfg: DictConfig, ctx: RunContext, store_dir: Path, policy: Tra
     if policy is not None and bool(cfg.sft.optim.freeze_vision):
         features = cached_frame_features(policy, store)
     sequences = policy is not None and policy.trains_on == "sequences"
-    memory = memory_factory(resolved_dict(cfg.memory))
-    options = {"memory": resolved_dict(cfg.memory), "encoder": encoder.key(cfg), "sequences": sequences,
+    memory_cfg = resolved_dict(cfg.memory)
+    memory = memory_factory(memory_cfg)
+    options = {"memory": memory_cfg, "encoder": encoder.key(cfg), "sequences": sequences,
                "inflection_weight": float(cfg.sft.inflection_weight), "stride": None if sequences else int(cfg.sft.sample_stride)}
 
     def replay() -> Samples:

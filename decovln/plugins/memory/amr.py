@@ -94,14 +94,14 @@ def greedy_amr_prefixes(
             objective = score - (1.0 - lambda_r) * (w_v * max_sim + w_t / (min_dt + eps))
         objective[blocked] = -torch.inf
         best = torch.argmax(objective, dim=1)
-        active = [s for s, pool in enumerate(pools) if pool > i]
-        for s, j in zip(active, best[active].tolist()):
+        active = torch.tensor([s for s, pool in enumerate(pools) if pool > i])
+        picked = best[active]
+        for s, j in zip(active.tolist(), picked.tolist()):
             picks[s].append(j)
             sims, pool_emb = row_sims[s]
             torch.maximum(sims, torch.mv(pool_emb, frames[j]), out=sims)
-        rows_i = torch.tensor(active)
-        min_dt[rows_i] = torch.minimum(min_dt[rows_i], (times[None, :] - times[best[rows_i], None]).abs())
-        blocked[rows_i, best[rows_i]] = True
+        min_dt[active] = torch.minimum(min_dt[active], (times[None, :] - times[picked, None]).abs())
+        blocked[active, picked] = True
     return picks
 
 
