@@ -102,3 +102,12 @@ def test_frozen_vision_tower_gets_no_updates(tiny_vlm, samples, tmp_path):
 def test_bad_options_are_named():
     with pytest.raises(ValueError, match="lr_lmm"):
         OptimConfig.from_mapping({"lr_lmm": 1.0})
+
+
+def test_a_trainer_logs_no_cloud_logger_advertisement(caplog):
+    import lightning as L
+
+    with caplog.at_level(logging.INFO, logger="lightning.pytorch"):
+        L.Trainer(logger=False, enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False)
+    assert "GPU available" in caplog.text  # Lightning's own messages still pass
+    assert "litlogger" not in caplog.text

@@ -26,6 +26,17 @@ DATA_OPTIONS = ("batch_size", "num_workers", "augment", "seed")
 log = logging.getLogger(__name__)
 
 
+class _NoAdvertisement(logging.Filter):
+    """Drop Lightning's tip to install its cloud logger (every ``Trainer`` prints it): our loggers
+    are chosen by ``logger=``; Lightning's other messages pass."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "litlogger" not in record.getMessage()
+
+
+logging.getLogger("lightning.pytorch.utilities.rank_zero").addFilter(_NoAdvertisement())
+
+
 def fit(
     policy: TrainablePolicy,
     train_dataset: Dataset,
