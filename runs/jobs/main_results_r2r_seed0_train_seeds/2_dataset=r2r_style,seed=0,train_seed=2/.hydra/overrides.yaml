@@ -1,0 +1,5 @@
+- dataset=r2r_style
+- seed=0
+- +experiment=main_results
+- train_seed=2
+- paths.runs=runs

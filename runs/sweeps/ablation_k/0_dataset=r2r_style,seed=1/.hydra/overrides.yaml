@@ -1,4 +1,0 @@
-- +experiment=ablation_k
-- dataset=r2r_style
-- seed=1
-- paths.runs=runs

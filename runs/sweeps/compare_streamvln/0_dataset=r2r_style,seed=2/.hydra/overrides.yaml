@@ -1,4 +1,0 @@
-- +experiment=compare_streamvln
-- dataset=r2r_style
-- seed=2
-- paths.runs=runs
