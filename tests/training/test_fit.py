@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 
+import lightning as L
 import pytest
 import torch
 from training_helpers import make_samples
@@ -105,8 +106,6 @@ def test_bad_options_are_named():
 
 
 def test_a_trainer_logs_no_cloud_logger_advertisement(caplog):
-    import lightning as L
-
     with caplog.at_level(logging.INFO, logger="lightning.pytorch"):
         L.Trainer(logger=False, enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False)
     assert "GPU available" in caplog.text  # Lightning's own messages still pass
