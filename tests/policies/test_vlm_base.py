@@ -124,6 +124,27 @@ def test_selection_keeps_the_weights_that_succeed_on_the_held_out_houses(built_b
     assert all(torch.equal(weights[k].half(), start[k]) for k in start)
 
 
+def test_selection_reads_the_starting_weights_rollouts_another_sft_made(built_base, monkeypatch):
+    """A second ``train_seed`` fine-tunes again but rolls out only its own fine-tuned weights: the
+    starting weights' successes on the same held-out episodes come from the cache."""
+    folder, root, _ = built_base
+    monkeypatch.setattr(bases, "BASES_DIR", folder)
+    rolled, real = [], selection.run_rollouts
+
+    def recording(job, split, workers, description):
+        rolled.append(description)
+        return real(job, split, workers, description=description)
+
+    monkeypatch.setattr(selection, "run_rollouts", recording)
+    common = [*SMOKE, "task=sft", "policy.pretrained=base:tiny", "sft.select_episodes=2", "eval.num_workers=1"]
+    records = []
+    for seed in (11, 12):
+        out = run_task(compose_config([*common, f"train_seed={seed}"], runs_dir=root / "runs"), root / f"run-seed-{seed}")
+        records.append(json.loads((Path(out["path"]) / selection.SELECTION_FILE).read_text()))
+    assert rolled == ["sft: select, starting weights", "sft: select, fine-tuned", "sft: select, fine-tuned"]
+    assert records[0]["candidates"]["starting weights"] == records[1]["candidates"]["starting weights"]
+
+
 def test_selection_keeps_the_higher_success_rate_and_the_fine_tuned_weights_on_a_tie():
     def scores(start: float, tuned: float) -> dict:
         return {"starting weights": {"sr": start}, "fine-tuned": {"sr": tuned}}

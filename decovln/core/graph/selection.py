@@ -6,24 +6,33 @@ fine-tuned ones, through the one loop with its own memory strategy on ``N`` trai
 of the houses it held out (never ``eval.split``), and keeps the one with the higher success rate
 (a tie keeps the fine-tuned weights). ``selection.json`` in the artifact says what each scored and
 which was kept.
+
+A candidate's rollouts are a cache entry of their own (``selection-rollouts/``), keyed on the
+digest of its weights' files and on what the rollouts read, so starting weights that another SFT
+already rolled out on the same episodes (another ``train_seed``, a learning-bench variant) are read,
+not rolled out again.
 """
 
 from __future__ import annotations
 
+import functools
+import json
 from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig
 from torch.utils.data import Subset
 
-from decovln.core.artifacts import atomic_write_json
-from decovln.core.graph import episodes, rollouts
+from decovln.core.artifacts import artifact_path, atomic_write_json, build_once, building, config_hash, manifest
+from decovln.core.config import resolved_dict
+from decovln.core.graph import encoder, episodes, rollouts
 from decovln.core.parallel import run_rollouts
 from decovln.core.progress import print_table
 from decovln.core.tasks import RunContext
 from decovln.core.types import Episode
 
 SELECTION_FILE = "selection.json"
+ROLLOUTS_STAGE, SCORES_FILE = "selection-rollouts", "scores.json"
 CANDIDATES = ("starting weights", "fine-tuned")
 
 
@@ -58,16 +67,38 @@ def heldout_episodes(cfg: DictConfig, ctx: RunContext, samples: Any, val: Subset
     return [by_id[i] for i in ids[: selection_episodes(cfg)]]
 
 
+def rollouts_key(cfg: DictConfig, weights: Path, split: list[Episode]) -> dict[str, Any]:
+    """What a candidate's successes on ``split`` depend on: the digest of its weights' files; the
+    policy's options, its ``seed`` aside (it draws the initialisation, which the weights hold: a policy
+    with weights to keep decides deterministically); memory, simulator, expert and encoder; the
+    episodes; the step limit and the chunk execution."""
+    policy = {k: v for k, v in resolved_dict(cfg.policy).items() if k != "seed"}
+    return {"weights": config_hash(manifest(weights)), "policy": policy, "memory": resolved_dict(cfg.memory),
+            "simulator": resolved_dict(cfg.simulator), "expert": resolved_dict(cfg.expert),
+            "encoder": encoder.key(cfg), "episodes": episodes.key(cfg), "episode_ids": [e.episode_id for e in split],
+            "step_limit": episodes.step_limit(cfg, split), **rollouts.key(cfg)}
+
+
 def success_rates(cfg: DictConfig, ctx: RunContext, weights: dict[str, Path], split: list[Episode]) -> dict[str, dict[str, Any]]:
     """Each candidate's per-episode successes and SR on ``split``, rolled out as the evaluation rolls
-    its policy out (``cfg``'s memory, step limit and ``eval.action_steps``; no input ablated)."""
+    its policy out (``cfg``'s memory, step limit and ``eval.action_steps``; no input ablated), or read
+    from the cache when the same weights were rolled out on it before."""
     out: dict[str, dict[str, Any]] = {}
     for name, folder in weights.items():
+        key = rollouts_key(cfg, folder, split)
+        path = artifact_path(ctx.cache_dir, ROLLOUTS_STAGE, key)
+        build_once(path, functools.partial(_roll_out, cfg, ctx, folder, name, split, path, key))
+        out[name] = json.loads((path / SCORES_FILE).read_text())
+    return out
+
+
+def _roll_out(cfg: DictConfig, ctx: RunContext, folder: Path, name: str, split: list[Episode], path: Path,
+              key: dict[str, Any]) -> None:
+    with building(path, key) as tmp:
         job = rollouts.policy_job(cfg, ctx, folder, episodes.step_limit(cfg, split))
         results = run_rollouts(job, split, int(cfg.eval.num_workers), description=f"sft: select, {name}")
         successes = [float(r.metrics["sr"]) for r in results]
-        out[name] = {"sr": sum(successes) / max(1, len(successes)), "successes": successes}
-    return out
+        atomic_write_json(tmp / SCORES_FILE, {"sr": sum(successes) / max(1, len(successes)), "successes": successes})
 
 
 def choose(scores: dict[str, dict[str, Any]]) -> str:
