@@ -17,12 +17,21 @@ import decovln
 from decovln.core.artifacts import config_hash
 from decovln.core.encoders import STAGE as ENCODER_STAGE, encoder_key
 from decovln.core.episodes import STAGE as EPISODES_STAGE, episodes_key
-from decovln.core.graph import demos, ecf, eval as evaluation, sft, vlqa
+from decovln.core.graph import demos, ecf, eval as evaluation, selection, sft, vlqa
 from tests.conftest import compose_config
 
 # A trainable policy with a correction strategy, so every artifact of the graph has a key.
 BASE = ["scale=smoke", "logger=none", "policy=seq2seq", "memory=amr", "correction=trust_region"]
 KeyFn = Callable[[DictConfig, Path], Any]
+
+
+def weights(tmp: Path) -> Path:
+    """A candidate's weights folder for the selection's rollouts key (its files' digest enters it)."""
+    folder = tmp / "weights"
+    folder.mkdir(exist_ok=True)
+    (folder / "model.safetensors").write_bytes(b"weights")
+    return folder
+
 
 KEYS: dict[str, KeyFn] = {
     EPISODES_STAGE: lambda cfg, tmp: episodes_key(cfg),
@@ -33,10 +42,12 @@ KEYS: dict[str, KeyFn] = {
     "ecf": lambda cfg, tmp: ecf.key(cfg),
     "vlqa": lambda cfg, tmp: vlqa.key(cfg),
     "eval": lambda cfg, tmp: evaluation.key(cfg, ["ep0", "ep1"], 100, None),
+    "selection-rollouts": lambda cfg, tmp: selection.rollouts_key(cfg, weights(tmp), ["ep0", "ep1"], 100),
 }
 ALL = tuple(KEYS)
 TRAINED = ("sft", "correction", "ecf", "eval")
-FROM_EPISODES = ("episodes", "encoder", "demos", *TRAINED)
+ROLLED = "selection-rollouts"  # a candidate's held-out rollouts: its weights' digest holds what training drew
+FROM_EPISODES = ("episodes", "encoder", "demos", *TRAINED, ROLLED)
 
 # override -> the artifacts whose content it changes (and so whose key must change); every other
 # artifact's key must stay (a key covers what changes the content, and nothing else).
@@ -48,13 +59,13 @@ CHANGES: dict[str, tuple[str, ...]] = {
     "dataset=rxr_style": FROM_EPISODES,
     "dataset.invalid=skip": FROM_EPISODES,
     "simulator.num_train_scenes=4": ALL,             # simulator options that change the scenes
-    "simulator.forward_noise=0.1": ("eval", "vlqa"),  # step noise: only runs that step with it
-    "expert.goal_radius=0.4": ("episodes", "demos", *TRAINED),  # ground truth, demos, labels
-    "encoder.hidden_size=64": ("encoder", "demos", *TRAINED),
+    "simulator.forward_noise=0.1": ("eval", "vlqa", ROLLED),  # step noise: only runs that step with it
+    "expert.goal_radius=0.4": ("episodes", "demos", *TRAINED, ROLLED),  # ground truth, demos, labels
+    "encoder.hidden_size=64": ("encoder", "demos", *TRAINED, ROLLED),
     "collect.noise=0.1": ("demos", *TRAINED),
-    "memory.k=4": TRAINED,                           # memory options
-    "memory=uniform": TRAINED,
-    "policy.hidden=64": TRAINED,                     # policy options
+    "memory.k=4": (*TRAINED, ROLLED),                # memory options
+    "memory=uniform": (*TRAINED, ROLLED),
+    "policy.hidden=64": (*TRAINED, ROLLED),          # policy options
     "sft.inflection_weight=2.0": TRAINED,
     "trainer.max_epochs=3": TRAINED,
     "correction.tau=1.0": ("correction", "ecf", "eval"),

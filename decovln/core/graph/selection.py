@@ -32,7 +32,7 @@ from decovln.core.tasks import RunContext
 from decovln.core.types import Episode
 
 SELECTION_FILE = "selection.json"
-ROLLOUTS_STAGE, SCORES_FILE = "selection-rollouts", "scores.json"
+SCORES_FILE = "scores.json"
 CANDIDATES = ("starting weights", "fine-tuned")
 
 
@@ -67,16 +67,16 @@ def heldout_episodes(cfg: DictConfig, ctx: RunContext, samples: Any, val: Subset
     return [by_id[i] for i in ids[: selection_episodes(cfg)]]
 
 
-def rollouts_key(cfg: DictConfig, weights: Path, split: list[Episode]) -> dict[str, Any]:
-    """What a candidate's successes on ``split`` depend on: the digest of its weights' files; the
+def rollouts_key(cfg: DictConfig, weights: Path, episode_ids: list[str], step_limit: int | None) -> dict[str, Any]:
+    """What a candidate's successes on the episodes ``episode_ids`` depend on: the digest of its weights' files; the
     policy's options, its ``seed`` aside (it draws the initialisation, which the weights hold: a policy
     with weights to keep decides deterministically); memory, simulator, expert and encoder; the
     episodes; the step limit and the chunk execution."""
     policy = {k: v for k, v in resolved_dict(cfg.policy).items() if k != "seed"}
     return {"weights": config_hash(manifest(weights)), "policy": policy, "memory": resolved_dict(cfg.memory),
             "simulator": resolved_dict(cfg.simulator), "expert": resolved_dict(cfg.expert),
-            "encoder": encoder.key(cfg), "episodes": episodes.key(cfg), "episode_ids": [e.episode_id for e in split],
-            "step_limit": episodes.step_limit(cfg, split), **rollouts.key(cfg)}
+            "encoder": encoder.key(cfg), "episodes": episodes.key(cfg), "episode_ids": episode_ids,
+            "step_limit": step_limit, **rollouts.key(cfg)}
 
 
 def success_rates(cfg: DictConfig, ctx: RunContext, weights: dict[str, Path], split: list[Episode]) -> dict[str, dict[str, Any]]:
@@ -85,8 +85,8 @@ def success_rates(cfg: DictConfig, ctx: RunContext, weights: dict[str, Path], sp
     from the cache when the same weights were rolled out on it before."""
     out: dict[str, dict[str, Any]] = {}
     for name, folder in weights.items():
-        key = rollouts_key(cfg, folder, split)
-        path = artifact_path(ctx.cache_dir, ROLLOUTS_STAGE, key)
+        key = rollouts_key(cfg, folder, [e.episode_id for e in split], episodes.step_limit(cfg, split))
+        path = artifact_path(ctx.cache_dir, "selection-rollouts", key)
         build_once(path, functools.partial(_roll_out, cfg, ctx, folder, name, split, path, key))
         out[name] = json.loads((path / SCORES_FILE).read_text())
     return out
