@@ -1,0 +1,4 @@
+- dataset=r2r_style
+- seed=1
+- +experiment=compare_streamvln
+- paths.runs=runs
