@@ -1,0 +1,5 @@
+- dataset=r2r_style
+- seed=1
+- +experiment=main_results
+- train_seed=2
+- paths.runs=runs
