@@ -73,11 +73,8 @@ def key(cfg: DictConfig, episode_ids: list[str], limit: int | None, ablate: str 
     own key (dataset and simulator that generated them), the split and its episode ids, the step
     limit, the ablation, the seeds, the format of the records and, when set, ``eval.action_steps``
     (absent at its default, so the keys of whole-chunk evaluations stay what they were)."""
-    out = {"policy": policy.key(cfg), "memory": resolved_dict(cfg.memory), "simulator": resolved_dict(cfg.simulator),
-           "expert": resolved_dict(cfg.expert), "episodes": episodes.key(cfg), "split": cfg.eval.split,
-           "episode_ids": episode_ids, "step_limit": limit, "ablate": ablate, **seed_key(cfg),
-           "records": RECORD_FORMAT}
-    return {**out, **rollouts.key(cfg)}
+    return {"policy": policy.key(cfg), **rollouts.parts_key(cfg), "split": cfg.eval.split, "episode_ids": episode_ids,
+            "step_limit": limit, "ablate": ablate, **seed_key(cfg), "records": RECORD_FORMAT}
 
 
 def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict[str, Any]:

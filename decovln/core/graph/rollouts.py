@@ -10,7 +10,7 @@ from omegaconf import DictConfig
 
 from decovln.core.builders import rollout_parts
 from decovln.core.config import resolved_dict
-from decovln.core.graph import encoder
+from decovln.core.graph import encoder, episodes
 from decovln.core.parallel import RolloutJob
 from decovln.core.tasks import RunContext
 
@@ -30,6 +30,13 @@ def key(cfg: DictConfig) -> dict[str, int]:
     """The rollout options for a cache key: ``action_steps`` only when set (keys as before it existed)."""
     steps = action_steps(cfg)
     return {} if steps is None else {"action_steps": steps}
+
+
+def parts_key(cfg: DictConfig) -> dict:
+    """What a rollout reads besides its policy, episode ids and step limit, for a cache key: memory,
+    simulator, expert, the episodes' own key and the rollout options (``key``)."""
+    return {"memory": resolved_dict(cfg.memory), "simulator": resolved_dict(cfg.simulator),
+            "expert": resolved_dict(cfg.expert), "episodes": episodes.key(cfg), **key(cfg)}
 
 
 def policy_job(cfg: DictConfig, ctx: RunContext, checkpoint: str | Path | None, step_limit: int | None,

@@ -73,10 +73,8 @@ def rollouts_key(cfg: DictConfig, weights: Path, episode_ids: list[str], step_li
     with weights to keep decides deterministically); memory, simulator, expert and encoder; the
     episodes; the step limit and the chunk execution."""
     policy = {k: v for k, v in resolved_dict(cfg.policy).items() if k != "seed"}
-    return {"weights": config_hash(manifest(weights)), "policy": policy, "memory": resolved_dict(cfg.memory),
-            "simulator": resolved_dict(cfg.simulator), "expert": resolved_dict(cfg.expert),
-            "encoder": encoder.key(cfg), "episodes": episodes.key(cfg), "episode_ids": episode_ids,
-            "step_limit": step_limit, **rollouts.key(cfg)}
+    return {"weights": config_hash(manifest(weights)), "policy": policy, "encoder": encoder.key(cfg),
+            **rollouts.parts_key(cfg), "episode_ids": episode_ids, "step_limit": step_limit}
 
 
 def success_rates(cfg: DictConfig, ctx: RunContext, weights: dict[str, Path], split: list[Episode]) -> dict[str, dict[str, Any]]:
@@ -84,18 +82,19 @@ def success_rates(cfg: DictConfig, ctx: RunContext, weights: dict[str, Path], sp
     its policy out (``cfg``'s memory, step limit and ``eval.action_steps``; no input ablated), or read
     from the cache when the same weights were rolled out on it before."""
     out: dict[str, dict[str, Any]] = {}
+    limit = episodes.step_limit(cfg, split)
     for name, folder in weights.items():
-        key = rollouts_key(cfg, folder, [e.episode_id for e in split], episodes.step_limit(cfg, split))
+        key = rollouts_key(cfg, folder, [e.episode_id for e in split], limit)
         path = artifact_path(ctx.cache_dir, "selection-rollouts", key)
-        build_once(path, functools.partial(_roll_out, cfg, ctx, folder, name, split, path, key))
+        build_once(path, functools.partial(_roll_out, cfg, ctx, folder, name, split, limit, path, key))
         out[name] = json.loads((path / SCORES_FILE).read_text())
     return out
 
 
-def _roll_out(cfg: DictConfig, ctx: RunContext, folder: Path, name: str, split: list[Episode], path: Path,
-              key: dict[str, Any]) -> None:
+def _roll_out(cfg: DictConfig, ctx: RunContext, folder: Path, name: str, split: list[Episode], limit: int | None,
+              path: Path, key: dict[str, Any]) -> None:
     with building(path, key) as tmp:
-        job = rollouts.policy_job(cfg, ctx, folder, episodes.step_limit(cfg, split))
+        job = rollouts.policy_job(cfg, ctx, folder, limit)
         results = run_rollouts(job, split, int(cfg.eval.num_workers), description=f"sft: select, {name}")
         successes = [float(r.metrics["sr"]) for r in results]
         atomic_write_json(tmp / SCORES_FILE, {"sr": sum(successes) / max(1, len(successes)), "successes": successes})
