@@ -369,10 +369,13 @@ class TrainablePolicy(Policy):
     ``"episodes"`` (one sample per demo episode with a target per step, ``EpisodeSamples``, for
     recurrent policies; they need ``frame_features``) or ``"sequences"`` (one stream-packed
     ``EpisodeSequence`` per episode holding all of its chunk decisions, ``SequenceSamples``). A class
-    sets it, or an instance, when an option decides.
+    sets it, or an instance, when an option decides. ``training_options``: the options that act only
+    while training (a regulariser), not on what trained weights decide: the keys of rollouts leave
+    them out, and the SFT's key holds one only when it is set (not 0, false or null).
     """
 
     trains_on: str = "chunks"
+    training_options: tuple[str, ...] = ()
 
     @property
     @abstractmethod

@@ -146,3 +146,16 @@ def test_ecf_lr_scale_1_keeps_the_keys_from_before_it_and_scales_both_rates(base
     assert scaled["lr_lm"] == cfg.sft.optim.lr_lm * 0.1 and scaled["lr_vision"] == cfg.sft.optim.lr_vision * 0.1
     with pytest.raises(ValueError, match="ecf.lr_scale=0"):
         ecf.optim(with_override(cfg, tmp, "ecf.lr_scale=0"))
+
+
+def test_a_training_option_enters_the_training_keys_only_when_set(tmp_path):
+    """``history_dropout`` (a ``training_options`` entry of ``vlm``): unset, the keys are those
+    from before the option existed; set, every trained artifact's key changes, and the selection's
+    rollouts (the weights' digest holds what training did) keep theirs."""
+    cfg = compose_config([*BASE[:2], "policy=vlm", "memory=amr", "correction=trust_region"], runs_dir=tmp_path)
+    without = copy.deepcopy(cfg)
+    OmegaConf.set_struct(without, False)
+    del without.policy["history_dropout"]
+    assert cfg.policy.history_dropout == 0.0 and keys(without, tmp_path) == keys(cfg, tmp_path)
+    before, after = keys(cfg, tmp_path), keys(with_override(cfg, tmp_path, "policy.history_dropout=0.3"), tmp_path)
+    assert {name for name in KEYS if after[name] != before[name]} == set(TRAINED)

@@ -111,6 +111,48 @@ def test_the_instruction_and_the_history_window_reach_the_decisions(packed, stre
     assert not torch.allclose(after[3], before[3]) and not torch.allclose(after[4], before[4])
 
 
+def answer_logits_in_training(policy: VLMPolicy, seq: EpisodeSequence, dropout: float) -> torch.Tensor:
+    """``first_answer_logits`` of the training forward (``history_dropout`` applies there only)."""
+    batch = policy.collate([seq])
+    policy.history_dropout = dropout
+    try:
+        policy.model.train()
+        with torch.no_grad():
+            logits = policy._packed_logits(batch)
+    finally:
+        policy.history_dropout = 0.0
+        policy.model.eval()
+    decision = batch["label_decision"]
+    return logits[[int((decision == i).nonzero()[0]) for i in range(len(seq.decisions))]]
+
+
+def test_history_dropout_hides_the_executed_actions_in_training_only(packed, stream):
+    history, actions, masks = stream
+    changed = tuple(a % 3 + 1 if t in (3, 20) else a for t, a in enumerate(actions))
+    own, other = sequence(history, actions, masks), sequence(history, changed, masks)
+    # dropped for every decision: the actions never reach an answer, whatever they were
+    torch.testing.assert_close(answer_logits_in_training(packed, other, 1.0), answer_logits_in_training(packed, own, 1.0))
+    # in eval mode the option does nothing: every decision after step 3 reads the changed actions
+    packed.history_dropout = 1.0
+    try:
+        before, after = first_answer_logits(packed, own), first_answer_logits(packed, other)
+    finally:
+        packed.history_dropout = 0.0
+    assert not any(torch.allclose(after[i], before[i]) for i in range(1, len(DECISIONS)))
+    # at 0.5 each decision draws once: some read the actions, some do not
+    torch.manual_seed(0)
+    half = answer_logits_in_training(packed, other, 0.5)
+    hidden = [torch.allclose(half[i], answer_logits_in_training(packed, other, 1.0)[i]) for i in range(1, len(DECISIONS))]
+    assert any(hidden) and not all(hidden)
+
+
+def test_history_dropout_needs_packing_and_a_probability():
+    with pytest.raises(ValueError, match="history_dropout=0.5 .*packing=true"):
+        VLMPolicy(corpus=INSTRUCTIONS, history=8, history_dropout=0.5, **TINY)
+    with pytest.raises(ValueError, match=r"history_dropout=1.5 must be in \[0, 1\]"):
+        VLMPolicy(corpus=INSTRUCTIONS, packing=True, history=8, history_dropout=1.5, **TINY)
+
+
 def test_act_is_independent_of_batching_and_streams_stay_bounded(packed, stream):
     history, actions, masks = stream
     first, second = contexts(history, actions, masks, "a"), contexts(frames(2, STEPS + 1), actions, masks, "b")

@@ -13,6 +13,8 @@ history: 0               # the last N executed actions shown in the prompt (0: n
 instruction_position: before  # before the visual context (the paper) | after it, last before the answer
 max_instruction_tokens: 512  # longer instructions are cut (with a warning naming how many tokens)
 instruction_loss: 0.0    # weight of next-token prediction on the instruction beside the answer loss (training only)
+history_dropout: 0.0     # training only, packing=true: the probability that a decision is trained without the executed
+                         #   actions it reads (its history), so that it learns from instruction and frames
 packing: false           # true: stream-packed, one sequence per episode supervises every step's decision, the memory
                          #   selection is the attention mask, each frame's keys are computed once (vlm/packing.py);
                          #   false: the paper's per-decision prompt. Set per scale in conf/sizes/vlm/

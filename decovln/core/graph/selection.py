@@ -26,6 +26,7 @@ from torch.utils.data import Subset
 from decovln.core.artifacts import artifact_path, atomic_write_json, build_once, building, config_hash, manifest
 from decovln.core.config import resolved_dict
 from decovln.core.graph import encoder, episodes, rollouts
+from decovln.core.interfaces import POLICIES
 from decovln.core.parallel import run_rollouts
 from decovln.core.progress import print_table
 from decovln.core.tasks import RunContext
@@ -69,10 +70,12 @@ def heldout_episodes(cfg: DictConfig, ctx: RunContext, samples: Any, val: Subset
 
 def rollouts_key(cfg: DictConfig, weights: Path, episode_ids: list[str], step_limit: int | None) -> dict[str, Any]:
     """What a candidate's successes on the episodes ``episode_ids`` depend on: the digest of its weights' files; the
-    policy's options, its ``seed`` aside (it draws the initialisation, which the weights hold: a policy
-    with weights to keep decides deterministically); memory, simulator, expert and encoder; the
-    episodes; the step limit and the chunk execution."""
-    policy = {k: v for k, v in resolved_dict(cfg.policy).items() if k != "seed"}
+    policy's options but those of training alone (``seed`` draws the initialisation, which the weights
+    hold, and a policy with weights to keep decides deterministically; its ``training_options`` act
+    only in training); memory, simulator, expert and encoder; the episodes; the step limit and the
+    chunk execution."""
+    training_only = {"seed", *getattr(POLICIES.get(cfg.policy.name), "training_options", ())}
+    policy = {k: v for k, v in resolved_dict(cfg.policy).items() if k not in training_only}
     return {"weights": config_hash(manifest(weights)), "policy": policy, "encoder": encoder.key(cfg),
             **rollouts.parts_key(cfg), "episode_ids": episode_ids, "step_limit": step_limit}
 

@@ -41,7 +41,7 @@ def is_trainable(cfg: DictConfig) -> bool:
 
 
 def key(cfg: DictConfig) -> dict[str, Any]:
-    """Demos, memory, policy (``packing`` only when set), the SFT options (``select_episodes`` and
+    """Demos, memory, policy (``packing`` and its ``training_options`` only when set), the SFT options (``select_episodes`` and
     the selection's rollout options only when it selects), the trainer options that change the
     weights, the seeds; and the packaged base the policy starts from (``policy.pretrained=base:<name>``),
     by its own key."""
@@ -49,6 +49,9 @@ def key(cfg: DictConfig) -> dict[str, Any]:
     policy = resolved_dict(cfg.policy)
     if policy.get("packing") is False:  # the per-decision prompt: keys as before the option existed
         del policy["packing"]
+    for name in getattr(POLICIES.get(cfg.policy.name), "training_options", ()):  # unset: keys as before the option existed
+        if not policy.get(name):
+            policy.pop(name, None)
     sft = {k: v for k, v in resolved_dict(cfg.sft).items() if k != "resume"}
     if not policy.get("packing"):  # read only by a stream-packed policy
         sft.pop("sequence_batch_size", None)

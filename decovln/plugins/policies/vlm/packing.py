@@ -14,7 +14,7 @@ and each block of queries attends to exactly what the rollout gives the policy:
     actions      -> prefix, earlier actions (causal)
     answer at t  -> prefix, the pooled tokens of the frames the memory selects at t (its token mask
                     applied), the full tokens of frames t-3..t, the last ``history`` actions before
-                    t, its own block (causal)
+                    t (which training may hide: ``policy.history_dropout``), its own block (causal)
 
 A frame's keys and values therefore never depend on the decision that reads them: training runs
 all of an episode's decisions in one forward pass, and inference computes each frame's keys once
@@ -49,6 +49,14 @@ class Group:
     k: torch.Tensor
     mask: torch.Tensor
     start: int = -1
+    droppable: torch.Tensor | None = None  # [G, K]: the keys training may hide from a block (history dropout)
+
+    def drop(self, p: float, generator: torch.Generator | None = None) -> "Group":
+        """The group with each block's droppable keys hidden at probability ``p`` (one draw per block)."""
+        if self.droppable is None or p <= 0:
+            return self
+        hidden = self.droppable & (torch.rand(len(self.q), generator=generator, device=self.q.device) < p)[:, None]
+        return Group(self.q, self.k, self.mask & ~hidden[:, None, :], self.start)
 
 
 @dataclass
@@ -130,7 +138,7 @@ class PlanBuilder:
         self.length = 0
         self._external: list[KV] = []
         self._external_length = 0
-        self._blocks: dict[str, list[tuple[np.ndarray, np.ndarray]]] = defaultdict(list)
+        self._blocks: dict[str, list[tuple[np.ndarray, np.ndarray, int]]] = defaultdict(list)
 
     def new(self, count: int) -> np.ndarray:
         """Row positions for ``count`` new tokens."""
@@ -145,11 +153,14 @@ class PlanBuilder:
         self._external_length += kv.shape[3]
         return -1 - np.arange(start, self._external_length)
 
-    def block(self, kind: str, queries: np.ndarray, keys: Sequence[np.ndarray] = ()) -> np.ndarray:
+    def block(self, kind: str, queries: np.ndarray, keys: Sequence[np.ndarray] = (), droppable: int = 0) -> np.ndarray:
         """Queries (row positions) that attend to ``keys`` and causally to themselves; returns the
-        block's full key references (``keys`` then the queries)."""
+        block's full key references (``keys`` then the queries). The last ``droppable`` of ``keys``
+        are those training may hide from the block (``Group.drop``)."""
         refs = np.concatenate([*keys, queries]).astype(np.int64) if len(keys) else np.asarray(queries, np.int64)
-        self._blocks[kind].append((np.asarray(queries, np.int64), refs))
+        if not 0 <= droppable <= len(refs) - len(queries):
+            raise ValueError(f"packed plan: {droppable} droppable keys of a block with {len(refs) - len(queries)} keys")
+        self._blocks[kind].append((np.asarray(queries, np.int64), refs, droppable))
         return refs
 
     def resolve(self, refs: np.ndarray) -> np.ndarray:
@@ -159,21 +170,24 @@ class PlanBuilder:
     def build(self, capture: bool = False, device: torch.device | str = "cpu") -> Plan:
         groups, order = [], []
         for blocks in self._blocks.values():
-            n, width_q, width_k = len(blocks), max(len(q) for q, _ in blocks), max(len(k) for _, k in blocks)
+            n, width_q, width_k = len(blocks), max(len(q) for q, _, _ in blocks), max(len(k) for _, k, _ in blocks)
             q = np.full((n, width_q), -1, np.int64)
             k = np.zeros((n, width_k), np.int64)
             mask = np.zeros((n, width_q, width_k), bool)
-            for i, (queries, refs) in enumerate(blocks):
+            droppable = np.zeros((n, width_k), bool)
+            for i, (queries, refs, drops) in enumerate(blocks):
                 own = len(refs) - len(queries)
                 q[i, : len(queries)] = queries
                 k[i, : len(refs)] = self.resolve(refs)
                 mask[i, : len(queries), :own] = True
+                droppable[i, own - drops: own] = True
                 mask[i, : len(queries), own: len(refs)] = np.tril(np.ones((len(queries), len(queries)), bool))
                 mask[i, len(queries):, 0] = True  # padding rows read one key (no all-masked row), then are dropped
             valid = q[q >= 0]
             order.append(valid)
             start = int(q[0, 0]) if valid.size == q.size and np.array_equal(valid, np.arange(q[0, 0], q[0, 0] + q.size)) else -1
-            groups.append(Group(torch.from_numpy(q).to(device), torch.from_numpy(k).to(device), torch.from_numpy(mask).to(device), start))
+            groups.append(Group(torch.from_numpy(q).to(device), torch.from_numpy(k).to(device), torch.from_numpy(mask).to(device), start,
+                                torch.from_numpy(droppable).to(device) if droppable.any() else None))
         order = np.concatenate(order) if order else np.zeros(0, np.int64)
         if len(order) != self.length or len(np.unique(order)) != self.length:
             raise ValueError(f"packed plan: {self.length} tokens but {len(order)} queries ({len(np.unique(order))} distinct); "

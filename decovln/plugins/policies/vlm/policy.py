@@ -65,6 +65,8 @@ IGNORE = -100
 
 @POLICIES.register("vlm")
 class VLMPolicy(TrainablePolicy):
+    training_options = ("history_dropout",)
+
     def __init__(
         self,
         corpus: Sequence[str] | None = None,
@@ -75,6 +77,7 @@ class VLMPolicy(TrainablePolicy):
         max_instruction_tokens: int = 512,
         instruction_position: str = "before",
         instruction_loss: float = 0.0,
+        history_dropout: float = 0.0,
         packing: bool = False,
         vision_init: str | None = None,
         image_size: int = 64,
@@ -99,6 +102,11 @@ class VLMPolicy(TrainablePolicy):
             raise ValueError(f"policy 'vlm': pool={pool} must be >= 1")
         if instruction_loss < 0:
             raise ValueError(f"policy 'vlm': instruction_loss={instruction_loss} must be >= 0 (0: answers only)")
+        if not 0 <= history_dropout <= 1:
+            raise ValueError(f"policy 'vlm': history_dropout={history_dropout} must be in [0, 1] (0: always the history)")
+        if history_dropout and not packing:
+            raise ValueError(f"policy 'vlm': history_dropout={history_dropout} hides the executed actions from a packed "
+                             "decision; it needs packing=true")
         if pretrained is not None and vision_init not in (None, "encoder"):
             raise ValueError(f"policy 'vlm': give pretrained={pretrained!r} or vision_init={vision_init!r}, not both")
         if pretrained is not None:
@@ -144,6 +152,7 @@ class VLMPolicy(TrainablePolicy):
             "instruction_loss": float(instruction_loss), "image_mean": list(image_mean),
             "image_std": list(image_std), "dtype": dtype, "packing": bool(packing),
         }
+        self.history_dropout = float(history_dropout)  # training only: not saved with the weights
         self.frame_cache = FrameTokenCache(self._features, self._pool_frame, self._memory_keep)
         self.frames_encoded = 0
         self.trains_on = "sequences" if packing else "chunks"
@@ -476,9 +485,9 @@ class VLMPolicy(TrainablePolicy):
                 keys += [layout.memory_part(rows[m], self.memory_keep_mask(None if d.token_mask is None else d.token_mask[i]))
                          for i, m in enumerate(d.memory)]
                 keys += [rows[j][: layout.full] for j in range(max(0, d.t - RECENT_FRAMES + 1), d.t + 1)]
-                keys += acts[history_start(d.t, history): d.t]
+                seen = acts[history_start(d.t, history): d.t]
                 block = add(self.packed_tail + answer[:-1], layout.action_start(len(prefix_ids), d.t))
-                b.block("answer", block, keys)
+                b.block("answer", block, keys + seen, droppable=sum(len(a) for a in seen))
                 label_pos += list(block[len(self.packed_tail) - 1:])
                 labels += answer
                 weights += answer_weights
@@ -494,16 +503,21 @@ class VLMPolicy(TrainablePolicy):
         }
         for i, g in enumerate(plan.groups):
             out.update({f"group{i}_q": g.q, f"group{i}_k": g.k, f"group{i}_mask": g.mask, f"group{i}_start": torch.tensor(g.start)})
+            if g.droppable is not None:
+                out[f"group{i}_droppable"] = g.droppable
         if plan.inverse is not None:
             out["inverse"] = plan.inverse
         return out
 
     def _packed_logits(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """Logits at every labelled position of a packed batch ``[labels, vocab]`` (float32)."""
+        """Logits at every labelled position of a packed batch ``[labels, vocab]`` (float32); in
+        training each decision is denied its executed actions at probability ``history_dropout``."""
         groups = []
         while f"group{len(groups)}_q" in batch:
             i = len(groups)
-            groups.append(Group(batch[f"group{i}_q"], batch[f"group{i}_k"], batch[f"group{i}_mask"], int(batch[f"group{i}_start"])))
+            group = Group(batch[f"group{i}_q"], batch[f"group{i}_k"], batch[f"group{i}_mask"], int(batch[f"group{i}_start"]),
+                          batch.get(f"group{i}_droppable"))
+            groups.append(group.drop(self.history_dropout) if self._model.training else group)
         cached = "features" in batch
         visual = self.packed_visual(batch["features" if cached else "frames"], features=cached)
         plan = Plan(groups, inverse=batch.get("inverse"))
