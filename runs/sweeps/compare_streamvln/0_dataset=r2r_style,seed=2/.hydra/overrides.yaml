@@ -1,0 +1,4 @@
+- dataset=r2r_style
+- seed=2
+- +experiment=compare_streamvln
+- paths.runs=runs
