@@ -126,6 +126,7 @@ def answer_logits_in_training(policy: VLMPolicy, seq: EpisodeSequence, dropout: 
     return logits[[int((decision == i).nonzero()[0]) for i in range(len(seq.decisions))]]
 
 
+@pytest.mark.parametrize("packed", [2], indirect=True)  # pooling plays no part
 def test_history_dropout_hides_the_executed_actions_in_training_only(packed, stream):
     history, actions, masks = stream
     changed = tuple(a % 3 + 1 if t in (3, 20) else a for t, a in enumerate(actions))

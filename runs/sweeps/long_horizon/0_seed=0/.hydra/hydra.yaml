@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: runs/sweeps/long_horizon/0_seed=2
+    dir: ${paths.runs}/${task.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:
     dir: ${paths.runs}/multirun/${experiment_name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
@@ -105,7 +105,7 @@ hydra:
       - file
     disable_existing_loggers: false
   env: {}
-  mode: RUN
+  mode: MULTIRUN
   searchpath: []
   callbacks:
     sweep_report:
@@ -113,18 +113,17 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir='runs/sweeps/long_horizon/0_seed=2'
-    - hydra.mode=RUN
+    - hydra.mode=MULTIRUN
     task:
+    - seed=0
     - +experiment=long_horizon
-    - seed=2
     - paths.runs=runs
   job:
     name: __main__
     chdir: false
-    override_dirname: +experiment=long_horizon,seed=2
-    id: ???
-    num: ???
+    override_dirname: +experiment=long_horizon,seed=0
+    id: '0'
+    num: 0
     config_name: config
     env_set: {}
     env_copy: []
@@ -151,7 +150,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/sweeps/long_horizon/0_seed=2
+    output_dir: runs/multirun/long_horizon/2026-12-23/21-46-40/0_+experiment=long_horizon,seed=0
     choices:
       experiment: long_horizon
       scale: small

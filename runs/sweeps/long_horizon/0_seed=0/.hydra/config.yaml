@@ -1,4 +1,5 @@
-seed: 2
+seed: 0
+train_seed: ${seed}
 experiment_name: long_horizon
 scale_name: small
 sweep: null
@@ -92,6 +93,7 @@ dataset:
   pool_size: 500
   pool_min_length: 5.0
   pool_max_length: 25.0
+  goal_clearance: 3.0
 encoder:
   name: tiny_clip
   image_size: ${simulator.resolution}
@@ -127,13 +129,15 @@ memory:
   recent_window: 4
 policy:
   name: vlm
-  pretrained: base:vlm_small
+  pretrained: base:vlm_small_weighted
   vocabulary: symbols
   pool: 2
   history: 32
   instruction_position: before
   max_instruction_tokens: 512
   instruction_loss: 0.0
+  history_dropout: 0.0
+  packing: true
   vision_init: encoder
   image_size: 64
   patch_size: 16
@@ -155,15 +159,16 @@ policy:
   - 0.5
   dtype: float32
   device: auto
-  seed: ${seed}
+  seed: ${train_seed}
 expert:
   name: shortest_path
   goal_radius: 0.5
-  waypoint_radius: 0.75
+  waypoint_radius: 0.4
   waypoint_spacing: 2.0
   forward_step: ${simulator.forward_step}
   turn_angle: ${simulator.turn_angle}
   heading_tolerance: 30.0
+  heading_weight: 1.0
 correction:
   name: none
 logger:
@@ -208,9 +213,11 @@ sft:
     batch_size: 16
     num_workers: 0
     augment: true
-  inflection_weight: 1.0
+  inflection_weight: 3.2
   val_fraction: 0.1
+  select_episodes: 100
   sample_stride: 4
+  sequence_batch_size: 2
   resume: true
 eval:
   split: long_horizon
@@ -243,6 +250,7 @@ ecf:
   trainer:
     max_epochs: 1
   optim: ${sft.optim}
+  lr_scale: 0.25
   data:
     batch_size: ${sft.data.batch_size}
     num_workers: 0
@@ -253,10 +261,16 @@ serve:
   port: 8765
   token: ${oc.env:DECOVLN_SERVE_TOKEN,null}
   max_sessions: 4
+  max_connections: 16
+  hello_timeout_s: 10.0
   max_queue_frames: 64
   max_message_bytes: 2097152
   idle_timeout_s: 60.0
+  max_image_pixels: 65536
+  max_session_bytes: 268435456
+  max_bytes: 536870912
   transport_queue: 32
+  prepare: true
   checkpoint: null
   encode_frames: true
 robot:

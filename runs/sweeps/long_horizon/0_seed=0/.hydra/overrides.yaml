@@ -1,3 +1,3 @@
+- seed=0
 - +experiment=long_horizon
-- seed=2
 - paths.runs=runs
