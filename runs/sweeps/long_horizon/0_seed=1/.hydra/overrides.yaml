@@ -1,0 +1,3 @@
+- seed=1
+- +experiment=long_horizon
+- paths.runs=runs

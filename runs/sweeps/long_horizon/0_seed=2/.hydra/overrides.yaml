@@ -1,0 +1,3 @@
+- seed=2
+- +experiment=long_horizon
+- paths.runs=runs
