@@ -46,12 +46,16 @@ def contexts(history, actions, masks, eid="a", instruction=INSTRUCTIONS[0]) -> l
             for t, m in DECISIONS.items()]
 
 
-def first_answer_logits(policy: VLMPolicy, seq: EpisodeSequence) -> torch.Tensor:
-    """The training forward's logits of each decision's first answer token ``[decisions, vocab]``."""
+def first_answer_logits(policy: VLMPolicy, seq: EpisodeSequence, training: bool = False) -> torch.Tensor:
+    """The training forward's logits of each decision's first answer token ``[decisions, vocab]``,
+    with the model in eval mode (or train mode; it is left in eval mode)."""
     batch = policy.collate([seq])
-    policy.model.eval()
-    with torch.no_grad():
-        logits = policy._packed_logits(batch)
+    policy.model.train(training)
+    try:
+        with torch.no_grad():
+            logits = policy._packed_logits(batch)
+    finally:
+        policy.model.eval()
     decision = batch["label_decision"]
     return logits[[int((decision == i).nonzero()[0]) for i in range(len(seq.decisions))]]
 
@@ -113,17 +117,11 @@ def test_the_instruction_and_the_history_window_reach_the_decisions(packed, stre
 
 def answer_logits_in_training(policy: VLMPolicy, seq: EpisodeSequence, dropout: float) -> torch.Tensor:
     """``first_answer_logits`` of the training forward (``history_dropout`` applies there only)."""
-    batch = policy.collate([seq])
     policy.history_dropout = dropout
     try:
-        policy.model.train()
-        with torch.no_grad():
-            logits = policy._packed_logits(batch)
+        return first_answer_logits(policy, seq, training=True)
     finally:
         policy.history_dropout = 0.0
-        policy.model.eval()
-    decision = batch["label_decision"]
-    return logits[[int((decision == i).nonzero()[0]) for i in range(len(seq.decisions))]]
 
 
 @pytest.mark.parametrize("packed", [2], indirect=True)  # pooling plays no part
@@ -143,7 +141,8 @@ def test_history_dropout_hides_the_executed_actions_in_training_only(packed, str
     # at 0.5 each decision draws once: some read the actions, some do not
     torch.manual_seed(0)
     half = answer_logits_in_training(packed, other, 0.5)
-    hidden = [torch.allclose(half[i], answer_logits_in_training(packed, other, 1.0)[i]) for i in range(1, len(DECISIONS))]
+    dropped = answer_logits_in_training(packed, other, 1.0)
+    hidden = [torch.allclose(half[i], dropped[i]) for i in range(1, len(DECISIONS))]
     assert any(hidden) and not all(hidden)
 
 

@@ -41,10 +41,10 @@ def is_trainable(cfg: DictConfig) -> bool:
 
 
 def key(cfg: DictConfig) -> dict[str, Any]:
-    """Demos, memory, policy (``packing`` and its ``training_options`` only when set), the SFT options (``select_episodes`` and
-    the selection's rollout options only when it selects), the trainer options that change the
-    weights, the seeds; and the packaged base the policy starts from (``policy.pretrained=base:<name>``),
-    by its own key."""
+    """Demos, memory, policy (``packing`` and its ``training_options`` only when set), the SFT
+    options (``select_episodes`` and the selection's rollout options only when it selects), the
+    trainer options that change the weights, the seeds; and the packaged base the policy starts from
+    (``policy.pretrained=base:<name>``), by its own key."""
     trainer = {k: v for k, v in resolved_dict(cfg.trainer).items() if k in TRAINING_OPTIONS}
     policy = resolved_dict(cfg.policy)
     if policy.get("packing") is False:  # the per-decision prompt: keys as before the option existed

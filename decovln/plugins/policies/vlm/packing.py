@@ -51,11 +51,12 @@ class Group:
     start: int = -1
     droppable: torch.Tensor | None = None  # [G, K]: the keys training may hide from a block (history dropout)
 
-    def drop(self, p: float, generator: torch.Generator | None = None) -> "Group":
-        """The group with each block's droppable keys hidden at probability ``p`` (one draw per block)."""
+    def drop(self, p: float) -> "Group":
+        """The group with each block's droppable keys hidden at probability ``p`` (one draw per block,
+        from torch's global generator, which the trainer seeds)."""
         if self.droppable is None or p <= 0:
             return self
-        hidden = self.droppable & (torch.rand(len(self.q), generator=generator, device=self.q.device) < p)[:, None]
+        hidden = self.droppable & (torch.rand(len(self.q), device=self.q.device) < p)[:, None]
         return Group(self.q, self.k, self.mask & ~hidden[:, None, :], self.start)
 
 
