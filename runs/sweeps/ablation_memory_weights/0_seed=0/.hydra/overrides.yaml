@@ -1,0 +1,3 @@
+- seed=0
+- +experiment=ablation_memory_weights
+- paths.runs=runs
