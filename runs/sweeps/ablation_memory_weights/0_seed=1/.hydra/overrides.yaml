@@ -1,0 +1,3 @@
+- seed=1
+- +experiment=ablation_memory_weights
+- paths.runs=runs
