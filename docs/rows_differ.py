@@ -15,17 +15,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from decovln.core.jobs import read_job
 from decovln.core.report.render import markdown_table
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from compare_jobs import rows_of  # noqa: E402  (a job's rows by label, as compare_jobs reads them)
+
 TRAJECTORY = ("steps", "path_length", "ne", "sr")  # a flipped success is a changed trajectory too
-
-
-def rows_of(folder: Path) -> dict[str, list[dict]]:
-    job = read_job(folder)
-    if job is None:
-        sys.exit(f"{folder}: no job.json (the job did not finish, or this is not a job folder)")
-    return {row.label or "(one configuration)": row.records for row in job.rows}
 
 
 def differ(rows: dict[str, list[dict]], against: str) -> list[list[str]]:

@@ -2,22 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
+from tests.conftest import docs_script
 from tests.core.test_report import job, records
-
-SCRIPT = Path(__file__).resolve().parents[2] / "docs" / "compare_jobs.py"
-
 
 @pytest.fixture(scope="module")
 def compare_jobs():
-    spec = importlib.util.spec_from_file_location("compare_jobs", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return docs_script("compare_jobs")
 
 
 def test_shared_rows_are_paired_by_episode(tmp_path, compare_jobs):

@@ -2,22 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
+from tests.conftest import docs_script
 from tests.core.test_report import job, records
-
-SCRIPT = Path(__file__).resolve().parents[2] / "docs" / "rows_differ.py"
-
 
 @pytest.fixture(scope="module")
 def rows_differ():
-    spec = importlib.util.spec_from_file_location("rows_differ", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return docs_script("rows_differ")
 
 
 def with_steps(recs: list[dict], steps: list[int]) -> list[dict]:

@@ -3,9 +3,7 @@ against DM to the reference polyline, on a real smoke collection."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,18 +13,15 @@ from decovln.core.config import resolved_dict
 from decovln.core.correction import reference_xy
 from decovln.core.episodes import episodes_key
 from decovln.core.interfaces import CORRECTIONS, SIMULATORS
+from tests.conftest import docs_script
 from tests.correction.test_correction import make_hook, run, setup  # noqa: F401  (module fixture)
 
-SCRIPT = Path(__file__).resolve().parents[2] / "docs" / "dm_reference.py"
 REGION = {"name": "trust_region", "tau": 1.0, "on_path_tolerance": 0.1}
 
 
 @pytest.fixture(scope="module")
 def dm_reference():
-    spec = importlib.util.spec_from_file_location("dm_reference", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return docs_script("dm_reference")
 
 
 @pytest.fixture(scope="module")

@@ -4,26 +4,18 @@ absolute path of the machine that wrote it."""
 
 from __future__ import annotations
 
-import importlib.util
 import re
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import yaml
 
+from tests.conftest import docs_script as script
+
 REPO = Path(__file__).resolve().parents[2]
 TEXT = {".md", ".csv", ".json", ".yaml", ".yml"}
 ABSOLUTE = re.compile(r"(?<![\w.~-])/(?:tmp|work|home|root)/")
-
-
-def script(name: str):
-    spec = importlib.util.spec_from_file_location(f"docs_{name}", REPO / "docs" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
 
 
 def checked_in(*roots: str) -> list[Path]:
