@@ -1,0 +1,3 @@
+- seed=2
+- +experiment=ablation_memory_weights
+- paths.runs=runs
