@@ -12,7 +12,7 @@ collect:
 sft:
   inflection_weight: 3.2   # VLN-CE's weight on actions that differ from the previous one: the learning bench's
                            #   vlm + AMR at seed 1 went SR 17 -> 31, and reads its instruction (swapped: 18)
-  select_episodes: 100     # keep the packaged base or its one-pass fine-tuning, whichever succeeds more on 100
+  select_episodes: 100     # keep the packaged base or its one-pass fine-tuning, whichever succeeds more on up to 100
                            #   episodes of the held-out houses (the learning bench: it kept the base at seeds 0, 1)
   optim:
     freeze_vision: true
