@@ -18,9 +18,10 @@ import math
 import sys
 from pathlib import Path
 
+from decovln.core.graph.selection import CANDIDATES, SELECTION_FILE
 from decovln.core.report.render import markdown_table
 
-START, TUNED = "starting weights", "fine-tuned"
+START, TUNED = CANDIDATES
 
 
 def sign_test(won: int, lost: int) -> float:
@@ -49,9 +50,9 @@ def choice(path: Path) -> dict:
 
 
 def choices(caches: list[Path]) -> list[dict]:
-    paths = sorted(p for cache in caches for p in (cache / "sft").glob("*/selection.json"))
+    paths = sorted(p for cache in caches for p in (cache / "sft").glob(f"*/{SELECTION_FILE}"))
     if not paths:
-        sys.exit(f"no sft/*/selection.json under {', '.join(map(str, caches))} (pass a runs' cache folder)")
+        sys.exit(f"no sft/*/{SELECTION_FILE} under {', '.join(map(str, caches))} (pass a runs' cache folder)")
     return [choice(p) for p in paths]
 
 

@@ -3,9 +3,9 @@
 A fine-tuning that starts from pretrained weights (``policy.pretrained``) can end worse than it
 started. With ``sft.select_episodes=N`` the SFT rolls out both, the starting weights and the
 fine-tuned ones, through the one loop with its own memory strategy on up to ``N`` train-split
-episodes of the houses it held out (all of them where those houses hold fewer; never ``eval.split``), and keeps the one with the higher success rate
-(a tie keeps the fine-tuned weights). ``selection.json`` in the artifact says what each scored and
-which was kept.
+episodes of the houses it held out (all of them where those houses hold fewer; never
+``eval.split``), and keeps the one with the higher success rate (a tie keeps the fine-tuned
+weights). ``selection.json`` in the artifact says what each scored and which was kept.
 
 A candidate's rollouts are a cache entry of their own (``selection-rollouts/``), keyed on the
 digest of its weights' files and on what the rollouts read, so starting weights that another SFT
