@@ -1,0 +1,4 @@
+- dataset=rxr_style
+- seed=1
+- +experiment=compare_streamvln
+- paths.runs=runs
