@@ -2,7 +2,10 @@
 
 ``Link`` never blocks its caller (the robot's control loop): ``send_frame`` and ``request`` only
 queue (frames in a bounded outbox that drops its oldest frame), ``poll`` returns what arrived. A
-background task connects, says hello and keeps sending; when the server goes away it reconnects
+background task connects, says hello and keeps sending. A fresh link does not wait for the
+server's ``welcome`` before it sends: the frames and the ``act`` the robot queues while it opens go
+out right behind ``hello`` (the server reads a connection's messages in order), so the first chunk
+comes one round trip after the connection opens, not two. When the server goes away the link reconnects
 with exponential back-off (with jitter), resumes its session, or opens a new one when the server
 lost it (restarted, or the session expired), and tells the robot through ``poll`` so it can ask
 again. Errors during the handshake that retrying cannot fix (bad token, version mismatch, server
@@ -67,10 +70,11 @@ class Link:
         self.options, self._hello = options, hello
         self.session: str | None = None
         self.connected = False
+        self.opening = True  # a fresh link: queues frames and acts until its first welcome (or failure)
         self.welcome: dict[str, Any] = {}
         self.connects = self.resumes = self.new_sessions = 0
         self.frames_sent = self.frame_bytes = self.frames_dropped = self.frames_offline = 0
-        self._outbox: deque[tuple[str, bytes]] = deque()
+        self._outbox: deque[tuple[str, bytes]] = deque()  # ("frame" | "act <req>", message)
         self._queued_frames = 0
         self._wake = asyncio.Event()
         self._events: list[Event] = []
@@ -84,8 +88,13 @@ class Link:
     def start(self) -> None:
         self._task = asyncio.create_task(self._run())
 
+    @property
+    def accepting(self) -> bool:
+        """Whether ``send_frame`` and ``request`` queue: connected, or opening the first session."""
+        return self.connected or (self.opening and self._failure is None)
+
     def send_frame(self, message: dict[str, Any]) -> None:
-        if not self.connected:
+        if not self.accepting:
             self.frames_offline += 1
             return
         if self._queued_frames >= self.options.max_outbox_frames:
@@ -99,10 +108,9 @@ class Link:
 
     def request(self, req: int) -> bool:
         """Queue an ``act``; ``False`` while disconnected (ask again after ``connected``)."""
-        if not self.connected:
+        if not self.accepting:
             return False
-        self._requested[req] = time.perf_counter()
-        self._outbox.append(("act", protocol.pack({"type": "act", "req": int(req)})))
+        self._outbox.append((f"act {int(req)}", protocol.pack({"type": "act", "req": int(req)})))
         self._wake.set()
         return True
 
@@ -139,7 +147,7 @@ class Link:
                                            max_size=self.options.max_message_bytes, ping_interval=5.0,
                                            ping_timeout=10.0, logger=protocol.TRANSPORT_LOG)
             except InvalidURI as exc:
-                self._failure = LinkError(f"robot.server={self.options.url!r}: {exc}")
+                self._fail(LinkError(f"robot.server={self.options.url!r}: {exc}"))
                 return
             except (OSError, InvalidHandshake, asyncio.TimeoutError):
                 await asyncio.sleep(delay * random.uniform(0.8, 1.2))
@@ -153,11 +161,11 @@ class Link:
             except (ConnectionClosed, asyncio.TimeoutError):
                 pass
             except (LinkError, protocol.ProtocolError) as exc:
-                self._failure = exc if isinstance(exc, LinkError) else LinkError(f"server sent a bad message: {exc}")
+                self._fail(exc if isinstance(exc, LinkError) else LinkError(f"server sent a bad message: {exc}"))
                 await connection.close()
                 return
             finally:
-                if self.connected:
+                if self.connected or self._requested:  # (an act pipelined behind hello is lost too)
                     self.connected = False
                     self._drop_pending()
                     self._events.append(Event("lost"))
@@ -167,10 +175,12 @@ class Link:
         for resume in ([self.session, None] if self.session else [None]):
             hello = {**self._hello, "resume": resume, "token": self.options.token}
             await connection.send(protocol.pack(hello))
+            if self.opening:  # pipelined behind hello: what the robot queued while the link opened
+                await self._flush(connection)
             data = await asyncio.wait_for(connection.recv(), self.options.open_timeout_s)
             reply = protocol.unpack(data, self.options.max_message_bytes)
             if reply["type"] == "welcome":
-                self.session, self.welcome, self.connected = reply["session"], reply, True
+                self.session, self.welcome, self.connected, self.opening = reply["session"], reply, True, False
                 self.connects += 1
                 self.resumes += int(bool(reply.get("resumed")))
                 self.new_sessions += int(not reply.get("resumed"))
@@ -196,16 +206,22 @@ class Link:
 
     async def _send_loop(self, connection: ClientConnection) -> None:
         while True:
-            while self._outbox:
-                kind, data = self._outbox.popleft()
-                if kind == "frame":
-                    self._queued_frames -= 1
-                await connection.send(data)
-                if kind == "frame":
-                    self.frames_sent += 1
-                    self.frame_bytes += len(data)
+            await self._flush(connection)
             self._wake.clear()
             await self._wake.wait()
+
+    async def _flush(self, connection: ClientConnection) -> None:
+        """Send everything queued, in order."""
+        while self._outbox:
+            kind, data = self._outbox.popleft()
+            if kind == "frame":
+                self._queued_frames -= 1
+            else:  # "act <req>": its round trip counts from here (not from the wait for a connection)
+                self._requested[int(kind.split()[1])] = time.perf_counter()
+            await connection.send(data)
+            if kind == "frame":
+                self.frames_sent += 1
+                self.frame_bytes += len(data)
 
     async def _receive_loop(self, connection: ClientConnection) -> None:
         async for data in connection:
@@ -217,6 +233,10 @@ class Link:
             elif message["type"] == "error":
                 self._requested.pop(message.get("req", -1), None)
                 self._events.append(Event("error", message))
+
+    def _fail(self, error: LinkError) -> None:
+        self._failure, self.opening = error, False
+        self._drop_pending()
 
     def _drop_pending(self) -> None:
         self._outbox.clear()

@@ -104,8 +104,9 @@ class RobotEpisode:
 
     @property
     def waiting_after_first_s(self) -> float:
-        """Waiting once the first chunk came: the stalls of streaming itself, without the start-up."""
-        return self.waiting_s - self.first_chunk_s if self.decisions else 0.0
+        """Waiting once the first chunk came: the stalls of streaming itself, without the start-up
+        (at least 0: ``waiting_s`` sums the ticks that ``first_chunk_s`` counts, rounding otherwise)."""
+        return max(0.0, self.waiting_s - self.first_chunk_s) if self.decisions else 0.0
 
     def record(self) -> dict[str, Any]:
         """The per-episode JSONL record (besides ``episode_id``)."""
@@ -244,7 +245,7 @@ class _Episode:
             self.targets = moves  # each from the pose the previous one reached
 
     def _maybe_request(self, t: float) -> None:
-        if self.ending or self.outstanding is not None or not self.link.connected:
+        if self.ending or self.outstanding is not None or not self.link.accepting:
             return
         used_up = self.controller.target is None and not self.targets
         early = (self.options.request_at > 0 and self.controller.target is not None and not self.targets

@@ -26,6 +26,7 @@ values stored by earlier calls.
 
 from __future__ import annotations
 
+import functools
 from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -111,8 +112,20 @@ def packed_attention(module: torch.nn.Module, query: torch.Tensor, key: torch.Te
 
 def _rows(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     """``x[:, index]`` as ``[G, heads, Q, d]`` by ``index_select``, whose backward (``index_add``)
-    sums in a fixed order on CPU: advanced indexing's scatter-add does not, and SFT would not repeat."""
-    return x.index_select(1, index.flatten()).view(x.shape[0], *index.shape, x.shape[-1]).transpose(0, 1)
+    sums in a fixed order on CPU: advanced indexing's scatter-add does not, and SFT would not repeat.
+    The tokens are gathered as rows of all heads (``[L, heads * d]``): the same sums in the same
+    order as gathering per head, in half the time."""
+    heads, length, dim = x.shape
+    rows = x.transpose(0, 1).reshape(length, heads * dim).index_select(0, index.flatten())
+    return rows.view(*index.shape, heads, dim).permute(0, 2, 1, 3)
+
+
+@functools.lru_cache(maxsize=256)
+def _causal(n: int) -> np.ndarray:
+    """The ``[n, n]`` lower triangle of a block's own queries (read-only: shared by every block)."""
+    out = np.tril(np.ones((n, n), bool))
+    out.flags.writeable = False
+    return out
 
 
 def history_start(t: int, history: int) -> int:
@@ -182,7 +195,7 @@ class PlanBuilder:
                 k[i, : len(refs)] = self.resolve(refs)
                 mask[i, : len(queries), :own] = True
                 droppable[i, own - drops: own] = True
-                mask[i, : len(queries), own: len(refs)] = np.tril(np.ones((len(queries), len(queries)), bool))
+                mask[i, : len(queries), own: len(refs)] = _causal(len(queries))
                 mask[i, len(queries):, 0] = True  # padding rows read one key (no all-masked row), then are dropped
             valid = q[q >= 0]
             order.append(valid)

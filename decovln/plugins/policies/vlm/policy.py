@@ -154,6 +154,7 @@ class VLMPolicy(TrainablePolicy):
         }
         self.history_dropout = float(history_dropout)  # training only: not saved with the weights
         self.frame_cache = FrameTokenCache(self._features, self._pool_frame, self._memory_keep)
+        self._keep_all: np.ndarray | None = None
         self.frames_encoded = 0
         self.trains_on = "sequences" if packing else "chunks"
         if packing:
@@ -235,6 +236,11 @@ class VLMPolicy(TrainablePolicy):
 
     def memory_keep_mask(self, mask_row: np.ndarray | None) -> np.ndarray:
         """A memory frame's keep mask over the tokens memory reads (pooled, or full at pool 1)."""
+        if mask_row is None:  # every token: the same (read-only) array for every frame
+            if self._keep_all is None:
+                self._keep_all = self._memory_keep(None).numpy()
+                self._keep_all.flags.writeable = False
+            return self._keep_all
         return self._memory_keep(mask_row).numpy()
 
     def packed_visual(self, frames: torch.Tensor, features: bool = False) -> torch.Tensor:

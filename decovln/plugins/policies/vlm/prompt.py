@@ -60,6 +60,7 @@ def action_tokens(vocabulary: str) -> list[str]:
 
 
 INSTRUCTION_POSITIONS = ("before", "after")
+MEMO_TEXTS = 1 << 16  # texts whose token ids a prompt keeps (a train set's instructions and every answer)
 
 
 def prompt_pieces(vocabulary: str, instruction_position: str = "before") -> dict[str, str]:
@@ -115,10 +116,17 @@ class NavigationPrompt:
         self.image_id = tokenizer.convert_tokens_to_ids(IMAGE_TOKEN)
         self.end_id = tokenizer.convert_tokens_to_ids(IM_END)
         self.instruction_position = instruction_position
+        self._memo: dict[str, tuple[int, ...]] = {}
         self._pieces = {k: self._ids(v) for k, v in prompt_pieces(vocabulary, instruction_position).items()}
 
     def _ids(self, text: str) -> list[int]:
-        return self.tokenizer(text, add_special_tokens=False)["input_ids"]
+        """``text``'s token ids (memoized: answers and instructions repeat across decisions and passes)."""
+        ids = self._memo.get(text)
+        if ids is None:
+            ids = tuple(self.tokenizer(text, add_special_tokens=False)["input_ids"])
+            if len(self._memo) < MEMO_TEXTS:
+                self._memo[text] = ids
+        return list(ids)
 
     def _instruction(self, text: str) -> list[int]:
         ids = self._ids(text.strip())
