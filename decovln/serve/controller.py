@@ -129,6 +129,10 @@ class UnicycleController:
         """Share of the current target's estimated time to go still left (0 without a target)."""
         return 0.0 if self.target is None else min(1.0, self._cost(pose) / self._initial_cost)
 
+    def time_to_go(self, pose: Pose) -> float:
+        """Estimated seconds to the current target at full speed (0 without a target)."""
+        return 0.0 if self.target is None else self._cost(pose)
+
     def _cost(self, pose: Pose) -> float:
         """Estimated seconds to the target at full speed: distance plus heading error."""
         ex, ey, eh = relative(pose, self.target)

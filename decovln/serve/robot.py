@@ -44,6 +44,7 @@ class RobotOptions:
     camera_hz: float = 10.0
     control_hz: float = 20.0
     request_at: float = 0.5
+    request_lead: float = 1.5
     execution: str = "pose"
     watchdog_s: float = 1.0
     max_time_s: float = 120.0
@@ -57,6 +58,8 @@ class RobotOptions:
             raise ValueError(f"robot.execution={self.execution!r}; valid: {', '.join(EXECUTIONS)}")
         if not 0.0 <= self.request_at < 1.0:
             raise ValueError(f"robot.request_at={self.request_at} must be in [0, 1) (0: stop-and-go)")
+        if not self.request_lead >= 0.0:
+            raise ValueError(f"robot.request_lead={self.request_lead} must be >= 0 (0: request_at alone)")
         if self.image_format not in protocol.IMAGE_FORMATS:
             raise ValueError(f"robot.image_format={self.image_format!r}; valid: {', '.join(protocol.IMAGE_FORMATS)}")
         if not 1 <= self.jpeg_quality <= 95:
@@ -153,6 +156,7 @@ class _Episode:
         self.req = self.seq = self.watchdog_stops = self.actions = 0
         self.halted = False
         self.server_dropped = 0
+        self.rtt_s = 0.0  # the round trips' running mean (wall seconds): how early to ask
 
     def pose(self) -> Pose:
         state = self.sim.agent_state
@@ -228,6 +232,7 @@ class _Episode:
         self.outstanding, self.waiting_since, self.halted = None, None, False
         timings = message["timings"]
         server = float(timings["server_s"])
+        self.rtt_s = rtt if not self.decisions else 0.7 * self.rtt_s + 0.3 * rtt
         self.decisions.append({"rtt_s": rtt, "network_s": max(0.0, rtt - server), "server_s": server,
                                **{k: float(timings.get(k, 0.0)) for k in TIMING_KEYS}})
         self.server_dropped = int(message.get("frames_dropped", 0))
@@ -248,8 +253,12 @@ class _Episode:
         if self.ending or self.outstanding is not None or not self.link.accepting:
             return
         used_up = self.controller.target is None and not self.targets
+        # streaming: ask when request_at of the last target is left, or sooner when less time is left
+        # than request_lead round trips take (simulated seconds), so that a short chunk does not stall
+        lead_s = self.options.request_lead * self.rtt_s * self.options.time_scale
         early = (self.options.request_at > 0 and self.controller.target is not None and not self.targets
-                 and self.controller.remaining(self.pose()) <= self.options.request_at)
+                 and (self.controller.remaining(self.pose()) <= self.options.request_at
+                      or self.controller.time_to_go(self.pose()) <= lead_s))
         if (used_up and not self.controller.moving) or early:
             self.req += 1
             if self.link.request(self.req):

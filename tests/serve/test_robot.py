@@ -155,3 +155,17 @@ def test_robot_recovers_from_a_server_killed_mid_episode(tmp_path):
     assert result.reconnects >= 1 and result.new_sessions >= 1  # the restarted server knew nothing: a new session
     assert result.watchdog_stops >= 1  # the base was braked while the server was gone
     assert result.stopped and len(result.decisions) >= 3 and opened == {}  # chunks (STOP) after the restart, bye
+
+
+def test_streaming_asks_a_round_trip_before_the_chunk_ends():
+    """Two-action chunks (1 s at full speed) and a round trip of 0.4 simulated seconds: asking when a
+    fifth of the chunk is left (``request_at``) stalls at every chunk; with ``request_lead`` the robot
+    asks while more is left than 1.5 round trips take, and does not stall."""
+    waited = {}
+    for lead in (0.0, 1.5):
+        options = RobotOptions(time_scale=2, max_time_s=60, camera_hz=5, request_at=0.2, request_lead=lead, watchdog_s=4.0)
+        with ServerThread(forward_engine(stop_after=15, chunk_size=2), ServerOptions(port=0), METADATA) as server:
+            result = _robot(server.url, options, delay_s=0.1)
+        assert result.stopped and len(result.decisions) >= 3, result
+        waited[lead] = result.waiting_after_first_s
+    assert waited[0.0] >= 0.1 and waited[1.5] < 0.5 * waited[0.0], waited

@@ -9,6 +9,7 @@ camera_hz: 10.0              # frames per simulated second (rounded to whole con
 control_hz: 20.0             # controller ticks per simulated second
 time_scale: 1.0              # simulated seconds per wall second (1: real time)
 request_at: 0.5              # ask for the next chunk when this share of the current one is left (0: stop-and-go)
+request_lead: 1.5            # ... or sooner, when less is left than this many round trips take (0: off)
 execution: pose              # pose: the chunk's relative pose as one smooth motion; actions: one action at a time
 watchdog_s: 1.0              # brake to rest when no chunk came this long after asking
 max_time_s: 120.0            # simulated seconds before the episode ends without STOP
