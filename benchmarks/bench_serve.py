@@ -1,7 +1,7 @@
 """Deployment on loopback: decoupled streaming against stop-and-go, under injected network delay.
 
     python benchmarks/bench_serve.py [--seconds 15] [--episodes 4] [--delays 0,50,200] [--jitter 0.2]
-                                     [--vlm policy.packing=false] [--no-expert]
+                                     [--vlm policy.packing=false] [--no-expert] [--request-lead 1.5]
 
 Two tables, every row on the same episodes (smoke-scale houses, 64 px frames):
 
@@ -81,6 +81,8 @@ def main() -> None:
     parser.add_argument("--time-scale", type=float, default=8.0, help="simulated s per wall s in table 2")
     parser.add_argument("--vlm", nargs="*", default=[], help="overrides of the small vlm, e.g. policy.packing=false")
     parser.add_argument("--no-expert", action="store_true", help="table 1 only")
+    parser.add_argument("--request-lead", type=float, default=RobotOptions.request_lead,
+                        help="streaming asks no later than this many round trips before a chunk's end (0: request_at alone)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     delays = [float(d) for d in args.delays.split(",")]
@@ -99,7 +101,7 @@ def main() -> None:
     meta = {"policy": f"vlm (small, untrained{', packed' if small.policy.get('packing') else ''})", "memory": cfg.memory.name}
     print(f"table 1: vlm small + {cfg.memory.name}, {args.seconds:g} s per row, real time", flush=True)
     summary, latency = robot_rows(sim, episodes[:1], engine, meta,
-                                  lambda r: RobotOptions(request_at=r, max_time_s=args.seconds), delays, args.jitter)
+                                  lambda r: RobotOptions(request_at=r, request_lead=args.request_lead, max_time_s=args.seconds), delays, args.jitter)
     print_table(f"vlm (small) + {cfg.memory.name}: waiting and traffic, episode {episodes[0].episode_id}, "
                 f"{args.seconds:g} s each, real time", ["mode, one-way delay", *SUMMARY_COLUMNS], summary)
     print_table("vlm (small): decision latency p50 / p95 (ms)", ["mode, one-way delay", *LATENCY_COLUMNS[1:]], latency)
@@ -120,13 +122,15 @@ def main() -> None:
             engine = PolicyEngine(POLICIES.build({"name": "expert"}), make_memory, expert=EXPERTS.build(expert_cfg),
                                   make_simulator=lambda: SIMULATORS.build({**resolved_dict(cfg.simulator),
                                                                            "render_observations": False}))
-            options = RobotOptions(request_at=request_at, execution=execution, time_scale=args.time_scale)
+            options = RobotOptions(request_at=request_at, request_lead=args.request_lead, execution=execution,
+                                   time_scale=args.time_scale)
             with ServerThread(engine, ServerOptions(port=0), {"policy": "expert", "memory": "recent"}) as server:
                 results = asyncio.run(run_robot(sim, chosen, LinkOptions(server.url), options,
                                                 forward_step=forward_step, turn_angle=turn_angle))
-            row = summary_row(results)
-            rows.append([f"robot, {execution}, {mode}", row[6], row[7],
-                         f"{np.mean([r.metrics['ne'] for r in results]):.2f}", row[0], row[1], row[2]])
+            cell = dict(zip(SUMMARY_COLUMNS, summary_row(results)))
+            rows.append([f"robot, {execution}, {mode}", cell["SR"], cell["SPL"],
+                         f"{np.mean([r.metrics['ne'] for r in results]):.2f}",
+                         *(cell[c] for c in ("waiting ratio", "episode s (sim / wall)", "decisions"))])
             print(f"  {rows[-1][0]}: done", flush=True)
     print_table(f"expert on {len(chosen)} val_unseen episodes (robot at {args.time_scale:g}x real time)",
                 ["loop", "SR", "SPL", "NE m", "waiting ratio", "episode s (sim / wall)", "decisions"], rows)

@@ -133,6 +133,11 @@ class UnicycleController:
         """Estimated seconds to the current target at full speed (0 without a target)."""
         return 0.0 if self.target is None else self._cost(pose)
 
+    @property
+    def since_progress(self) -> float:
+        """Seconds the base has come no closer to the current target (0 without a target)."""
+        return 0.0 if self.target is None else self._since_progress
+
     def _cost(self, pose: Pose) -> float:
         """Estimated seconds to the target at full speed: distance plus heading error."""
         ex, ey, eh = relative(pose, self.target)

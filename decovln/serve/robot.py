@@ -254,11 +254,13 @@ class _Episode:
             return
         used_up = self.controller.target is None and not self.targets
         # streaming: ask when request_at of the last target is left, or sooner when less time is left
-        # than request_lead round trips take (simulated seconds), so that a short chunk does not stall
+        # than request_lead round trips take (simulated seconds), so that a short chunk does not stall,
+        # or when the base has come no closer for that long (blocked: the chunk will not be finished)
         lead_s = self.options.request_lead * self.rtt_s * self.options.time_scale
-        early = (self.options.request_at > 0 and self.controller.target is not None and not self.targets
-                 and (self.controller.remaining(self.pose()) <= self.options.request_at
-                      or self.controller.time_to_go(self.pose()) <= lead_s))
+        c = self.controller
+        early = (self.options.request_at > 0 and c.target is not None and not self.targets
+                 and (c.remaining(self.pose()) <= self.options.request_at or c.time_to_go(self.pose()) <= lead_s
+                      or 0 < lead_s <= c.since_progress))
         if (used_up and not self.controller.moving) or early:
             self.req += 1
             if self.link.request(self.req):

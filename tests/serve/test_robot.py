@@ -169,3 +169,18 @@ def test_streaming_asks_a_round_trip_before_the_chunk_ends():
         assert result.stopped and len(result.decisions) >= 3, result
         waited[lead] = result.waiting_after_first_s
     assert waited[0.0] >= 0.1 and waited[1.5] < 0.5 * waited[0.0], waited
+
+
+def test_a_blocked_base_asks_for_a_new_chunk_before_it_gives_up_on_the_old_one():
+    """Driving forward into a wall: without ``request_lead`` the robot waits out ``stall_s`` with no
+    progress before it counts the chunk done and asks; with it, it asks once it has come no closer
+    for the lead's round trips, and the new chunk (a turn: the frame said it collided) replaces the
+    blocked one before ``stall_s`` runs out."""
+    stalls = {}
+    for lead in (0.0, 1.5):
+        options = RobotOptions(time_scale=4, max_time_s=60, camera_hz=5, request_lead=lead, watchdog_s=8.0)
+        with ServerThread(forward_engine(stop_after=60), ServerOptions(port=0), METADATA) as server:
+            result = _robot(server.url, options, delay_s=0.02)
+        assert result.stopped, result
+        stalls[lead] = result.stalls
+    assert stalls[0.0] >= 1 and stalls[1.5] < stalls[0.0], stalls
