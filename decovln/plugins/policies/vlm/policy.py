@@ -236,10 +236,9 @@ class VLMPolicy(TrainablePolicy):
 
     def memory_keep_mask(self, mask_row: np.ndarray | None) -> np.ndarray:
         """A memory frame's keep mask over the tokens memory reads (pooled, or full at pool 1)."""
-        if mask_row is None:  # every token: the same (read-only) array for every frame
+        if mask_row is None:  # every token: one array shared by every frame (callers only read it)
             if self._keep_all is None:
                 self._keep_all = self._memory_keep(None).numpy()
-                self._keep_all.flags.writeable = False
             return self._keep_all
         return self._memory_keep(mask_row).numpy()
 
