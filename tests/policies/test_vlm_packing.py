@@ -1,5 +1,6 @@
 """The stream-packed ``vlm`` (``packing=True``): training forward and cached inference agree, the
-attention mask is the loop, the streams stay bounded, and the plan refuses malformed rows."""
+attention mask is the loop, the streams stay bounded, and the plan refuses malformed rows; on the
+tiny LLaVA at two poolings and on a tiny LLaVA-OneVision, the paper's model class."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 from policy_helpers import INSTRUCTIONS, TINY, episode, frames
+from transformers import LlavaOnevisionConfig, LlavaOnevisionForConditionalGeneration
 
 from decovln.core.actions import CHUNK_SIZE, Action
 from decovln.core.interfaces import PolicyContext
@@ -20,9 +22,29 @@ STEPS = 30
 DECISIONS = {4: [], 9: [0, 3], 17: [1, 5, 8], 25: [2, 10, 20], 30: [0, 11, 22]}  # t -> memory frames
 
 
-@pytest.fixture(scope="module", params=[2, 1], ids=["pool2", "pool1"])
-def packed(request):
-    return VLMPolicy(corpus=INSTRUCTIONS, packing=True, pool=request.param, history=8, vocabulary="symbols", **TINY)
+def onevision_policy(directory) -> VLMPolicy:
+    """The packed policy on the paper's model class (``conf/policy/llava_video_7b.yaml`` loads a
+    LLaVA-OneVision checkpoint): a tiny ``LlavaOnevisionForConditionalGeneration`` with the tiny
+    LLaVA's tokenizer and sizes, saved as a hub-format checkpoint and loaded through ``pretrained``."""
+    tiny = VLMPolicy(corpus=INSTRUCTIONS, pool=2, history=8, vocabulary="symbols", **TINY)
+    c = tiny.model.config
+    config = LlavaOnevisionConfig(text_config=c.text_config.to_dict(), vision_config=c.vision_config.to_dict(),
+                                  image_token_id=c.image_token_id, vision_feature_layer=c.vision_feature_layer,
+                                  vision_feature_select_strategy=c.vision_feature_select_strategy,
+                                  image_grid_pinpoints=[[c.vision_config.image_size] * 2], tie_word_embeddings=False)
+    torch.manual_seed(0)
+    LlavaOnevisionForConditionalGeneration(config).save_pretrained(directory)
+    tiny.tokenizer.save_pretrained(directory)
+    return VLMPolicy(pretrained=str(directory), packing=True, pool=2, history=8, vocabulary="symbols", device="cpu")
+
+
+@pytest.fixture(scope="module", params=["pool2", "pool1", "onevision"])
+def packed(request, tmp_path_factory):
+    if request.param == "onevision":
+        policy = onevision_policy(tmp_path_factory.mktemp("onevision"))
+        assert isinstance(policy.model, LlavaOnevisionForConditionalGeneration)
+        return policy
+    return VLMPolicy(corpus=INSTRUCTIONS, packing=True, pool=int(request.param[-1]), history=8, vocabulary="symbols", **TINY)
 
 
 @pytest.fixture(scope="module")
@@ -124,7 +146,7 @@ def answer_logits_in_training(policy: VLMPolicy, seq: EpisodeSequence, dropout: 
         policy.history_dropout = 0.0
 
 
-@pytest.mark.parametrize("packed", [2], indirect=True)  # pooling plays no part
+@pytest.mark.parametrize("packed", ["pool2"], indirect=True)  # pooling plays no part
 def test_history_dropout_hides_the_executed_actions_in_training_only(packed, stream):
     history, actions, masks = stream
     changed = tuple(a % 3 + 1 if t in (3, 20) else a for t, a in enumerate(actions))
@@ -186,7 +208,10 @@ def test_the_per_decision_prompt_counts_its_cached_tokens(stream):
 
 def test_training_steps_lower_the_loss_and_save_load_keeps_packing(packed, stream, tmp_path):
     history, actions, masks = stream
-    packed = VLMPolicy(corpus=INSTRUCTIONS, packing=True, pool=packed.pool, history=8, vocabulary="symbols", **TINY)
+    if isinstance(packed.model, LlavaOnevisionForConditionalGeneration):  # a fresh model of the fixture's class
+        packed = onevision_policy(tmp_path / "onevision")
+    else:
+        packed = VLMPolicy(corpus=INSTRUCTIONS, packing=True, pool=packed.pool, history=8, vocabulary="symbols", **TINY)
     batch = packed.collate([sequence(history, actions, masks)])
     model = packed.model
     model.train()
