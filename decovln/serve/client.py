@@ -74,7 +74,7 @@ class Link:
         self.welcome: dict[str, Any] = {}
         self.connects = self.resumes = self.new_sessions = 0
         self.frames_sent = self.frame_bytes = self.frames_dropped = self.frames_offline = 0
-        self._outbox: deque[tuple[str, bytes]] = deque()  # ("frame" | "act <req>", message)
+        self._outbox: deque[tuple[int | None, bytes]] = deque()  # (an act's req, or None for a frame; message)
         self._queued_frames = 0
         self._wake = asyncio.Event()
         self._events: list[Event] = []
@@ -98,11 +98,11 @@ class Link:
             self.frames_offline += 1
             return
         if self._queued_frames >= self.options.max_outbox_frames:
-            oldest = next(i for i, (kind, _) in enumerate(self._outbox) if kind == "frame")
+            oldest = next(i for i, (req, _) in enumerate(self._outbox) if req is None)
             del self._outbox[oldest]
             self._queued_frames -= 1
             self.frames_dropped += 1
-        self._outbox.append(("frame", protocol.pack(message)))
+        self._outbox.append((None, protocol.pack(message)))
         self._queued_frames += 1
         self._wake.set()
 
@@ -110,7 +110,7 @@ class Link:
         """Queue an ``act``; ``False`` while disconnected (ask again after ``connected``)."""
         if not self.accepting:
             return False
-        self._outbox.append((f"act {int(req)}", protocol.pack({"type": "act", "req": int(req)})))
+        self._outbox.append((int(req), protocol.pack({"type": "act", "req": int(req)})))
         self._wake.set()
         return True
 
@@ -213,13 +213,13 @@ class Link:
     async def _flush(self, connection: ClientConnection) -> None:
         """Send everything queued, in order."""
         while self._outbox:
-            kind, data = self._outbox.popleft()
-            if kind == "frame":
+            req, data = self._outbox.popleft()
+            if req is None:
                 self._queued_frames -= 1
-            else:  # "act <req>": its round trip counts from here (not from the wait for a connection)
-                self._requested[int(kind.split()[1])] = time.perf_counter()
+            else:  # an act's round trip counts from here (not from the wait for a connection)
+                self._requested[req] = time.perf_counter()
             await connection.send(data)
-            if kind == "frame":
+            if req is None:
                 self.frames_sent += 1
                 self.frame_bytes += len(data)
 

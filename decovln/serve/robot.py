@@ -257,9 +257,9 @@ class _Episode:
         # than request_lead round trips take (simulated seconds), so that a short chunk does not stall,
         # or when the base has come no closer for that long (blocked: the chunk will not be finished)
         lead_s = self.options.request_lead * self.rtt_s * self.options.time_scale
-        c = self.controller
+        c, pose = self.controller, self.pose()
         early = (self.options.request_at > 0 and c.target is not None and not self.targets
-                 and (c.remaining(self.pose()) <= self.options.request_at or c.time_to_go(self.pose()) <= lead_s
+                 and (c.remaining(pose) <= self.options.request_at or c.time_to_go(pose) <= lead_s
                       or 0 < lead_s <= c.since_progress))
         if (used_up and not self.controller.moving) or early:
             self.req += 1
