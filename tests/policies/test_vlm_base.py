@@ -83,6 +83,15 @@ def test_options_that_differ_from_the_base_and_damaged_bases_are_refused(built_b
         bases.resolve_pretrained("base:tiny")
 
 
+def test_a_recipe_continues_the_base_it_names_and_otherwise_starts_from_scratch():
+    def start(recipe_overrides: str) -> object:
+        cfg = compose_config(["scale=small", "logger=none", "task=pretrain_policy", "task.base=x",
+                              f"task.recipe={recipe_overrides}"])
+        return recipe_config(cfg).policy.pretrained
+    assert start("['policy=vlm','seed=7']") is None  # scale=small's vlm would start from its base
+    assert start("['policy=vlm','policy.pretrained=base:vlm_small_weighted']") == "base:vlm_small_weighted"
+
+
 @pytest.mark.parametrize("name", bases.available_bases())
 def test_packaged_base_matches_its_recipe_and_loads(name):
     """The shipped base is what ``task=pretrain_policy`` builds today: same SFT key (so the recipe,
@@ -177,5 +186,5 @@ def test_each_base_has_its_recipe_and_an_unknown_base_is_named():
     assert "sft.inflection_weight=1.0" in recipe_of("task.base=vlm_small")
     assert "sft.inflection_weight=3.2" in recipe_of("task.base=vlm_small_weighted")
     assert recipe_of("task.base=mine", "task.recipe=['seed=5']") == ["seed=5"]
-    with pytest.raises(ValueError, match=r"task.base='nope': no recipe .*\(valid: vlm_small, vlm_small_weighted\)"):
+    with pytest.raises(ValueError, match=r"task.base='nope': no recipe .*\(valid: vlm_small, vlm_small_weighted, vlm_small_weighted_10\)"):
         recipe_of("task.base=nope")

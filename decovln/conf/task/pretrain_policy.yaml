@@ -1,12 +1,14 @@
 # Build a packaged VLM base that scale=small's `vlm` can start from (policy.pretrained=base:<base>):
 # the sft stage on `recipe` (overrides over this run's scale), exported into decovln/bases/<base>.
-#   python -m decovln task=pretrain_policy task.base=vlm_small_weighted   # about 110 min on 2 CPU cores; cached like any SFT
+#   python -m decovln task=pretrain_policy task.base=vlm_small_weighted      # about 110 min on 2 CPU cores; cached like any SFT
+#   python -m decovln task=pretrain_policy task.base=vlm_small_weighted_10   # scale=small's: 64 min on an AVX512 machine
 # Each recipe is a world the main job never sees (seed 1000: other houses, episodes and DART noise),
 # 3x its houses and episodes and 5 stream-packed passes (a decision at every expert step: 120,707 a
 # pass); uniform memory, so no memory strategy of the main table fine-tunes from a base trained on
-# its own selections.
+# its own selections. A recipe with policy.pretrained=base:<name> continues that base instead of
+# starting from scratch (vlm_small_weighted_10: about 64 min with its world).
 name: pretrain_policy
-base: vlm_small_weighted   # the base to build: one of `recipes` (or any name, with task.recipe given)
+base: vlm_small_weighted_10   # the base to build: one of `recipes` (or any name, with task.recipe given)
 output: null        # a folder to write instead of decovln/bases/<base>
 recipe: ${task.recipes.${task.base}}   # the overrides it trains under: its entry in `recipes` by default
 recipes:
@@ -19,7 +21,7 @@ recipes:
     - trainer.max_epochs=5
     - policy.packing=true
     - sft.inflection_weight=1.0
-  vlm_small_weighted:   # scale=small's base: the same with VLN-CE's inflection weight, as small's SFT uses it
+  vlm_small_weighted:   # scale=small's base 2026-12-22 to 12-24: the same with VLN-CE's inflection weight, as small's SFT uses it
     - policy=vlm
     - memory=uniform
     - seed=1000
@@ -28,3 +30,14 @@ recipes:
     - trainer.max_epochs=5
     - policy.packing=true
     - sft.inflection_weight=3.2
+  vlm_small_weighted_10:   # scale=small's base: vlm_small_weighted continued 5 more passes on its world (10 in all; the schedule restarts)
+    - policy=vlm
+    - memory=uniform
+    - seed=1000
+    - simulator.num_train_scenes=150
+    - dataset.num_episodes.train=3000
+    - trainer.max_epochs=5
+    - policy.packing=true
+    - sft.inflection_weight=3.2
+    - policy.pretrained=base:vlm_small_weighted
+    - sft.select_episodes=0   # no closed-loop choice: a base is judged by its held-out houses (base.json)

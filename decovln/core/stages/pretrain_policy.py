@@ -2,8 +2,8 @@
 
 The base is the SFT artifact of its recipe (``task.recipes.<task.base>``, or ``task.recipe``) — overrides composed over this run's scale, by
 default a world the main job never sees (its own seed, so other houses and episodes), more houses
-and more passes than the main job can afford — trained from scratch through the ``sft`` stage and
-cache, then exported into ``decovln/bases/<task.base>`` (or ``task.output``) with its weights in
+and more passes than the main job can afford — trained through the ``sft`` stage and cache (from
+scratch, unless the recipe continues a base with ``policy.pretrained=base:<name>``), then exported into ``decovln/bases/<task.base>`` (or ``task.output``) with its weights in
 float16, its SFT key and checksums in the marker and ``base.json``: recipe, command, held-out scores.
 """
 
@@ -41,11 +41,13 @@ def recipe(cfg: DictConfig) -> list[str]:
 
 
 def recipe_config(cfg: DictConfig) -> DictConfig:
-    """The config the base trains under: this run's scale and paths, then its recipe; always
-    from scratch (``policy.pretrained=null``)."""
+    """The config the base trains under: this run's scale and paths, then its recipe; from scratch
+    (``policy.pretrained=null``) unless the recipe sets ``policy.pretrained`` (a base it continues)."""
     base = [f"scale={cfg.scale_name}", f"paths.runs={cfg.paths.runs}", f"paths.cache={cfg.paths.cache}",
             f"logger={cfg.logger.name}", "task=sft"]
-    return compose_config([*base, *recipe(cfg), "policy.pretrained=null"])
+    overrides = recipe(cfg)
+    start = [] if any(o.startswith("policy.pretrained=") for o in overrides) else ["policy.pretrained=null"]
+    return compose_config([*base, *overrides, *start])
 
 
 def export_base(artifact: Path, out: Path, key: dict[str, Any], info: dict[str, Any]) -> None:
