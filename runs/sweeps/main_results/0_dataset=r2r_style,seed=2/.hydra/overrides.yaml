@@ -1,4 +1,0 @@
-- dataset=r2r_style
-- seed=2
-- +experiment=main_results
-- paths.runs=runs
