@@ -141,7 +141,7 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: .2
+    cwd: .
     config_sources:
     - path: hydra.conf
       schema: pkg
@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/main_results/2026-12-22/14-59-41/0_+experiment=main_results,dataset=r2r_style,seed=1
+    output_dir: runs/multirun/main_results/2026-12-24/13-11-54/0_+experiment=main_results,dataset=r2r_style,seed=1
     choices:
       experiment: main_results
       scale: small

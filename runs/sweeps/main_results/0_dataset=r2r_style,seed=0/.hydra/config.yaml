@@ -1,4 +1,4 @@
-seed: 1
+seed: 0
 train_seed: ${seed}
 experiment_name: main_results
 scale_name: small
@@ -124,15 +124,15 @@ simulator:
   scene_cache_size: 8
   render_observations: true
 dataset:
-  name: rxr_style
+  name: r2r_style
   seed: ${seed}
   invalid: error
   num_episodes:
-    train: 400
+    train: 1000
     val_seen: 50
     val_unseen: 100
-  min_length: 10.0
-  max_length: 20.0
+  min_length: 7.0
+  max_length: 15.0
   reverse: false
   success_distance: 3.0
   waypoint_spacing: 2.0
@@ -173,13 +173,14 @@ memory:
   recent_window: 4
 policy:
   name: vlm
-  pretrained: base:vlm_small_weighted
+  pretrained: base:vlm_small_weighted_10
   vocabulary: symbols
   pool: 2
   history: 32
   instruction_position: before
   max_instruction_tokens: 512
   instruction_loss: 0.0
+  history_dropout: 0.0
   packing: true
   vision_init: encoder
   image_size: 64
@@ -326,6 +327,7 @@ robot:
   control_hz: 20.0
   time_scale: 1.0
   request_at: 0.5
+  request_lead: 1.5
   execution: pose
   watchdog_s: 1.0
   max_time_s: 120.0

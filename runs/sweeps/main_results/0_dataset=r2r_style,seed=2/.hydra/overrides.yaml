@@ -1,4 +1,4 @@
-- dataset=rxr_style
-- seed=1
+- dataset=r2r_style
+- seed=2
 - +experiment=main_results
 - paths.runs=runs

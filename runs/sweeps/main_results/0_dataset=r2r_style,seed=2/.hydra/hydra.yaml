@@ -116,14 +116,14 @@ hydra:
     hydra:
     - hydra.mode=MULTIRUN
     task:
-    - dataset=rxr_style
+    - dataset=r2r_style
     - seed=2
     - +experiment=main_results
     - paths.runs=runs
   job:
     name: __main__
     chdir: false
-    override_dirname: +experiment=main_results,dataset=rxr_style,seed=2
+    override_dirname: +experiment=main_results,dataset=r2r_style,seed=2
     id: '0'
     num: 0
     config_name: config
@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/main_results/2026-12-22/18-11-42/0_+experiment=main_results,dataset=rxr_style,seed=2
+    output_dir: runs/multirun/main_results/2026-12-24/12-14-15/0_+experiment=main_results,dataset=r2r_style,seed=2
     choices:
       experiment: main_results
       scale: small
@@ -173,8 +173,8 @@ hydra:
       memory: amr
       encoder: tiny_clip
       sizes/tiny_clip@encoder: small
-      dataset: rxr_style
-      sizes/rxr_style@dataset: small
+      dataset: r2r_style
+      sizes/r2r_style@dataset: small
       simulator: houses
       sizes/houses@simulator: small
       hydra/env: default
