@@ -90,6 +90,8 @@ def test_a_recipe_continues_the_base_it_names_and_otherwise_starts_from_scratch(
         return recipe_config(cfg).policy.pretrained
     assert start("['policy=vlm','seed=7']") is None  # scale=small's vlm would start from its base
     assert start("['policy=vlm','policy.pretrained=base:vlm_small_weighted']") == "base:vlm_small_weighted"
+    with pytest.raises(ValueError, match=r"task.base='x': its recipe sets policy.pretrained=base:x, the base it would overwrite"):
+        start("['policy=vlm','policy.pretrained=base:x']")
 
 
 @pytest.mark.parametrize("name", bases.available_bases())

@@ -3,8 +3,8 @@
 The base is the SFT artifact of its recipe (``task.recipes.<task.base>``, or ``task.recipe``) — overrides composed over this run's scale, by
 default a world the main job never sees (its own seed, so other houses and episodes), more houses
 and more passes than the main job can afford — trained through the ``sft`` stage and cache (from
-scratch, unless the recipe continues a base with ``policy.pretrained=base:<name>``), then exported into ``decovln/bases/<task.base>`` (or ``task.output``) with its weights in
-float16, its SFT key and checksums in the marker and ``base.json``: recipe, command, held-out scores.
+scratch, unless the recipe continues another base with ``policy.pretrained=base:<name>``), then
+exported into ``decovln/bases/<task.base>`` (or ``task.output``) with its weights in float16, its SFT key and checksums in the marker and ``base.json``: recipe, command, held-out scores.
 """
 
 from __future__ import annotations
@@ -46,8 +46,11 @@ def recipe_config(cfg: DictConfig) -> DictConfig:
     base = [f"scale={cfg.scale_name}", f"paths.runs={cfg.paths.runs}", f"paths.cache={cfg.paths.cache}",
             f"logger={cfg.logger.name}", "task=sft"]
     overrides = recipe(cfg)
-    start = [] if any(o.startswith("policy.pretrained=") for o in overrides) else ["policy.pretrained=null"]
-    return compose_config([*base, *overrides, *start])
+    starts = [o.split("=", 1)[1] for o in overrides if o.startswith("policy.pretrained=")]
+    if f"base:{cfg.task.base}" in starts:
+        raise ValueError(f"task.base={cfg.task.base!r}: its recipe sets policy.pretrained=base:{cfg.task.base}, "
+                         "the base it would overwrite; continue another base, or drop the option to train from scratch")
+    return compose_config([*base, *overrides, *([] if starts else ["policy.pretrained=null"])])
 
 
 def export_base(artifact: Path, out: Path, key: dict[str, Any], info: dict[str, Any]) -> None:
