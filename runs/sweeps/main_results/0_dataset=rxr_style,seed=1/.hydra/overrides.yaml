@@ -1,0 +1,4 @@
+- dataset=rxr_style
+- seed=1
+- +experiment=main_results
+- paths.runs=runs
