@@ -150,7 +150,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/compare_dagger_vlm/2026-12-22/16-19-40/0_+experiment=compare_dagger_vlm,seed=0
+    output_dir: runs/multirun/compare_dagger_vlm/2026-12-24/13-46-02/0_+experiment=compare_dagger_vlm,seed=0
     choices:
       experiment: compare_dagger_vlm
       scale: small

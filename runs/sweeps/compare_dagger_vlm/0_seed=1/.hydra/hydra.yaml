@@ -150,7 +150,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/compare_dagger_vlm/2026-12-22/16-35-58/0_+experiment=compare_dagger_vlm,seed=1
+    output_dir: runs/multirun/compare_dagger_vlm/2026-12-24/13-49-59/0_+experiment=compare_dagger_vlm,seed=1
     choices:
       experiment: compare_dagger_vlm
       scale: small

@@ -150,7 +150,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/compare_dagger_vlm/2026-12-22/16-44-09/0_+experiment=compare_dagger_vlm,seed=2
+    output_dir: runs/multirun/compare_dagger_vlm/2026-12-24/13-53-22/0_+experiment=compare_dagger_vlm,seed=2
     choices:
       experiment: compare_dagger_vlm
       scale: small
