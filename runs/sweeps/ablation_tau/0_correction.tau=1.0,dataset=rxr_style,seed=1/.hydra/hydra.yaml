@@ -154,7 +154,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/ablation_tau/2026-12-22/18-08-01/0_+experiment=ablation_tau,correction.tau=1.0,dataset=rxr_style,seed=1
+    output_dir: runs/multirun/ablation_tau/2026-12-24/14-08-40/0_+experiment=ablation_tau,correction.tau=1.0,dataset=rxr_style,seed=1
     choices:
       experiment: ablation_tau
       scale: small

@@ -154,7 +154,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/ablation_tau/2026-12-22/18-30-15/1_+experiment=ablation_tau,correction.tau=3.0,dataset=rxr_style,seed=2
+    output_dir: runs/multirun/ablation_tau/2026-12-24/14-10-25/1_+experiment=ablation_tau,correction.tau=3.0,dataset=rxr_style,seed=2
     choices:
       experiment: ablation_tau
       scale: small

@@ -154,7 +154,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/ablation_tau/2026-12-22/16-54-21/2_+experiment=ablation_tau,correction.tau=6.0,dataset=r2r_style,seed=1
+    output_dir: runs/multirun/ablation_tau/2026-12-24/14-03-39/2_+experiment=ablation_tau,correction.tau=6.0,dataset=r2r_style,seed=1
     choices:
       experiment: ablation_tau
       scale: small

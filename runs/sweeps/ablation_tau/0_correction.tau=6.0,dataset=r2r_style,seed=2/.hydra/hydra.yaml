@@ -154,7 +154,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/ablation_tau/2026-12-22/16-58-00/2_+experiment=ablation_tau,correction.tau=6.0,dataset=r2r_style,seed=2
+    output_dir: runs/multirun/ablation_tau/2026-12-24/14-05-16/2_+experiment=ablation_tau,correction.tau=6.0,dataset=r2r_style,seed=2
     choices:
       experiment: ablation_tau
       scale: small
