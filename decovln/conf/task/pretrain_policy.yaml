@@ -6,7 +6,7 @@
 # 3x its houses and episodes and 5 stream-packed passes (a decision at every expert step: 120,707 a
 # pass); uniform memory, so no memory strategy of the main table fine-tunes from a base trained on
 # its own selections. A recipe with policy.pretrained=base:<name> continues that base instead of
-# starting from scratch (vlm_small_weighted_10: about 64 min with its world).
+# starting from scratch.
 name: pretrain_policy
 base: vlm_small_weighted_10   # the base to build: one of `recipes` (or any name, with task.recipe given)
 output: null        # a folder to write instead of decovln/bases/<base>

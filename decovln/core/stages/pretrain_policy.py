@@ -4,7 +4,8 @@ The base is the SFT artifact of its recipe (``task.recipes.<task.base>``, or ``t
 default a world the main job never sees (its own seed, so other houses and episodes), more houses
 and more passes than the main job can afford — trained through the ``sft`` stage and cache (from
 scratch, unless the recipe continues another base with ``policy.pretrained=base:<name>``), then
-exported into ``decovln/bases/<task.base>`` (or ``task.output``) with its weights in float16, its SFT key and checksums in the marker and ``base.json``: recipe, command, held-out scores.
+exported into ``decovln/bases/<task.base>`` (or ``task.output``) with its weights in float16, its
+SFT key and checksums in the marker and ``base.json``: recipe, command, held-out scores.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from decovln.core.bases import BASE_INFO, BASES_DIR
 from decovln.core.config import compose_config
 from decovln.core.graph import sft
 from decovln.core.progress import console
+from decovln.core.report.sweep import parse_override
 from decovln.core.tasks import TASKS, RunContext
 
 WEIGHTS = "model.safetensors"
@@ -46,7 +48,7 @@ def recipe_config(cfg: DictConfig) -> DictConfig:
     base = [f"scale={cfg.scale_name}", f"paths.runs={cfg.paths.runs}", f"paths.cache={cfg.paths.cache}",
             f"logger={cfg.logger.name}", "task=sft"]
     overrides = recipe(cfg)
-    starts = [o.split("=", 1)[1] for o in overrides if o.startswith("policy.pretrained=")]
+    starts = [value for key, value in map(parse_override, overrides) if key == "policy.pretrained"]
     if f"base:{cfg.task.base}" in starts:
         raise ValueError(f"task.base={cfg.task.base!r}: its recipe sets policy.pretrained=base:{cfg.task.base}, "
                          "the base it would overwrite; continue another base, or drop the option to train from scratch")
