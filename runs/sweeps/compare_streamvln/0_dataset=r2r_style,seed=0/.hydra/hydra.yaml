@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/compare_streamvln/2026-12-23/15-40-18/0_+experiment=compare_streamvln,dataset=r2r_style,seed=0
+    output_dir: runs/multirun/compare_streamvln/2026-12-24/14-24-15/0_+experiment=compare_streamvln,dataset=r2r_style,seed=0
     choices:
       experiment: compare_streamvln
       scale: small

@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/compare_streamvln/2026-12-23/18-03-32/0_+experiment=compare_streamvln,dataset=r2r_style,seed=1
+    output_dir: runs/multirun/compare_streamvln/2026-12-24/14-33-57/0_+experiment=compare_streamvln,dataset=r2r_style,seed=1
     choices:
       experiment: compare_streamvln
       scale: small

@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/compare_streamvln/2026-12-23/20-21-21/0_+experiment=compare_streamvln,dataset=r2r_style,seed=2
+    output_dir: runs/multirun/compare_streamvln/2026-12-24/14-43-36/0_+experiment=compare_streamvln,dataset=r2r_style,seed=2
     choices:
       experiment: compare_streamvln
       scale: small

@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/compare_streamvln/2026-12-24/03-31-28/0_+experiment=compare_streamvln,dataset=rxr_style,seed=0
+    output_dir: runs/multirun/compare_streamvln/2026-12-24/14-53-34/0_+experiment=compare_streamvln,dataset=rxr_style,seed=0
     choices:
       experiment: compare_streamvln
       scale: small

@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/compare_streamvln/2026-12-24/06-00-27/0_+experiment=compare_streamvln,dataset=rxr_style,seed=1
+    output_dir: runs/multirun/compare_streamvln/2026-12-24/14-59-06/0_+experiment=compare_streamvln,dataset=rxr_style,seed=1
     choices:
       experiment: compare_streamvln
       scale: small

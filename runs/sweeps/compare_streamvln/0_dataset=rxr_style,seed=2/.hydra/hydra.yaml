@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/compare_streamvln/2026-12-24/06-22-41/0_+experiment=compare_streamvln,dataset=rxr_style,seed=2
+    output_dir: runs/multirun/compare_streamvln/2026-12-24/15-04-53/0_+experiment=compare_streamvln,dataset=rxr_style,seed=2
     choices:
       experiment: compare_streamvln
       scale: small
