@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/ablation_k/2026-12-23/15-58-14/0_+experiment=ablation_k,dataset=r2r_style,seed=0
+    output_dir: runs/multirun/ablation_k/2026-12-24/15-10-32/0_+experiment=ablation_k,dataset=r2r_style,seed=0
     choices:
       experiment: ablation_k
       scale: small

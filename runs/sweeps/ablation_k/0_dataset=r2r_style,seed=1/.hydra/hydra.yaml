@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/ablation_k/2026-12-23/18-48-44/0_+experiment=ablation_k,dataset=r2r_style,seed=1
+    output_dir: runs/multirun/ablation_k/2026-12-24/15-23-47/0_+experiment=ablation_k,dataset=r2r_style,seed=1
     choices:
       experiment: ablation_k
       scale: small

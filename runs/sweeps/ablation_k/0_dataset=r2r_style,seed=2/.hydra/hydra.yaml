@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/ablation_k/2026-12-23/21-07-10/0_+experiment=ablation_k,dataset=r2r_style,seed=2
+    output_dir: runs/multirun/ablation_k/2026-12-24/15-36-42/0_+experiment=ablation_k,dataset=r2r_style,seed=2
     choices:
       experiment: ablation_k
       scale: small

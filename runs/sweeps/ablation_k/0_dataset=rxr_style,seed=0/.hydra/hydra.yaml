@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/ablation_k/2026-12-24/04-04-14/0_+experiment=ablation_k,dataset=rxr_style,seed=0
+    output_dir: runs/multirun/ablation_k/2026-12-24/15-49-15/0_+experiment=ablation_k,dataset=rxr_style,seed=0
     choices:
       experiment: ablation_k
       scale: small

@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/ablation_k/2026-12-24/06-14-27/0_+experiment=ablation_k,dataset=rxr_style,seed=1
+    output_dir: runs/multirun/ablation_k/2026-12-24/15-57-10/0_+experiment=ablation_k,dataset=rxr_style,seed=1
     choices:
       experiment: ablation_k
       scale: small

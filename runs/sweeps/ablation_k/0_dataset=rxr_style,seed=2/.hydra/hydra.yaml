@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/ablation_k/2026-12-24/06-36-45/0_+experiment=ablation_k,dataset=rxr_style,seed=2
+    output_dir: runs/multirun/ablation_k/2026-12-24/16-09-14/0_+experiment=ablation_k,dataset=rxr_style,seed=2
     choices:
       experiment: ablation_k
       scale: small
