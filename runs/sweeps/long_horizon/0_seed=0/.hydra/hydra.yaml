@@ -150,7 +150,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/long_horizon/2026-12-23/21-46-40/0_+experiment=long_horizon,seed=0
+    output_dir: runs/multirun/long_horizon/2026-12-24/16-38-12/0_+experiment=long_horizon,seed=0
     choices:
       experiment: long_horizon
       scale: small

@@ -150,7 +150,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/long_horizon/2026-12-23/22-11-37/0_+experiment=long_horizon,seed=1
+    output_dir: runs/multirun/long_horizon/2026-12-24/16-49-49/0_+experiment=long_horizon,seed=1
     choices:
       experiment: long_horizon
       scale: small

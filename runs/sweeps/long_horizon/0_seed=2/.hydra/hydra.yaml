@@ -150,7 +150,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/long_horizon/2026-12-23/22-28-50/0_+experiment=long_horizon,seed=2
+    output_dir: runs/multirun/long_horizon/2026-12-24/17-00-23/0_+experiment=long_horizon,seed=2
     choices:
       experiment: long_horizon
       scale: small
