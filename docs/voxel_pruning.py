@@ -13,19 +13,16 @@ can be far smaller than the share pruned at the patch grid. The episodes come fr
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import numpy as np
-from hydra import compose, initialize_config_dir
 
-import decovln
 from decovln.core.builders import build_policy, build_simulators, memory_factory
-from decovln.core.config import register_configs
+from decovln.core.config import compose_config, register_configs
 from decovln.core.episodes import load_episodes
 from decovln.core.interfaces import EXPERTS
 from decovln.core.rollout import RolloutHook, SlotState, rollout
 from decovln.core.report.render import markdown_table
-from decovln.plugins.policies.vlm.vision import resize_mask
+from decovln.plugins.policies.vlm.vision import pooled_grid, resize_mask
 
 
 def pruned_shares(masks: list[np.ndarray], pooled_side: int) -> tuple[float, float]:
@@ -60,12 +57,11 @@ def main() -> None:
     parser.add_argument("overrides", nargs="*", help="the world's overrides (seed=1 dataset=rxr_style ...)")
     args = parser.parse_args()
     register_configs()
-    with initialize_config_dir(config_dir=str(Path(decovln.__file__).parent / "conf"), version_base=None):
-        cfg = compose("config", overrides=[*args.overrides, "memory=voxel", f"paths.runs={args.runs}"])
+    cfg = compose_config([*args.overrides, "memory=voxel", f"paths.runs={args.runs}"])
     vlm = cfg.policy
     if vlm.name != "vlm":
         raise SystemExit(f"policy={vlm.name}: the pooled grid is the vlm's; leave policy at vlm")
-    pooled_side = vlm.image_size // vlm.patch_size // max(1, vlm.pool)
+    pooled_side = pooled_grid(vlm.image_size // vlm.patch_size, vlm.pool)  # as the vlm pools a memory frame
     episodes = load_episodes(cfg, cfg.eval.split, cfg.paths.cache)[: args.episodes]
     recorder = SelectionRecorder()
     rollout(build_simulators(cfg.simulator, 1), episodes, build_policy({"name": "expert", "seed": cfg.seed}),
