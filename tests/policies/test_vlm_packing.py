@@ -90,6 +90,22 @@ def test_the_training_forward_equals_cached_inference(packed, stream):
     torch.testing.assert_close(streamed, trained, atol=1e-5, rtol=1e-4)
 
 
+def test_decision_scores_are_the_losses_accuracy_and_answer_likelihood_per_decision(packed, stream):
+    history, actions, masks = stream
+    seqs = [sequence(history, actions, masks), sequence(history, actions, masks, INSTRUCTIONS[1])]
+    correct, logp = packed.decision_scores(seqs)
+    assert correct.shape == logp.shape == (2 * len(DECISIONS),) and (logp < 0).all()
+    batch = packed.collate(seqs)
+    with torch.no_grad():
+        _, accuracy = packed.loss(batch)
+        logits = packed._packed_logits(batch)
+    assert float(accuracy) == pytest.approx(correct.mean())
+    decision, labels = batch["label_decision"], batch["labels"]
+    expected = torch.log_softmax(logits, -1).gather(1, labels[:, None])[:, 0]
+    for i in (0, len(DECISIONS), 2 * len(DECISIONS) - 1):
+        assert logp[i] == pytest.approx(float(expected[decision == i].sum()), abs=1e-4)
+
+
 def test_keys_prepared_as_frames_arrive_give_the_decisions_act_alone_gives(packed, stream):
     """``prepare`` at every frame (as the server calls it while the robot moves) stores each frame's
     and action's keys on arrival; the decisions then compute only their answers, and equal act's."""

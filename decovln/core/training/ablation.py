@@ -45,7 +45,7 @@ def _is_action_sample(sample: TrainingSample | EpisodeSequence) -> bool:
     return sample.answer is None
 
 
-def _swapped(samples: Sequence[TrainingSample]) -> list[TrainingSample]:
+def swap_instructions(samples: Sequence[TrainingSample]) -> list[TrainingSample]:
     """Each sample gets the instruction of the next sample from another episode (cyclically)."""
     out = []
     for i, s in enumerate(samples):
@@ -54,20 +54,26 @@ def _swapped(samples: Sequence[TrainingSample]) -> list[TrainingSample]:
     return out
 
 
+def spread_samples(dataset: Dataset, max_samples: int = 512) -> list[TrainingSample | EpisodeSequence]:
+    """The action samples among ``max_samples`` spread evenly over ``dataset`` (the input ablation's)."""
+    picks = np.unique(np.linspace(0, len(dataset) - 1, min(len(dataset), max_samples)).astype(int)) if len(dataset) else []
+    samples = [s for s in (dataset[int(i)] for i in picks) if _is_action_sample(s)]
+    if not samples:
+        raise ValueError("input_ablation: the dataset has no action samples")
+    return samples
+
+
 def input_ablation(
     policy: TrainablePolicy, dataset: Dataset, max_samples: int = 512, batch_size: int = 32,
 ) -> dict[str, dict[str, float]]:
     """``{variant: {"loss", "chunk_accuracy"}}`` over ``max_samples`` action samples spread evenly
     over ``dataset`` (``EpisodeSequence``s: sequences, each scored over all of its decisions; emptied
     history: no executed actions in the stream)."""
-    picks = np.unique(np.linspace(0, len(dataset) - 1, min(len(dataset), max_samples)).astype(int)) if len(dataset) else []
-    samples = [s for s in (dataset[int(i)] for i in picks) if _is_action_sample(s)]
-    if not samples:
-        raise ValueError("input_ablation: the dataset has no action samples")
+    samples = spread_samples(dataset, max_samples)
     variants: dict[str, Callable[[], list[TrainingSample]]] = {
         VARIANTS[0]: lambda: samples,
         VARIANTS[1]: lambda: [_blank(policy, s) for s in samples],
-        VARIANTS[2]: lambda: _swapped(samples),
+        VARIANTS[2]: lambda: swap_instructions(samples),
         VARIANTS[3]: lambda: [dataclasses.replace(s, history=()) for s in samples],
     }
     return {name: score_samples(policy, make(), batch_size) for name, make in variants.items()}

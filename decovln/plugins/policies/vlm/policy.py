@@ -535,10 +535,29 @@ class VLMPolicy(TrainablePolicy):
         logits, labels, decision = self._packed_logits(batch), batch["labels"], batch["label_decision"]
         weights = batch["loss_weights"] * ((decision >= 0) | self._model.training)
         loss = (F.cross_entropy(logits, labels, reduction="none") * weights).sum() / weights.sum()
+        correct, _ = self._per_decision(logits, labels, decision)
+        return loss, correct.float().mean()
+
+    @staticmethod
+    def _per_decision(logits: torch.Tensor, labels: torch.Tensor, decision: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per decision of a packed batch: answer predicted exactly, and its answer's log-likelihood."""
         answer = decision >= 0
-        wrong = torch.zeros(int(decision.max()) + 1, device=logits.device)
-        wrong = wrong.index_add(0, decision[answer], (logits[answer].argmax(-1) != labels[answer]).float())
-        return loss, (wrong == 0).float().mean()
+        logits, labels, decision = logits[answer], labels[answer], decision[answer]
+        count = int(decision.max()) + 1
+        wrong = torch.zeros(count, device=logits.device).index_add(0, decision, (logits.argmax(-1) != labels).float())
+        logp = -F.cross_entropy(logits, labels, reduction="none")
+        return wrong == 0, torch.zeros(count, device=logits.device).index_add(0, decision, logp)
+
+    @torch.no_grad()
+    def decision_scores(self, samples: Sequence[EpisodeSequence]) -> tuple[np.ndarray, np.ndarray]:
+        """Per supervised decision of ``samples`` (stream-packed, in order), in eval mode: whether the
+        answer is predicted exactly, and the log-likelihood of the expert's answer."""
+        if not self.options["packing"]:
+            raise ValueError("policy 'vlm': decision_scores reads stream-packed sequences; set policy.packing=true")
+        self._model.eval()
+        batch = {k: v.to(self.device) for k, v in self.collate(samples).items()}
+        correct, logp = self._per_decision(self._packed_logits(batch), batch["labels"], batch["label_decision"])
+        return correct.cpu().numpy(), logp.cpu().numpy()
 
     def parameter_groups(self, lr_lm: float, lr_vision: float | None) -> list[dict[str, Any]]:
         vision = list(self._model.model.vision_tower.parameters())
