@@ -5,7 +5,9 @@
 Reads the world's ``vlm + AMR`` SFT (its kept weights; the cache entry must be complete) and the
 held-out houses its input ablation scored (the same sequences, ``input_ablation.json``), then scores
 every supervised decision with the episode's own instruction and with another episode's, as
-``instructions swapped`` does. Per kind of decision (the first of an episode; later ones whose expert
+``instructions swapped`` does. (The "all" row pools the decisions; ``input_ablation.json`` weights
+each batch of 32 episodes by its episodes, so its figures, printed beside, can differ a little.) Per
+kind of decision (the first of an episode; later ones whose expert
 chunk is all forward, holds a turn, or ends with STOP) it prints the share of decisions, chunk
 accuracy own / swapped, the gap, the share of the whole gap it makes, and how much more likely the
 expert's answer is with its own instruction (mean log-likelihood difference, nats).
@@ -14,6 +16,7 @@ expert's answer is with its own instruction (mean log-likelihood difference, nat
 from __future__ import annotations
 
 import argparse
+import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -26,8 +29,9 @@ from decovln.core.graph import demos, sft
 from decovln.core.loggers import NoLogger
 from decovln.core.report.render import markdown_table
 from decovln.core.tasks import RunContext
-from decovln.core.training.ablation import spread_samples, swap_instructions
+from decovln.core.training.ablation import spread_samples, swap_sample_instructions
 from decovln.core.types import Decision, EpisodeSequence
+from decovln.plugins.policies.vlm import VLMPolicy
 
 KINDS: dict[str, Callable[[Decision], bool]] = {
     "first decision (t = 0)": lambda d: d.t == 0,
@@ -37,10 +41,10 @@ KINDS: dict[str, Callable[[Decision], bool]] = {
 }
 
 
-def score(policy: object, samples: Sequence[EpisodeSequence], batch: int = 16) -> tuple[np.ndarray, np.ndarray]:
+def score(policy: VLMPolicy, samples: Sequence[EpisodeSequence], batch: int = 16) -> tuple[np.ndarray, np.ndarray]:
     """Per decision of ``samples`` (in order): answer exact, and the expert answer's log-likelihood."""
     parts = [policy.decision_scores(samples[i: i + batch]) for i in range(0, len(samples), batch)]
-    return np.concatenate([c for c, _ in parts]), np.concatenate([l for _, l in parts])
+    return np.concatenate([exact for exact, _ in parts]), np.concatenate([logp for _, logp in parts])
 
 
 def gap_table(decisions: list[Decision], own: tuple[np.ndarray, np.ndarray],
@@ -68,19 +72,23 @@ def main() -> None:
     register_configs()
     cfg = compose_config(["policy=vlm", "memory=amr", *args.overrides, f"paths.runs={args.runs}", "logger=none"])
     if not cfg.policy.get("packing"):
-        raise SystemExit("policy.packing=false: this probe scores stream-packed sequences")
+        raise SystemExit("policy.packing=false: this probe scores stream-packed sequences; drop that override")
     ctx = RunContext(Path(args.runs) / "swap_gap", Path(cfg.paths.cache), NoLogger())
     where = sft.path(cfg, ctx)
     if not (where / sft.ABLATION_FILE).is_file():
-        raise SystemExit(f"{where}: no complete SFT with an input ablation; build it first "
-                         f"(python -m decovln task=sft policy=vlm memory=amr paths.runs={args.runs} ...)")
+        raise SystemExit(f"{where}: no complete SFT with an input ablation; build it first (python -m decovln "
+                         f"task=sft policy=vlm memory=amr paths.runs={args.runs} ...), with held-out houses "
+                         "(sft.val_fraction > 0 and two houses or more)")
+    recorded = json.loads((where / sft.ABLATION_FILE).read_text())
     policy = build_policy(cfg.policy, checkpoint=str(where))
     samples = sft.chunk_samples(cfg, ctx, demos.artifact(cfg, ctx), policy)
     _, val = sft.split_by_scene(samples, float(cfg.sft.val_fraction))
     held = spread_samples(val)
     decisions = [d for s in held for d in s.decisions]
-    own, swapped = score(policy, held), score(policy, swap_instructions(held))
-    print(f"{where.name}: {len(held)} held-out episodes, {len(decisions)} decisions")
+    own, swapped = score(policy, held), score(policy, swap_sample_instructions(held))
+    own_json, swapped_json = (100 * recorded[v]["chunk_accuracy"] for v in ("as recorded", "instructions swapped"))
+    print(f"{where.name}: {len(held)} held-out episodes, {len(decisions)} decisions "
+          f"({sft.ABLATION_FILE}: own {own_json:.1f} %, swapped {swapped_json:.1f} %)")
     print(markdown_table(["decisions", "count (share)", "chunk accuracy own / swapped (%)", "gap (points)",
                           "share of the gap", "log-likelihood own − swapped (nats)"], gap_table(decisions, own, swapped)))
 

@@ -99,11 +99,17 @@ def test_decision_scores_are_the_losses_accuracy_and_answer_likelihood_per_decis
     with torch.no_grad():
         _, accuracy = packed.loss(batch)
         logits = packed._packed_logits(batch)
-    assert float(accuracy) == pytest.approx(correct.mean())
     decision, labels = batch["label_decision"], batch["labels"]
-    expected = torch.log_softmax(logits, -1).gather(1, labels[:, None])[:, 0]
-    for i in (0, len(DECISIONS), 2 * len(DECISIONS) - 1):
-        assert logp[i] == pytest.approx(float(expected[decision == i].sum()), abs=1e-4)
+    token_logp = torch.log_softmax(logits, -1).gather(1, labels[:, None])[:, 0]
+    hits = logits.argmax(-1) == labels
+    for i in range(2 * len(DECISIONS)):
+        assert bool(correct[i]) == bool(hits[decision == i].all())
+        assert logp[i] == pytest.approx(float(token_logp[decision == i].sum()), abs=1e-4)
+    assert float(accuracy) == pytest.approx(correct.mean())
+    # a model that answers each decision's first token: the decisions it gets exactly right are counted
+    forced = logits.clone()
+    forced[torch.arange(len(labels)), labels] = 1e4
+    assert bool(packed._exact_answers(forced, labels, decision).all())
 
 
 def test_keys_prepared_as_frames_arrive_give_the_decisions_act_alone_gives(packed, stream):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from decovln.core.training.ablation import VARIANTS, swap_instructions, input_ablation
+from decovln.core.training.ablation import VARIANTS, swap_sample_instructions, input_ablation
 from decovln.core.types import TrainingSample
 
 
@@ -23,7 +23,7 @@ def test_variants_score_with_the_policys_own_loss(tiny_vlm, samples):
 
 
 def test_swapped_instructions_come_from_other_episodes(samples):
-    swapped = swap_instructions(samples)
+    swapped = swap_sample_instructions(samples)
     for before, after in zip(samples, swapped):
         assert after.instruction != before.instruction and after.target == before.target
 

@@ -19,9 +19,10 @@ from decovln.core.training.fit import score_samples
 from decovln.core.types import EpisodeSequence, FrameRecord, TrainingSample
 
 VARIANTS = ("as recorded", "frames blanked", "instructions swapped", "history emptied")
+Sample = TrainingSample | EpisodeSequence
 
 
-def _blank(policy: TrainablePolicy, sample: TrainingSample | EpisodeSequence) -> TrainingSample | EpisodeSequence:
+def _blank(policy: TrainablePolicy, sample: Sample) -> Sample:
     """Every frame mid-grey (cached features: the policy's features of a blank frame, as the
     closed-loop ``eval.ablate=frames`` shows it)."""
     grey = lambda x: np.full_like(x, 128)
@@ -39,13 +40,13 @@ def _blank(policy: TrainablePolicy, sample: TrainingSample | EpisodeSequence) ->
                                recent_features=fill(sample.recent_features))
 
 
-def _is_action_sample(sample: TrainingSample | EpisodeSequence) -> bool:
+def _is_action_sample(sample: Sample) -> bool:
     if isinstance(sample, EpisodeSequence):
         return all(d.answer is None for d in sample.decisions)
     return sample.answer is None
 
 
-def swap_instructions(samples: Sequence[TrainingSample]) -> list[TrainingSample]:
+def swap_sample_instructions(samples: Sequence[Sample]) -> list[Sample]:
     """Each sample gets the instruction of the next sample from another episode (cyclically)."""
     out = []
     for i, s in enumerate(samples):
@@ -54,12 +55,12 @@ def swap_instructions(samples: Sequence[TrainingSample]) -> list[TrainingSample]
     return out
 
 
-def spread_samples(dataset: Dataset, max_samples: int = 512) -> list[TrainingSample | EpisodeSequence]:
+def spread_samples(dataset: Dataset, max_samples: int = 512) -> list[Sample]:
     """The action samples among ``max_samples`` spread evenly over ``dataset`` (the input ablation's)."""
     picks = np.unique(np.linspace(0, len(dataset) - 1, min(len(dataset), max_samples)).astype(int)) if len(dataset) else []
     samples = [s for s in (dataset[int(i)] for i in picks) if _is_action_sample(s)]
     if not samples:
-        raise ValueError("input_ablation: the dataset has no action samples")
+        raise ValueError("spread_samples: the dataset has no action samples (samples with a text answer are left out)")
     return samples
 
 
@@ -70,10 +71,10 @@ def input_ablation(
     over ``dataset`` (``EpisodeSequence``s: sequences, each scored over all of its decisions; emptied
     history: no executed actions in the stream)."""
     samples = spread_samples(dataset, max_samples)
-    variants: dict[str, Callable[[], list[TrainingSample]]] = {
+    variants: dict[str, Callable[[], list[Sample]]] = {
         VARIANTS[0]: lambda: samples,
         VARIANTS[1]: lambda: [_blank(policy, s) for s in samples],
-        VARIANTS[2]: lambda: swap_instructions(samples),
+        VARIANTS[2]: lambda: swap_sample_instructions(samples),
         VARIANTS[3]: lambda: [dataclasses.replace(s, history=()) for s in samples],
     }
     return {name: score_samples(policy, make(), batch_size) for name, make in variants.items()}

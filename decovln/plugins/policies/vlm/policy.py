@@ -535,29 +535,29 @@ class VLMPolicy(TrainablePolicy):
         logits, labels, decision = self._packed_logits(batch), batch["labels"], batch["label_decision"]
         weights = batch["loss_weights"] * ((decision >= 0) | self._model.training)
         loss = (F.cross_entropy(logits, labels, reduction="none") * weights).sum() / weights.sum()
-        correct, _ = self._per_decision(logits, labels, decision)
-        return loss, correct.float().mean()
+        return loss, self._exact_answers(logits.detach(), labels, decision).float().mean()
 
     @staticmethod
-    def _per_decision(logits: torch.Tensor, labels: torch.Tensor, decision: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Per decision of a packed batch: answer predicted exactly, and its answer's log-likelihood."""
+    def _exact_answers(logits: torch.Tensor, labels: torch.Tensor, decision: torch.Tensor) -> torch.Tensor:
+        """Per decision of a packed batch: whether every token of its answer is the argmax."""
         answer = decision >= 0
-        logits, labels, decision = logits[answer], labels[answer], decision[answer]
-        count = int(decision.max()) + 1
-        wrong = torch.zeros(count, device=logits.device).index_add(0, decision, (logits.argmax(-1) != labels).float())
-        logp = -F.cross_entropy(logits, labels, reduction="none")
-        return wrong == 0, torch.zeros(count, device=logits.device).index_add(0, decision, logp)
+        wrong = torch.zeros(int(decision.max()) + 1, device=logits.device)
+        return wrong.index_add(0, decision[answer], (logits[answer].argmax(-1) != labels[answer]).float()) == 0
 
     @torch.no_grad()
     def decision_scores(self, samples: Sequence[EpisodeSequence]) -> tuple[np.ndarray, np.ndarray]:
-        """Per supervised decision of ``samples`` (stream-packed, in order), in eval mode: whether the
-        answer is predicted exactly, and the log-likelihood of the expert's answer."""
+        """Per supervised decision of ``samples`` (stream-packed, in order): whether the answer is
+        predicted exactly, and the log-likelihood of its labelled tokens (an action chunk's forced end
+        token is not labelled; a text answer's is). Leaves the model in eval mode."""
         if not self.options["packing"]:
-            raise ValueError("policy 'vlm': decision_scores reads stream-packed sequences; set policy.packing=true")
+            raise ValueError("policy 'vlm': decision_scores reads stream-packed sequences; drop policy.packing=false")
         self._model.eval()
         batch = {k: v.to(self.device) for k, v in self.collate(samples).items()}
-        correct, logp = self._per_decision(self._packed_logits(batch), batch["labels"], batch["label_decision"])
-        return correct.cpu().numpy(), logp.cpu().numpy()
+        logits, labels, decision = self._packed_logits(batch), batch["labels"], batch["label_decision"]
+        answer = decision >= 0
+        token_logp = -F.cross_entropy(logits[answer], labels[answer], reduction="none")
+        logp = torch.zeros(int(decision.max()) + 1, device=logits.device).index_add(0, decision[answer], token_logp)
+        return self._exact_answers(logits, labels, decision).cpu().numpy(), logp.cpu().numpy()
 
     def parameter_groups(self, lr_lm: float, lr_vision: float | None) -> list[dict[str, Any]]:
         vision = list(self._model.model.vision_tower.parameters())
