@@ -150,7 +150,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/ablation_memory_weights/2026-12-23/23-18-04/0_+experiment=ablation_memory_weights,seed=0
+    output_dir: runs/multirun/ablation_memory_weights/2026-12-24/17-23-05/0_+experiment=ablation_memory_weights,seed=0
     choices:
       experiment: ablation_memory_weights
       scale: small

@@ -150,7 +150,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/ablation_memory_weights/2026-12-24/00-30-33/0_+experiment=ablation_memory_weights,seed=1
+    output_dir: runs/multirun/ablation_memory_weights/2026-12-24/18-17-54/0_+experiment=ablation_memory_weights,seed=1
     choices:
       experiment: ablation_memory_weights
       scale: small

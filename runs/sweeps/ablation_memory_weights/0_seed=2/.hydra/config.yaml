@@ -155,7 +155,7 @@ memory:
   recent_window: 4
 policy:
   name: vlm
-  pretrained: base:vlm_small_weighted
+  pretrained: base:vlm_small_weighted_10
   vocabulary: symbols
   pool: 2
   history: 32
@@ -309,6 +309,7 @@ robot:
   control_hz: 20.0
   time_scale: 1.0
   request_at: 0.5
+  request_lead: 1.5
   execution: pose
   watchdog_s: 1.0
   max_time_s: 120.0

@@ -150,7 +150,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/ablation_memory_weights/2026-12-24/02-17-37/0_+experiment=ablation_memory_weights,seed=2
+    output_dir: runs/multirun/ablation_memory_weights/2026-12-24/19-04-56/0_+experiment=ablation_memory_weights,seed=2
     choices:
       experiment: ablation_memory_weights
       scale: small
