@@ -5,12 +5,12 @@
 Reads the world's ``vlm + AMR`` SFT (its kept weights; the cache entry must be complete) and the
 held-out houses its input ablation scored (the same sequences, ``input_ablation.json``), then scores
 every supervised decision with the episode's own instruction and with another episode's, as
-``instructions swapped`` does. (The "all" row pools the decisions; ``input_ablation.json`` weights
-each batch of 32 episodes by its episodes, so its figures, printed beside, can differ a little.) Per
-kind of decision (the first of an episode; later ones whose expert
-chunk is all forward, holds a turn, or ends with STOP) it prints the share of decisions, chunk
-accuracy own / swapped, the gap, the share of the whole gap it makes, and how much more likely the
-expert's answer is with its own instruction (mean log-likelihood difference, nats).
+``instructions swapped`` does. Per kind of decision (the first of an episode; later ones whose
+expert chunk is all forward, holds a turn, or ends with STOP) it prints the share of decisions,
+chunk accuracy own / swapped, the gap, the share of the whole gap it makes, and how much more likely
+the expert's answer is with its own instruction (mean log-likelihood difference, nats). The "all"
+row pools the decisions; ``input_ablation.json`` weights each batch of 32 episodes by its episodes,
+so its figures, printed beside, can differ a little.
 """
 
 from __future__ import annotations

@@ -106,7 +106,7 @@ def test_decision_scores_are_the_losses_accuracy_and_answer_likelihood_per_decis
         assert bool(correct[i]) == bool(hits[decision == i].all())
         assert logp[i] == pytest.approx(float(token_logp[decision == i].sum()), abs=1e-4)
     assert float(accuracy) == pytest.approx(correct.mean())
-    # a model that answers each decision's first token: the decisions it gets exactly right are counted
+    # logits whose argmax is every labelled token: every decision counts as exact
     forced = logits.clone()
     forced[torch.arange(len(labels)), labels] = 1e4
     assert bool(packed._exact_answers(forced, labels, decision).all())

@@ -535,7 +535,7 @@ class VLMPolicy(TrainablePolicy):
         logits, labels, decision = self._packed_logits(batch), batch["labels"], batch["label_decision"]
         weights = batch["loss_weights"] * ((decision >= 0) | self._model.training)
         loss = (F.cross_entropy(logits, labels, reduction="none") * weights).sum() / weights.sum()
-        return loss, self._exact_answers(logits.detach(), labels, decision).float().mean()
+        return loss, self._exact_answers(logits, labels, decision).float().mean()
 
     @staticmethod
     def _exact_answers(logits: torch.Tensor, labels: torch.Tensor, decision: torch.Tensor) -> torch.Tensor:
