@@ -372,10 +372,13 @@ class TrainablePolicy(Policy):
     sets it, or an instance, when an option decides. ``training_options``: the options that act only
     while training (a regulariser), not on what trained weights decide: the keys of rollouts leave
     them out, and the SFT's key holds one only when it is set (not 0, false or null).
+    ``min_batch_size``: the fewest samples a training batch must hold (a loss that compares the
+    samples of a batch needs two).
     """
 
     trains_on: str = "chunks"
     training_options: tuple[str, ...] = ()
+    min_batch_size: int = 1
 
     @property
     @abstractmethod

@@ -148,14 +148,15 @@ def test_ecf_lr_scale_1_keeps_the_keys_from_before_it_and_scales_both_rates(base
         ecf.optim(with_override(cfg, tmp, "ecf.lr_scale=0"))
 
 
-def test_a_training_option_enters_the_training_keys_only_when_set(tmp_path):
-    """``history_dropout`` (a ``training_options`` entry of ``vlm``): unset, the keys are those
-    from before the option existed; set, every trained artifact's key changes, and the selection's
-    rollouts (the weights' digest holds what training did) keep theirs."""
+@pytest.mark.parametrize("option", ["history_dropout", "instruction_contrast"])
+def test_a_training_option_enters_the_training_keys_only_when_set(tmp_path, option):
+    """A ``training_options`` entry of ``vlm``: unset, the keys are those from before the option
+    existed; set, every trained artifact's key changes, and the selection's rollouts (the weights'
+    digest holds what training did) keep theirs."""
     cfg = compose_config([*BASE[:2], "policy=vlm", "memory=amr", "correction=trust_region"], runs_dir=tmp_path)
     without = copy.deepcopy(cfg)
     OmegaConf.set_struct(without, False)
-    del without.policy["history_dropout"]
-    assert cfg.policy.history_dropout == 0.0 and keys(without, tmp_path) == keys(cfg, tmp_path)
-    before, after = keys(cfg, tmp_path), keys(with_override(cfg, tmp_path, "policy.history_dropout=0.3"), tmp_path)
+    del without.policy[option]
+    assert cfg.policy[option] == 0.0 and keys(without, tmp_path) == keys(cfg, tmp_path)
+    before, after = keys(cfg, tmp_path), keys(with_override(cfg, tmp_path, f"policy.{option}=0.3"), tmp_path)
     assert {name for name in KEYS if after[name] != before[name]} == set(TRAINED)

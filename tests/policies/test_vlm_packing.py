@@ -12,7 +12,10 @@ import torch
 from policy_helpers import INSTRUCTIONS, TINY, episode, frames
 from transformers import LlavaOnevisionConfig, LlavaOnevisionForConditionalGeneration
 
+from tests.conftest import compose_config
+
 from decovln.core.actions import CHUNK_SIZE, Action
+from decovln.core.graph import sft
 from decovln.core.interfaces import PolicyContext
 from decovln.core.types import AgentState, Decision, EpisodeSequence
 from decovln.plugins.policies.vlm import VLMPolicy
@@ -195,6 +198,47 @@ def test_history_dropout_needs_packing_and_a_probability():
         VLMPolicy(corpus=INSTRUCTIONS, history=8, history_dropout=0.5, **TINY)
     with pytest.raises(ValueError, match=r"history_dropout=1.5 must be in \[0, 1\]"):
         VLMPolicy(corpus=INSTRUCTIONS, packing=True, history=8, history_dropout=1.5, **TINY)
+
+
+def test_instruction_contrast_adds_the_swapped_rows_term_in_training_only(stream):
+    """With ``instruction_contrast`` a batch also holds its episodes with each other's instructions;
+    in training the loss adds ``λ · mean softplus(log p_swapped − log p_own)`` over the decisions
+    (their answers' log-likelihoods, as ``decision_scores`` gives them); in eval mode, and for a
+    batch of one episode (no other instruction), the loss is the cross-entropy alone."""
+    history, actions, masks = stream
+    policy = VLMPolicy(corpus=INSTRUCTIONS, packing=True, pool=2, history=8, vocabulary="symbols",
+                       instruction_contrast=0.5, **TINY)
+    assert policy.min_batch_size == 2
+    a = sequence(history, actions, masks)
+    b = dataclasses.replace(sequence(history, actions[::-1], masks, INSTRUCTIONS[1]), episode_id="b")
+    batch = policy.collate([a, b])
+    plain = {k: v for k, v in batch.items() if not k.startswith("swap_")}
+    assert len(plain) < len(batch) and "swap_packed_ids" not in policy.collate([a])
+    _, own = policy.decision_scores([a, b])
+    _, swapped = policy.decision_scores([dataclasses.replace(a, instruction=b.instruction),
+                                         dataclasses.replace(b, instruction=a.instruction)])
+    expected = 0.5 * float(torch.nn.functional.softplus(torch.from_numpy(swapped - own)).mean())
+    with torch.no_grad():
+        policy.model.train()
+        try:
+            (contrast, accuracy), (alone, plain_accuracy) = policy.loss(batch), policy.loss(plain)
+        finally:
+            policy.model.eval()
+        assert float(contrast - alone) == pytest.approx(expected, rel=1e-4) and expected > 0
+        assert float(accuracy) == float(plain_accuracy)
+        assert float(policy.loss(batch)[0]) == pytest.approx(float(policy.loss(plain)[0]), abs=1e-6)
+
+
+def test_instruction_contrast_needs_packing_and_batches_of_two(tmp_path):
+    with pytest.raises(ValueError, match="instruction_contrast=1.0 .*packing=true"):
+        VLMPolicy(corpus=INSTRUCTIONS, history=8, instruction_contrast=1.0, **TINY)
+    with pytest.raises(ValueError, match="instruction_contrast=-1.0 must be >= 0"):
+        VLMPolicy(corpus=INSTRUCTIONS, packing=True, history=8, instruction_contrast=-1.0, **TINY)
+    policy = VLMPolicy(corpus=INSTRUCTIONS, packing=True, history=8, instruction_contrast=1.0, **TINY)
+    cfg = compose_config(["policy=vlm", "sft.sequence_batch_size=1"], runs_dir=tmp_path)
+    with pytest.raises(ValueError, match="sft.sequence_batch_size=1: policy 'vlm' .*>= 2 samples"):
+        sft.data_options(cfg, policy)
+    assert sft.data_options(compose_config(["policy=vlm"], runs_dir=tmp_path), policy)["batch_size"] == 2
 
 
 def test_act_is_independent_of_batching_and_streams_stay_bounded(packed, stream):

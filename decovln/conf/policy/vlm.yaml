@@ -15,6 +15,10 @@ max_instruction_tokens: 512  # longer instructions are cut (with a warning namin
 instruction_loss: 0.0    # weight of next-token prediction on the instruction beside the answer loss (training only)
 history_dropout: 0.0     # training only, packing=true: the probability that a decision is trained without the executed
                          #   actions it reads (its history), so that it learns from instruction and frames
+instruction_contrast: 0.0  # training only, packing=true: weight of a counterfactual-instruction term: each episode of a
+                         #   batch also runs with another episode's instruction and every decision's expert answer is
+                         #   pushed to be likelier with its own, -log sigmoid(log p_own - log p_swapped) (needs
+                         #   sft.sequence_batch_size >= 2; a batch of one episode has no swapped row)
 packing: false           # true: stream-packed, one sequence per episode supervises every step's decision, the memory
                          #   selection is the attention mask, each frame's keys are computed once (vlm/packing.py);
                          #   false: the paper's per-decision prompt. Set per scale in conf/sizes/vlm/

@@ -136,7 +136,7 @@ def train(cfg: DictConfig, ctx: RunContext, iteration: int, path: Path) -> None:
     before = probe_loss(policy, probe)
     round_key = key(cfg, iteration)
     with building(path, round_key) as tmp:
-        fit(policy, train_set, None, trainer(cfg), optim(cfg), sft.data_options(cfg, policy, cfg.ecf.data),
+        fit(policy, train_set, None, trainer(cfg), optim(cfg), sft.data_options(cfg, policy, "ecf.data"),
             logger=ctx.logger, ckpt_dir=ctx.cache_dir / "ecf-checkpoints" / config_hash(round_key),
             resume=bool(cfg.ecf.resume), resume_option="ecf.resume", save_dir=tmp)
         after = probe_loss(policy, probe)

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import Subset
 
 from decovln.core.actions import Action
@@ -201,12 +201,17 @@ def fit_and_select(cfg: DictConfig, ctx: RunContext, policy: TrainablePolicy, sa
     return policy
 
 
-def data_options(cfg: DictConfig, policy: TrainablePolicy, data: DictConfig | None = None) -> dict[str, Any]:
-    """The data options of a fit (``data``, default ``sft.data``) with the run's seed; a policy that
-    trains on stream-packed sequences batches ``sft.sequence_batch_size`` episodes."""
-    out = {**resolved_dict(cfg.sft.data if data is None else data), "seed": train_seed(cfg)}
+def data_options(cfg: DictConfig, policy: TrainablePolicy, data: str = "sft.data") -> dict[str, Any]:
+    """The data options of a fit (the config node named ``data``) with the run's seed; a policy that
+    trains on stream-packed sequences batches ``sft.sequence_batch_size`` episodes, at least the
+    policy's ``min_batch_size``."""
+    out = {**resolved_dict(OmegaConf.select(cfg, data)), "seed": train_seed(cfg)}
+    option = f"{data}.batch_size"
     if policy.trains_on == "sequences":
-        out["batch_size"] = int(cfg.sft.sequence_batch_size)
+        out["batch_size"], option = int(cfg.sft.sequence_batch_size), "sft.sequence_batch_size"
+    if out.get("batch_size", policy.min_batch_size) < policy.min_batch_size:
+        raise ValueError(f"{option}={out['batch_size']}: policy '{cfg.policy.name}' as configured needs batches of "
+                         f">= {policy.min_batch_size} samples (its loss compares the samples of a batch)")
     return out
 
 

@@ -12,6 +12,9 @@ Two ways to build it:
 ``packing=True`` trains and acts stream-packed (``vlm/packing.py``, ``vlm/stream.py``): one sequence
 per episode supervises all of its decisions, the memory selection is the attention mask, and each
 frame's keys are computed once. Otherwise every decision is the paper's per-decision prompt.
+``instruction_contrast`` (packed, training only) adds a counterfactual-instruction term: each
+episode of a batch is also run with another episode's instruction, and every decision's expert
+answer is pushed to be likelier with its own (``-log sigmoid(log p_own - log p_swapped)``).
 
 Memory token masks drop the masked tokens from the sequence (shorter prompts, as pruning intends;
 packed: masked tokens are left out of the keys a decision reads).
@@ -35,6 +38,7 @@ from decovln.core.actions import ActionChunk, parse_actions
 from decovln.core.artifacts import atomic_write_json
 from decovln.core.bases import resolve_pretrained
 from decovln.core.interfaces import POLICIES, RECENT_FRAMES, PolicyContext, TrainablePolicy
+from decovln.core.training.ablation import swap_sample_instructions
 from decovln.core.types import EpisodeSequence, FrameRecord, TrainingSample
 import decovln.plugins.policies.vlm.model as vlm_model
 from decovln.plugins.policies.vlm.decoding import greedy_answers, positions
@@ -65,7 +69,7 @@ IGNORE = -100
 
 @POLICIES.register("vlm")
 class VLMPolicy(TrainablePolicy):
-    training_options = ("history_dropout",)
+    training_options = ("history_dropout", "instruction_contrast")
 
     def __init__(
         self,
@@ -78,6 +82,7 @@ class VLMPolicy(TrainablePolicy):
         instruction_position: str = "before",
         instruction_loss: float = 0.0,
         history_dropout: float = 0.0,
+        instruction_contrast: float = 0.0,
         packing: bool = False,
         vision_init: str | None = None,
         image_size: int = 64,
@@ -107,6 +112,11 @@ class VLMPolicy(TrainablePolicy):
         if history_dropout and not packing:
             raise ValueError(f"policy 'vlm': history_dropout={history_dropout} hides the executed actions from a packed "
                              "decision; it needs packing=true")
+        if instruction_contrast < 0:
+            raise ValueError(f"policy 'vlm': instruction_contrast={instruction_contrast} must be >= 0 (0: no contrast term)")
+        if instruction_contrast and not packing:
+            raise ValueError(f"policy 'vlm': instruction_contrast={instruction_contrast} contrasts whole packed episodes; "
+                             "it needs packing=true")
         if pretrained is not None and vision_init not in (None, "encoder"):
             raise ValueError(f"policy 'vlm': give pretrained={pretrained!r} or vision_init={vision_init!r}, not both")
         if pretrained is not None:
@@ -153,6 +163,8 @@ class VLMPolicy(TrainablePolicy):
             "image_std": list(image_std), "dtype": dtype, "packing": bool(packing),
         }
         self.history_dropout = float(history_dropout)  # training only: not saved with the weights
+        self.instruction_contrast = float(instruction_contrast)  # training only, as history_dropout
+        self.min_batch_size = 2 if instruction_contrast else 1  # the swap takes another episode's instruction
         self.frame_cache = FrameTokenCache(self._features, self._pool_frame, self._memory_keep)
         self._keep_all: np.ndarray | None = None
         self.frames_encoded = 0
@@ -425,6 +437,17 @@ class VLMPolicy(TrainablePolicy):
         return loss, correct.float().mean()
 
     def _collate_sequences(self, samples: Sequence[EpisodeSequence]) -> dict[str, torch.Tensor]:
+        """One packed row of every sequence and, with ``instruction_contrast``, the row of the same
+        sequences with each other's instructions (keys ``swap_*``; none when the batch holds one
+        episode only)."""
+        out = self._packed_row(samples)
+        if self.instruction_contrast:
+            swapped = swap_sample_instructions(samples)
+            if any(a.instruction != s.instruction for a, s in zip(swapped, samples)):
+                out.update({f"swap_{k}": v for k, v in self._packed_row(swapped).items()})
+        return out
+
+    def _packed_row(self, samples: Sequence[EpisodeSequence]) -> dict[str, torch.Tensor]:
         """One packed row of every sequence (``vlm/packing.py``): tokens, stream positions, the
         plan's groups, and the labelled positions (answers; in training also the instruction)."""
         if not all(isinstance(s, EpisodeSequence) for s in samples):
@@ -531,11 +554,29 @@ class VLMPolicy(TrainablePolicy):
 
     def _packed_loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """Weighted cross-entropy of the labelled tokens (in eval mode the answers only) and the
-        fraction of decisions whose answer is predicted exactly."""
-        logits, labels, decision = self._packed_logits(batch), batch["labels"], batch["label_decision"]
+        fraction of decisions whose answer is predicted exactly; in training plus
+        ``instruction_contrast`` times the mean ``-log sigmoid(log p_own - log p_swapped)`` of the
+        decisions' answers, when the batch has a swapped row."""
+        contrast = self._model.training and self.instruction_contrast and "swap_packed_ids" in batch
+        # with a swapped row, the own row's random draws are undone, so both rows drop the same history
+        with torch.random.fork_rng(devices=[self.device] if self.device.type == "cuda" else [], enabled=bool(contrast)):
+            logits = self._packed_logits(batch)
+        labels, decision = batch["labels"], batch["label_decision"]
         weights = batch["loss_weights"] * ((decision >= 0) | self._model.training)
         loss = (F.cross_entropy(logits, labels, reduction="none") * weights).sum() / weights.sum()
+        if contrast:
+            swap = {k.removeprefix("swap_"): v for k, v in batch.items() if k.startswith("swap_")}
+            own = self._decision_logp(logits, labels, decision)
+            swapped = self._decision_logp(self._packed_logits(swap), swap["labels"], swap["label_decision"])
+            loss = loss + self.instruction_contrast * F.softplus(swapped - own).mean()
         return loss, self._exact_answers(logits, labels, decision).float().mean()
+
+    @staticmethod
+    def _decision_logp(logits: torch.Tensor, labels: torch.Tensor, decision: torch.Tensor) -> torch.Tensor:
+        """Per decision of a packed batch: the log-likelihood of its answer's labelled tokens."""
+        answer = decision >= 0
+        token_logp = -F.cross_entropy(logits[answer], labels[answer], reduction="none")
+        return torch.zeros(int(decision.max()) + 1, device=logits.device).index_add(0, decision[answer], token_logp)
 
     @staticmethod
     def _exact_answers(logits: torch.Tensor, labels: torch.Tensor, decision: torch.Tensor) -> torch.Tensor:
@@ -554,9 +595,7 @@ class VLMPolicy(TrainablePolicy):
         self._model.eval()
         batch = {k: v.to(self.device) for k, v in self.collate(samples).items()}
         logits, labels, decision = self._packed_logits(batch), batch["labels"], batch["label_decision"]
-        answer = decision >= 0
-        token_logp = -F.cross_entropy(logits[answer], labels[answer], reduction="none")
-        logp = torch.zeros(int(decision.max()) + 1, device=logits.device).index_add(0, decision[answer], token_logp)
+        logp = self._decision_logp(logits, labels, decision)
         return self._exact_answers(logits, labels, decision).cpu().numpy(), logp.cpu().numpy()
 
     def parameter_groups(self, lr_lm: float, lr_vision: float | None) -> list[dict[str, Any]]:
