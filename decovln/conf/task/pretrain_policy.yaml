@@ -41,3 +41,15 @@ recipes:
     - sft.inflection_weight=3.2
     - policy.pretrained=base:vlm_small_weighted
     - sft.select_episodes=0   # no closed-loop choice: a base is judged by its held-out houses (base.json)
+  vlm_small_contrast:   # vlm_small_weighted_10 continued 2 passes with the counterfactual-instruction term (12 in all)
+    - policy=vlm
+    - memory=uniform
+    - seed=1000
+    - simulator.num_train_scenes=150
+    - dataset.num_episodes.train=3000
+    - trainer.max_epochs=2
+    - policy.packing=true
+    - sft.inflection_weight=3.2
+    - policy.pretrained=base:vlm_small_weighted_10
+    - policy.instruction_contrast=1.0
+    - sft.select_episodes=0
