@@ -22,7 +22,7 @@ builds only what the ``vlm + AMR`` row needs (world, encoder, demos, its SFT; ab
     python benchmarks/learning_bench.py --runs runs_job --swap \\
         --variant "no selection=sft.select_episodes=0" \\
         --variant "2 passes=trainer.max_epochs=2" \\
-        --variant "the base alone=eval.checkpoint=decovln/bases/vlm_small_contrast"
+        --variant "the base alone=eval.checkpoint=decovln/bases/vlm_small_weighted_10"
 
 ``--variant "NAME=OVERRIDE OVERRIDE ..."`` (overrides split on spaces). Each variant's table row
 gives its SR difference from the baseline, paired by episode. ``--out`` appends one JSON line per
