@@ -164,7 +164,6 @@ class VLMPolicy(TrainablePolicy):
         }
         self.history_dropout = float(history_dropout)  # training only: not saved with the weights
         self.instruction_contrast = float(instruction_contrast)  # training only, as history_dropout
-        self.min_batch_size = 2 if instruction_contrast else 1  # the swap takes another episode's instruction
         self.frame_cache = FrameTokenCache(self._features, self._pool_frame, self._memory_keep)
         self._keep_all: np.ndarray | None = None
         self.frames_encoded = 0
@@ -181,6 +180,11 @@ class VLMPolicy(TrainablePolicy):
             self.packed_tail = self.prompt.packed_tail
             self._action_ids = {a: self.prompt.action(a) for a in range(4)}
             self.streams = PackedStreams(self)
+
+    @property
+    def min_batch_size(self) -> int:
+        """Two with ``instruction_contrast``: the swap takes another episode's instruction."""
+        return 2 if self.instruction_contrast else 1
 
     # ------------------------------------------------------------------ persistence
     @property
@@ -593,7 +597,7 @@ class VLMPolicy(TrainablePolicy):
         if not self.options["packing"]:
             raise ValueError("policy 'vlm': decision_scores reads stream-packed sequences; drop policy.packing=false")
         self._model.eval()
-        batch = {k: v.to(self.device) for k, v in self.collate(samples).items()}
+        batch = {k: v.to(self.device) for k, v in self._packed_row(samples).items()}  # no swapped row: scored as given
         logits, labels, decision = self._packed_logits(batch), batch["labels"], batch["label_decision"]
         logp = self._decision_logp(logits, labels, decision)
         return self._exact_answers(logits, labels, decision).cpu().numpy(), logp.cpu().numpy()
