@@ -229,6 +229,41 @@ def test_instruction_contrast_adds_the_swapped_rows_term_in_training_only(stream
         assert float(policy.loss(batch)[0]) == pytest.approx(float(policy.loss(plain)[0]), abs=1e-6)
 
 
+def test_instruction_contrast_rows_draw_the_same_history_dropout(stream):
+    """With ``history_dropout`` too, the swapped row hides the executed actions of the same
+    decisions as the own row: its term is that of both rows drawn from one generator state."""
+    history, actions, masks = stream
+    policy = VLMPolicy(corpus=INSTRUCTIONS, packing=True, pool=2, history=8, vocabulary="symbols",
+                       instruction_contrast=0.5, history_dropout=0.5, **TINY)
+    a = sequence(history, actions, masks)
+    b = dataclasses.replace(sequence(history, actions[::-1], masks, INSTRUCTIONS[1]), episode_id="b")
+    batch = policy.collate([a, b])
+    plain = {k: v for k, v in batch.items() if not k.startswith("swap_")}
+    swap = {k.removeprefix("swap_"): v for k, v in batch.items() if k.startswith("swap_")}
+
+    def drawn(row: dict[str, torch.Tensor], seed: int) -> torch.Tensor:
+        torch.manual_seed(seed)
+        return policy._packed_logits(row)
+
+    def answer_logp(logits: torch.Tensor, row: dict[str, torch.Tensor]) -> torch.Tensor:
+        return VLMPolicy._decision_logp(logits, row["labels"], row["label_decision"])
+
+    policy.model.train()
+    try:
+        with torch.no_grad():
+            torch.manual_seed(3)
+            loss = float(policy.loss(batch)[0])
+            torch.manual_seed(3)
+            cross_entropy = float(policy.loss(plain)[0])
+            own = answer_logp(drawn(plain, 3), plain)
+            same, other = (answer_logp(drawn(swap, seed), swap) for seed in (3, 4))
+    finally:
+        policy.model.eval()
+    term, unmatched = (0.5 * float(torch.nn.functional.softplus(lp - own).mean()) for lp in (same, other))
+    # another draw for the swapped row gives another term; the loss holds the matched draw's
+    assert abs((loss - cross_entropy) - term) < abs(unmatched - term) / 10
+
+
 def test_instruction_contrast_needs_packing_and_batches_of_two(tmp_path):
     with pytest.raises(ValueError, match="instruction_contrast=1.0 .*packing=true"):
         VLMPolicy(corpus=INSTRUCTIONS, history=8, instruction_contrast=1.0, **TINY)
