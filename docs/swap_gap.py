@@ -11,6 +11,11 @@ chunk accuracy own / swapped, the gap, the share of the whole gap it makes, and 
 the expert's answer is with its own instruction (mean log-likelihood difference, nats). The "all"
 row pools the decisions; ``input_ablation.json`` weights each batch of 32 episodes by its episodes,
 so its figures, printed beside, can differ a little.
+
+``--checkpoint DIR`` scores those weights instead (a packaged base, an exported policy) on the same
+held-out houses; the world's demos must be cached, its SFT need not be::
+
+    python docs/swap_gap.py --runs runs --checkpoint decovln/bases/vlm_small_contrast seed=1
 """
 
 from __future__ import annotations
@@ -67,6 +72,7 @@ def gap_table(decisions: list[Decision], own: tuple[np.ndarray, np.ndarray],
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", required=True, help="the world's runs folder (its cache/ holds the SFT)")
+    parser.add_argument("--checkpoint", help="score these weights (a policy folder) instead of the SFT's kept ones")
     parser.add_argument("overrides", nargs="*", help="the world's and the row's overrides (seed=1 ...)")
     args = parser.parse_args()
     register_configs()
@@ -74,21 +80,26 @@ def main() -> None:
     if not cfg.policy.get("packing"):
         raise SystemExit("policy.packing=false: this probe scores stream-packed sequences; drop that override")
     ctx = RunContext(Path(args.runs) / "swap_gap", Path(cfg.paths.cache), NoLogger())
-    where = sft.path(cfg, ctx)
-    if not (where / sft.ABLATION_FILE).is_file():
+    where = Path(args.checkpoint) if args.checkpoint else sft.path(cfg, ctx)
+    if args.checkpoint:
+        if not where.is_dir():
+            raise SystemExit(f"--checkpoint {where}: no such folder (a policy folder: decovln/bases/<name>, an exported SFT)")
+        recorded = ""
+    elif not (where / sft.ABLATION_FILE).is_file():
         raise SystemExit(f"{where}: no complete SFT with an input ablation; build it first (python -m decovln "
                          f"task=sft policy=vlm memory=amr paths.runs={args.runs} ...), with held-out houses "
-                         "(sft.val_fraction > 0 and two houses or more)")
-    recorded = json.loads((where / sft.ABLATION_FILE).read_text())
+                         "(sft.val_fraction > 0 and two houses or more), or score a policy folder with --checkpoint")
+    else:
+        ablation = json.loads((where / sft.ABLATION_FILE).read_text())
+        recorded = " ({}: own {:.1f} %, swapped {:.1f} %)".format(
+            sft.ABLATION_FILE, *(100 * ablation[v]["chunk_accuracy"] for v in ("as recorded", "instructions swapped")))
     policy = build_policy(cfg.policy, checkpoint=str(where))
     samples = sft.chunk_samples(cfg, ctx, demos.artifact(cfg, ctx), policy)
     _, val = sft.split_by_scene(samples, float(cfg.sft.val_fraction))
     held = spread_samples(val)
     decisions = [d for s in held for d in s.decisions]
     own, swapped = score(policy, held), score(policy, swap_sample_instructions(held))
-    own_json, swapped_json = (100 * recorded[v]["chunk_accuracy"] for v in ("as recorded", "instructions swapped"))
-    print(f"{where.name}: {len(held)} held-out episodes, {len(decisions)} decisions "
-          f"({sft.ABLATION_FILE}: own {own_json:.1f} %, swapped {swapped_json:.1f} %)")
+    print(f"{where.name}: {len(held)} held-out episodes, {len(decisions)} decisions{recorded}")
     print(markdown_table(["decisions", "count (share)", "chunk accuracy own / swapped (%)", "gap (points)",
                           "share of the gap", "log-likelihood own − swapped (nats)"], gap_table(decisions, own, swapped)))
 

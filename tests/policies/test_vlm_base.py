@@ -188,5 +188,5 @@ def test_each_base_has_its_recipe_and_an_unknown_base_is_named():
     assert "sft.inflection_weight=1.0" in recipe_of("task.base=vlm_small")
     assert "sft.inflection_weight=3.2" in recipe_of("task.base=vlm_small_weighted")
     assert recipe_of("task.base=mine", "task.recipe=['seed=5']") == ["seed=5"]
-    with pytest.raises(ValueError, match=r"task.base='nope': no recipe .*\(valid: vlm_small, vlm_small_weighted, vlm_small_weighted_10, vlm_small_contrast\)"):
+    with pytest.raises(ValueError, match=r"task.base='nope': no recipe .*\(valid: vlm_small, vlm_small_weighted, vlm_small_weighted_10, vlm_small_contrast, vlm_small_contrast_05\)"):
         recipe_of("task.base=nope")

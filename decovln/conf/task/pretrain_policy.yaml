@@ -54,3 +54,16 @@ recipes:
     - policy.pretrained=base:vlm_small_weighted_10
     - policy.instruction_contrast=1.0
     - sft.select_episodes=0
+  vlm_small_contrast_05:   # a probe, packaged, no scale's base: the same with half the term's weight (32 min on an
+                           #   AVX512 machine; docs/learning_log.md, 2026-12-24, eighth session)
+    - policy=vlm
+    - memory=uniform
+    - seed=1000
+    - simulator.num_train_scenes=150
+    - dataset.num_episodes.train=3000
+    - trainer.max_epochs=2
+    - policy.packing=true
+    - sft.inflection_weight=3.2
+    - policy.pretrained=base:vlm_small_weighted_10
+    - policy.instruction_contrast=0.5
+    - sft.select_episodes=0
