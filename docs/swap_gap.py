@@ -80,16 +80,16 @@ def main() -> None:
     if not cfg.policy.get("packing"):
         raise SystemExit("policy.packing=false: this probe scores stream-packed sequences; drop that override")
     ctx = RunContext(Path(args.runs) / "swap_gap", Path(cfg.paths.cache), NoLogger())
-    where = Path(args.checkpoint) if args.checkpoint else sft.path(cfg, ctx)
     if args.checkpoint:
+        where, recorded = Path(args.checkpoint), ""
         if not where.is_dir():
             raise SystemExit(f"--checkpoint {where}: no such folder (a policy folder: decovln/bases/<name>, an exported SFT)")
-        recorded = ""
-    elif not (where / sft.ABLATION_FILE).is_file():
-        raise SystemExit(f"{where}: no complete SFT with an input ablation; build it first (python -m decovln "
-                         f"task=sft policy=vlm memory=amr paths.runs={args.runs} ...), with held-out houses "
-                         "(sft.val_fraction > 0 and two houses or more), or score a policy folder with --checkpoint")
     else:
+        where = sft.path(cfg, ctx)
+        if not (where / sft.ABLATION_FILE).is_file():
+            raise SystemExit(f"{where}: no complete SFT with an input ablation; build it first (python -m decovln "
+                             f"task=sft policy=vlm memory=amr paths.runs={args.runs} ...), with held-out houses "
+                             "(sft.val_fraction > 0 and two houses or more), or score a policy folder with --checkpoint")
         ablation = json.loads((where / sft.ABLATION_FILE).read_text())
         recorded = " ({}: own {:.1f} %, swapped {:.1f} %)".format(
             sft.ABLATION_FILE, *(100 * ablation[v]["chunk_accuracy"] for v in ("as recorded", "instructions swapped")))

@@ -200,19 +200,29 @@ def test_history_dropout_needs_packing_and_a_probability():
         VLMPolicy(corpus=INSTRUCTIONS, packing=True, history=8, history_dropout=1.5, **TINY)
 
 
+def two_episodes(stream) -> tuple[EpisodeSequence, EpisodeSequence]:
+    """The stream's episode and one with its actions reversed and another instruction."""
+    history, actions, masks = stream
+    a = sequence(history, actions, masks)
+    return a, dataclasses.replace(sequence(history, actions[::-1], masks, INSTRUCTIONS[1]), episode_id="b")
+
+
+def own_row(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """A contrast batch without its swapped row (the keys prefixed ``swap_``)."""
+    return {k: v for k, v in batch.items() if not k.startswith("swap_")}
+
+
 def test_instruction_contrast_adds_the_swapped_rows_term_in_training_only(stream):
     """With ``instruction_contrast`` a batch also holds its episodes with each other's instructions;
     in training the loss adds ``λ · mean softplus(log p_swapped − log p_own)`` over the decisions
     (their answers' log-likelihoods, as ``decision_scores`` gives them); in eval mode, and for a
     batch of one episode (no other instruction), the loss is the cross-entropy alone."""
-    history, actions, masks = stream
     policy = VLMPolicy(corpus=INSTRUCTIONS, packing=True, pool=2, history=8, vocabulary="symbols",
                        instruction_contrast=0.5, **TINY)
     assert policy.min_batch_size == 2
-    a = sequence(history, actions, masks)
-    b = dataclasses.replace(sequence(history, actions[::-1], masks, INSTRUCTIONS[1]), episode_id="b")
+    a, b = two_episodes(stream)
     batch = policy.collate([a, b])
-    plain = {k: v for k, v in batch.items() if not k.startswith("swap_")}
+    plain = own_row(batch)
     assert len(plain) < len(batch) and "swap_packed_ids" not in policy.collate([a])
     _, own = policy.decision_scores([a, b])
     _, swapped = policy.decision_scores([dataclasses.replace(a, instruction=b.instruction),
@@ -232,13 +242,10 @@ def test_instruction_contrast_adds_the_swapped_rows_term_in_training_only(stream
 def test_instruction_contrast_rows_draw_the_same_history_dropout(stream):
     """With ``history_dropout`` too, the swapped row hides the executed actions of the same
     decisions as the own row: its term is that of both rows drawn from one generator state."""
-    history, actions, masks = stream
     policy = VLMPolicy(corpus=INSTRUCTIONS, packing=True, pool=2, history=8, vocabulary="symbols",
                        instruction_contrast=0.5, history_dropout=0.5, **TINY)
-    a = sequence(history, actions, masks)
-    b = dataclasses.replace(sequence(history, actions[::-1], masks, INSTRUCTIONS[1]), episode_id="b")
-    batch = policy.collate([a, b])
-    plain = {k: v for k, v in batch.items() if not k.startswith("swap_")}
+    batch = policy.collate(list(two_episodes(stream)))
+    plain = own_row(batch)
     swap = {k.removeprefix("swap_"): v for k, v in batch.items() if k.startswith("swap_")}
 
     def drawn(row: dict[str, torch.Tensor], seed: int) -> torch.Tensor:
