@@ -1,14 +1,15 @@
 # Build a packaged VLM base that scale=small's `vlm` can start from (policy.pretrained=base:<base>):
 # the sft stage on `recipe` (overrides over this run's scale), exported into decovln/bases/<base>.
 #   python -m decovln task=pretrain_policy task.base=vlm_small_weighted      # about 110 min on 2 CPU cores; cached like any SFT
-#   python -m decovln task=pretrain_policy task.base=vlm_small_weighted_10   # scale=small's: 64 min on an AVX512 machine
+#   python -m decovln task=pretrain_policy task.base=vlm_small_weighted_10   # 64 min on an AVX512 machine
+#   python -m decovln task=pretrain_policy task.base=vlm_small_contrast_05   # scale=small's: 32 min more
 # Each recipe is a world the main job never sees (seed 1000: other houses, episodes and DART noise),
 # 3x its houses and episodes and 5 stream-packed passes (a decision at every expert step: 120,707 a
 # pass); uniform memory, so no memory strategy of the main table fine-tunes from a base trained on
 # its own selections. A recipe with policy.pretrained=base:<name> continues that base instead of
 # starting from scratch.
 name: pretrain_policy
-base: vlm_small_weighted_10   # the base to build: one of `recipes` (or any name, with task.recipe given)
+base: vlm_small_contrast_05   # the base to build: one of `recipes` (or any name, with task.recipe given)
 output: null        # a folder to write instead of decovln/bases/<base>
 recipe: ${task.recipes.${task.base}}   # the overrides it trains under: its entry in `recipes` by default
 recipes:
@@ -30,7 +31,7 @@ recipes:
     - trainer.max_epochs=5
     - policy.packing=true
     - sft.inflection_weight=3.2
-  vlm_small_weighted_10:   # scale=small's base: vlm_small_weighted continued 5 more passes on its world (10 in all; the schedule restarts)
+  vlm_small_weighted_10:   # scale=small's base 2026-12-24: vlm_small_weighted continued 5 more passes on its world (10 in all; the schedule restarts)
     - policy=vlm
     - memory=uniform
     - seed=1000
@@ -54,8 +55,8 @@ recipes:
     - policy.pretrained=base:vlm_small_weighted_10
     - policy.instruction_contrast=1.0
     - sft.select_episodes=0
-  vlm_small_contrast_05:   # a probe, packaged, no scale's base: the same with half the term's weight (32 min on an
-                           #   AVX512 machine; docs/learning_log.md, 2026-12-24, eighth session)
+  vlm_small_contrast_05:   # scale=small's base: the same with half the term's weight (32 min on an AVX512 machine;
+                           #   docs/learning_log.md, 2026-12-24, eighth session, and 2026-12-25)
     - policy=vlm
     - memory=uniform
     - seed=1000
