@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/main_results/2026-12-24/13-11-54/0_+experiment=main_results,dataset=r2r_style,seed=1
+    output_dir: runs/multirun/main_results/2026-12-25/02-58-19/0_+experiment=main_results,dataset=r2r_style,seed=1
     choices:
       experiment: main_results
       scale: small

@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/main_results/2026-12-24/12-14-15/0_+experiment=main_results,dataset=r2r_style,seed=2
+    output_dir: runs/multirun/main_results/2026-12-25/03-03-59/0_+experiment=main_results,dataset=r2r_style,seed=2
     choices:
       experiment: main_results
       scale: small

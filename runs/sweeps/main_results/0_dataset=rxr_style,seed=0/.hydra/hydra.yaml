@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/main_results/2026-12-24/12-31-17/0_+experiment=main_results,dataset=rxr_style,seed=0
+    output_dir: runs/multirun/main_results/2026-12-25/03-12-19/0_+experiment=main_results,dataset=rxr_style,seed=0
     choices:
       experiment: main_results
       scale: small

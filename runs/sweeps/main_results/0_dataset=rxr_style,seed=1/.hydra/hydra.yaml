@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/main_results/2026-12-24/13-17-51/0_+experiment=main_results,dataset=rxr_style,seed=1
+    output_dir: runs/multirun/main_results/2026-12-25/02-19-58/0_+experiment=main_results,dataset=rxr_style,seed=1
     choices:
       experiment: main_results
       scale: small

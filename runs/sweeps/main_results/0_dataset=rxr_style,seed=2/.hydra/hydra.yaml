@@ -152,7 +152,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/main_results/2026-12-24/13-28-57/0_+experiment=main_results,dataset=rxr_style,seed=2
+    output_dir: runs/multirun/main_results/2026-12-25/04-02-32/0_+experiment=main_results,dataset=rxr_style,seed=2
     choices:
       experiment: main_results
       scale: small
