@@ -151,7 +151,7 @@ memory:
   recent_window: 4
 policy:
   name: vlm
-  pretrained: base:vlm_small_weighted_10
+  pretrained: base:vlm_small_contrast_05
   vocabulary: symbols
   pool: 2
   history: 32
@@ -159,6 +159,7 @@ policy:
   max_instruction_tokens: 512
   instruction_loss: 0.0
   history_dropout: 0.0
+  instruction_contrast: 0.0
   packing: true
   vision_init: encoder
   image_size: 64

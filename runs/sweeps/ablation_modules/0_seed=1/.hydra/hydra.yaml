@@ -150,7 +150,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/ablation_modules/2026-12-24/13-45-37/0_+experiment=ablation_modules,seed=1
+    output_dir: runs/multirun/ablation_modules/2026-12-25/04-25-27/0_+experiment=ablation_modules,seed=1
     choices:
       experiment: ablation_modules
       scale: small

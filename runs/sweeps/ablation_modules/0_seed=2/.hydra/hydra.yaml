@@ -150,7 +150,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: runs/multirun/ablation_modules/2026-12-24/13-45-49/0_+experiment=ablation_modules,seed=2
+    output_dir: runs/multirun/ablation_modules/2026-12-25/04-30-07/0_+experiment=ablation_modules,seed=2
     choices:
       experiment: ablation_modules
       scale: small
