@@ -31,7 +31,7 @@ recipes:
     - trainer.max_epochs=5
     - policy.packing=true
     - sft.inflection_weight=3.2
-  vlm_small_weighted_10:   # scale=small's base 2026-12-24: vlm_small_weighted continued 5 more passes on its world (10 in all; the schedule restarts)
+  vlm_small_weighted_10:   # scale=small's base 2026-12-24 to 12-25: vlm_small_weighted continued 5 more passes on its world (10 in all; the schedule restarts)
     - policy=vlm
     - memory=uniform
     - seed=1000
