@@ -4,8 +4,8 @@
 #   python -m decovln task=pretrain_policy task.base=vlm_small_weighted_10   # 64 min on an AVX512 machine
 #   python -m decovln task=pretrain_policy task.base=vlm_small_contrast_05   # scale=small's: 32 min more
 # Each recipe is a world the main job never sees (seed 1000: other houses, episodes and DART noise),
-# 3x its houses and episodes and 5 stream-packed passes (a decision at every expert step: 120,707 a
-# pass); uniform memory, so no memory strategy of the main table fine-tunes from a base trained on
+# 3x its houses and episodes and 5 stream-packed passes, 2 for the contrast recipes (a decision at every
+# expert step: 120,707 a pass); uniform memory, so no memory strategy of the main table fine-tunes from a base trained on
 # its own selections. A recipe with policy.pretrained=base:<name> continues that base instead of
 # starting from scratch.
 name: pretrain_policy
