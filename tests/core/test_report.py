@@ -13,6 +13,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from decovln.core.artifacts import reset_ledger
+from decovln.core.evidence import minimal_detectable_effect, t_interval
 from decovln.core.jobs import write_job
 from decovln.core.metrics import mean_ci_over_seeds
 from decovln.core.report.make import IncompleteSweep, make_report, summary_logger_options
@@ -89,7 +90,7 @@ TABLE_REPORT = {
 @pytest.fixture
 def table_sweep(tmp_path) -> Path:
     """Three seeds of a ``task.rows`` job: base succeeds in half the episodes, better in all, worse in
-    none, noisy in a seed-dependent half."""
+    none, noisy in all at seed 0, none at seed 1 and half at seed 2 (its Δ moves with the seed)."""
     root = sweep_dir(tmp_path / "sweep", {"seed": "0,1,2"}, ["+experiment=exp"], TABLE_REPORT)
     for seed in range(3):
         job(
@@ -100,7 +101,7 @@ def table_sweep(tmp_path) -> Path:
                 "base": records([0, 1, 0, 1] * 5, seed),
                 "better": records([1, 1, 1, 1] * 5, seed),
                 "worse": records([0, 0, 0, 0] * 5, seed),
-                "noisy": records([1, 0, 1, 0] * 5 if seed else [0, 1, 0, 1] * 5, seed),
+                "noisy": records([[1] * 20, [0] * 20, [1, 0, 1, 0] * 5][seed], seed),
             },
             started=time.time() - 60 * (seed + 1),  # seed s took s + 1 minutes
         )
@@ -114,17 +115,24 @@ def test_cells_differences_paper_values_and_verdicts(table_sweep):
     assert section.name == "r2r_style" and list(section.rows) == ["base", "better", "worse", "noisy"]
     base, better, noisy = section.rows["base"], section.rows["better"], section.rows["noisy"]
     assert base.cells["sr"].mean == pytest.approx(50.0) and base.cells["sr"].seeds == 3
-    assert (noisy.cells["sr"].mean, noisy.cells["sr"].half) == pytest.approx(mean_ci_over_seeds([50.0] * 3))
+    assert (noisy.cells["sr"].mean, noisy.cells["sr"].half) == pytest.approx(mean_ci_over_seeds([100.0, 0.0, 50.0]))
     assert better.diffs["sr"].mean == pytest.approx(50.0) and better.diffs["sr"].low > 0
-    assert (
-        noisy.diffs["sr"].low < 0 < noisy.diffs["sr"].high
-    )  # paired by episode and seed: +/-100 per episode
+    # the interval of a difference is the t-interval over the per-seed differences (+50, -50, 0) ...
+    noisy_diff = noisy.diffs["sr"]
+    assert noisy_diff.per_repeat == pytest.approx((50.0, -50.0, 0.0))
+    assert (noisy_diff.low, noisy_diff.high) == pytest.approx(t_interval([50.0, -50.0, 0.0]))
+    # ... far wider than the one over episodes, which treats the seeds as fixed
+    assert noisy_diff.low < noisy_diff.episode_low < 0 < noisy_diff.episode_high < noisy_diff.high
     assert [v.verdict for v in table.verdicts] == [HOLDS, REVERSED, NOT_SEPARABLE, REVERSED]
+    noisy_claim = table.verdicts[2]
+    assert noisy_claim.improvement == pytest.approx(0.5)  # ahead at seed 0, behind at 1, tied at 2
+    assert noisy_claim.ours.mde == pytest.approx(minimal_detectable_effect(50.0, 3))
     text = report.files[0].read_text()
     assert (
         "| better | 0, 1, 2 | 5.00 ± 0.00 | 100.0 ± 0.0 | 100.0 ± 0.0 | 50.0 |" in text
     )  # NE, OS, SR, paper SR
-    assert "| better > base on SR | r2r_style | +50.0 [+" in text and "| +10.0 | holds |" in text
+    assert "| better > base on SR | r2r_style | 3 | +50.0 [+50.0, +50.0] | 1.00 | 0.0 (paper's Δ: 2 seeds) | +10.0 | holds |" in text
+    assert "**3 of 3 worlds are development worlds** (seeds 0, 1, 2" in text
     csv_lines = report.files[1].read_text().splitlines()
     assert "r2r_style,better,sr,3,100.0,0.0,50.0,base,50.0," in "\n".join(csv_lines)
     assert len(csv_lines) == 1 + 4 * len(METRICS)
@@ -235,14 +243,19 @@ def test_jobs_run_one_by_one_without_a_multirun_file(tmp_path):
     assert f"run it: `python -m decovln seed=2 +experiment=exp hydra.run.dir={root}/missing_0`" in text
 
 
-def test_jobs_of_different_code_are_noted(table_sweep):
+def test_jobs_of_different_recipes_are_noted(table_sweep):
+    """A recipe is the code and the config less the seeds: one per table, else a note and the header say so."""
     text = make_report(table_sweep).files[0].read_text()
-    assert "ran different code" not in text  # one commit for all three
+    assert "ran different recipes" not in text and "· recipe: " in text  # one commit, configs alike but the seed
     path = table_sweep / "2_seed=2" / "job.json"
     path.write_text(path.read_text().replace('"code": "', '"code": "0ld', 1))
     text = make_report(table_sweep).files[0].read_text()
-    note = next(line for line in text.splitlines() if "jobs ran different code (job.json's code): " in line)
-    assert "0ld" in note and "(2 jobs)" in note and "(1 jobs)" in note  # codes in sorted order: any commit's
+    note = next(line for line in text.splitlines() if "jobs ran different recipes (code · config digest" in line)
+    assert "0ld" in note and "(2 jobs)" in note and "(1 jobs)" in note and "**the jobs ran 2 recipes**" in text
+    path.write_text(path.read_text().replace('"code": "0ld', '"code": "', 1))
+    config = table_sweep / "1_seed=1" / ".hydra" / "config.yaml"
+    OmegaConf.save(OmegaConf.create({"seed": 1, "sft": {"lr": 2.0}}), config)  # another recipe, same code
+    assert "**the jobs ran 2 recipes**" in make_report(table_sweep).files[0].read_text()
 
 
 def test_jobs_on_different_machines_are_noted(table_sweep):

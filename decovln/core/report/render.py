@@ -8,7 +8,9 @@ import io
 import shlex
 from collections.abc import Sequence
 
+from decovln.core import evidence
 from decovln.core.metrics import format_mean_ci
+from decovln.core.protocol import FIRST_TEST_WORLD, development_seeds
 from decovln.core.progress import print_table
 from decovln.core.report.spec import metric_info
 from decovln.core.report.sweep import GridPoint, shown_path
@@ -16,9 +18,14 @@ from decovln.core.report.table import Bins, Cell, Diff, Section, Table, Verdict,
 
 METHOD = (
     "cells: mean over seeds ± half-width of the 95 % Student-t interval over the per-seed means "
-    "(one seed: no interval); Δ: paired by episode and seed, the mean over seeds with a 95 % bootstrap "
-    "CI over the episodes of each seed; a claim holds when that CI excludes 0 in the paper's direction, "
-    "is reversed when it excludes 0 the other way, and is not separable at this scale otherwise."
+    "(one seed: no interval); Δ: paired by episode within each seed, the mean over seeds with the 95 % "
+    "Student-t interval over the per-seed differences, which covers what a seed draws anew (the world, "
+    "its houses, training) and not only the episodes (one seed: the interval over its episodes, marked); "
+    "a claim holds when that interval excludes 0 in the paper's direction, is reversed when it excludes 0 "
+    "the other way, and is not separable at this scale otherwise; MDE: the |Δ| a two-sided 5 % paired "
+    "t-test over these seeds finds with 80 % power at the observed spread of the per-seed Δ, and the seeds "
+    "the paper's Δ would need; P(improvement): the share of seeds in which the claim's row is ahead "
+    "(ties half; rliable's probability of improvement with each seed a task). decovln.core.evidence."
 )
 CSV_COLUMNS = [
     "section",
@@ -32,6 +39,9 @@ CSV_COLUMNS = [
     "diff_mean",
     "diff_ci_low",
     "diff_ci_high",
+    "diff_episode_ci_low",
+    "diff_episode_ci_high",
+    "diff_mde",
 ]
 
 
@@ -48,7 +58,23 @@ def format_diff(d: Diff | None, metric: str) -> str:
     if d is None:
         return "—"
     digits = metric_info(metric, "report").digits
-    return f"{d.mean:+.{digits}f} [{d.low:+.{digits}f}, {d.high:+.{digits}f}]"
+    text = f"{d.mean:+.{digits}f} [{d.low:+.{digits}f}, {d.high:+.{digits}f}]"
+    return text if d.over_repeats else text + " (1 seed: episodes only)"
+
+
+def format_mde(v: Verdict) -> str:
+    """``±MDE`` at the seeds run, and the seeds the paper's Δ would need."""
+    d = v.ours
+    if d is None or d.mde is None:
+        return "—"
+    digits = metric_info(v.claim.metric, "report").digits
+    if v.paper is None:
+        needed = "no paper Δ"
+    elif v.seeds_for_paper is None:
+        needed = f"paper's Δ: more than {evidence.MAX_WORLDS} seeds" if v.paper else "paper's Δ is 0"
+    else:
+        needed = f"paper's Δ: {v.seeds_for_paper} seeds"
+    return f"{d.mde:.{digits}f} ({needed})"
 
 
 def format_paper(value: float | None, metric: str, signed: bool = False) -> str:
@@ -102,7 +128,10 @@ def verdict_rows(table: Table) -> list[list[str]]:
         return [
             v.claim.claim,
             v.section,
+            str(v.ours.repeats) if v.ours is not None else "—",
             format_diff(v.ours, v.claim.metric),
+            f"{v.improvement:.2f}" if v.improvement is not None else "—",
+            format_mde(v),
             format_paper(v.paper, v.claim.metric, signed=True),
             v.verdict,
         ]
@@ -110,7 +139,8 @@ def verdict_rows(table: Table) -> list[list[str]]:
     return [row(v) for v in table.verdicts]
 
 
-VERDICT_HEADER = ["claim", "section", "ours: Δ [95 % CI]", "paper: Δ", "verdict"]
+VERDICT_HEADER = ["claim", "section", "seeds", "ours: Δ [95 % CI over seeds]", "P(improvement)",
+                  "MDE (80 % power)", "paper: Δ", "verdict"]
 
 
 def bins_tables(table: Table) -> list[tuple[str, list[str], list[list[str]]]]:
@@ -200,6 +230,32 @@ def variation(sweep) -> str:
     return "world and training (seed)"
 
 
+def recipes(table: Table) -> list[str]:
+    """The recipes (``Job.recipe``) of the finished jobs, most common first."""
+    counts: dict[str, int] = {}
+    for job in table.sweep.jobs.values():
+        recipe = job.recipe(table.sweep.swept)
+        counts[recipe] = counts.get(recipe, 0) + 1
+    return sorted(counts, key=lambda r: -counts[r])
+
+
+def worlds_line(table: Table) -> str:
+    """Which worlds the jobs ran on (test or development, ``decovln.core.protocol``) and their recipe."""
+    worlds = sorted({j.result.seed for j in table.sweep.jobs.values()})
+    development = development_seeds(worlds)
+    test = [w for w in worlds if w not in development]
+    if development:
+        kind = (f"**{len(development)} of {len(worlds)} worlds are development worlds** (seeds {', '.join(map(str, development))}: "
+                f"recipes were tuned there, so these verdicts are not evidence; test worlds are seeds >= {FIRST_TEST_WORLD}, "
+                "decovln/core/protocol.py)")
+    else:
+        kind = f"worlds: {len(test)} test worlds (seeds {', '.join(map(str, test))}), none a development world"
+    found = recipes(table)
+    recipe = (f"recipe: {found[0]}" if len(found) == 1
+              else f"**the jobs ran {len(found)} recipes** ({'; '.join(found)}): see the notes")
+    return f"{kind} · {recipe}"
+
+
 def markdown(table: Table) -> str:
     sweep, spec = table.sweep, table.spec
     done, total = len(sweep.jobs), len(sweep.grid)
@@ -211,6 +267,7 @@ def markdown(table: Table) -> str:
         f"sweep: `{shown_path(sweep.folder)}` · jobs: {done} of {total} declared (swept: {swept}) · "
         f"seeds: {', '.join(map(str, seeds))} (they vary {variation(sweep)}){source}\n",
     ]
+    out.append(worlds_line(table) + "\n")
     wall = wall_time_line(table)
     if wall:
         out.append(wall + "\n")
@@ -263,6 +320,9 @@ def csv_rows(table: Table) -> list[list[object]]:
                         d.mean if d else None,
                         d.low if d else None,
                         d.high if d else None,
+                        d.episode_low if d else None,
+                        d.episode_high if d else None,
+                        d.mde if d else None,
                     ]
                 )
     return rows
@@ -288,6 +348,7 @@ def print_report(table: Table) -> None:
         print_table(f"{sweep.experiment}: claims of the paper", VERDICT_HEADER, verdict_rows(table))
     for note in sweep.notes:
         print(f"note: {note}")
+    print(worlds_line(table).replace("**", ""))
     wall = wall_time_line(table)
     if wall:
         print(wall)

@@ -21,6 +21,7 @@ from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf
 
+from decovln.core.artifacts import config_hash
 from decovln.core.jobs import JobResult, read_job, repeat_id
 from decovln.core.report.spec import ReportConfig
 
@@ -89,6 +90,18 @@ class Job:
     config: DictConfig  # .hydra/config.yaml (unresolved)
     result: JobResult | None  # None: not finished (no job.json)
 
+    def recipe(self, swept: Sequence[str]) -> str:
+        """What this job ran, less what its grid point and repeat choose: ``<code> · config <digest>``,
+        the digest over its saved config without the world's and training's seeds, the swept keys
+        (a swept group's whole node) and what moves no metric (paths, logger, hydra). Jobs of one
+        table at one recipe share it."""
+        config = OmegaConf.to_container(self.config, resolve=False)
+        for key in (*SEED_KEYS, *swept, *(k.rstrip(".") for k in NOT_RESULTS)):
+            _drop(config, key)
+        digest = config_hash(config)[:8]
+        code = self.result.code if self.result is not None and self.result.code else "code unrecorded"
+        return f"{code} · config {digest}"
+
     def value(self, key: str) -> Any:
         """This job's value of ``key``: its override, else its group choice, else its config value."""
         if key in self.coords:
@@ -97,6 +110,16 @@ class Job:
             return self.choices[key]
         value = OmegaConf.select(self.config, key, default=None, throw_on_resolution_failure=False)
         return None if isinstance(value, DictConfig) else value
+
+
+def _drop(config: dict, key: str) -> None:
+    """Remove the dotted ``key`` from a plain nested config, if it is there."""
+    *parents, last = key.split(".")
+    for part in parents:
+        config = config.get(part)
+        if not isinstance(config, dict):
+            return
+    config.pop(last, None)
 
 
 def load_job(folder: Path) -> Job:
@@ -240,8 +263,9 @@ def open_sweep(folder: str | Path) -> Sweep:
                 f"{shown_path(newest.folder)}, is used (not {others})"
             )
     results = [job.result for job in sweep.jobs.values()]
-    _note_mixed(sweep, "jobs ran different code (job.json's code)", [r.code for r in results],
-                "compare their rows only if the changes between them cannot move the metrics")
+    _note_mixed(sweep, "jobs ran different recipes (code · config digest, Job.recipe)",
+                [job.recipe(sweep.swept) for job in sweep.jobs.values()],
+                "a table at one recipe has one; compare their rows only if the changes between them cannot move the metrics")
     _note_mixed(sweep, "jobs ran on different machines (job.json's machine)", [r.machine for r in results],
                 "another CPU's kernels or library release may round training otherwise, so their rows may differ by more than the method")
     if len(extras) > 1:

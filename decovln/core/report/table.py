@@ -3,12 +3,17 @@ difference of every row from the baseline row, the paper's values and a verdict 
 
 * A cell is the mean over seeds of each seed's mean over episodes, ± the half-width of the 95 %
   Student-t interval over those per-seed means (``metrics.mean_ci_over_seeds``).
-* A difference pairs the two rows by episode id within each seed
-  (``metrics.paired_difference_over_seeds``): the mean over seeds, with a 95 % bootstrap CI over
-  the episodes of each seed.
-* A claim "A better than B on M" *holds* when the CI of A − B on M excludes zero in the better
-  direction (lower NE, memory and selection time; higher everything else), is *reversed* when it
-  excludes zero the other way, and is *not separable at this scale* otherwise.
+* A difference pairs the two rows by episode id within each seed (a repeat: a world, or a world
+  and a training seed) and is the mean over seeds of each seed's mean difference, with the 95 %
+  Student-t interval over those per-seed differences (``evidence.compare``): it covers what a repeat
+  draws anew (worlds, their houses, training), not only the episodes. One seed gives the interval
+  over its episodes only, and no verdict.
+* A claim "A better than B on M" *holds* when that interval excludes zero in the better direction
+  (lower NE, memory and selection time; higher everything else), is *reversed* when it excludes zero
+  the other way, and is *not separable at this scale* otherwise; beside it the minimal detectable
+  effect at the seeds run, the seeds the paper's difference would need, and the probability of
+  improvement (``decovln.core.evidence``).
+* A job on a development world (``decovln.core.protocol``) is marked: a choice may have looked at it.
 """
 
 from __future__ import annotations
@@ -19,11 +24,13 @@ from typing import Any
 
 import numpy as np
 
-from decovln.core.metrics import mean_ci_over_seeds, paired_difference_over_seeds
+from decovln.core import evidence
+from decovln.core.metrics import mean_ci_over_seeds
 from decovln.core.report.spec import ClaimConfig, ReportConfig, check_spec, metric_info
 from decovln.core.report.sweep import GridPoint, Sweep, parse_override
 
 HOLDS, NOT_SEPARABLE, REVERSED, NOT_RUN = "holds", "not separable at this scale", "reversed", "not run"
+ONE_SEED = "one seed: no verdict (its interval covers episodes only)"
 LENGTH_KEY = "reference_length"  # per-episode reference path length (m), the x of SR-against-length bins
 
 
@@ -34,12 +41,7 @@ class Cell:
     seeds: int
 
 
-@dataclass
-class Diff:
-    mean: float
-    low: float
-    high: float
-    seeds: int
+Diff = evidence.Difference  # in shown units (``Difference.scaled``)
 
 
 @dataclass
@@ -63,6 +65,8 @@ class Verdict:
     ours: Diff | None
     paper: float | None  # the paper's difference, where it gives both values
     verdict: str
+    improvement: float | None = None  # P(the claim's row beats the other in a seed), rliable's
+    seeds_for_paper: int | None = None  # the seeds at which the paper's difference is found with 80 % power
 
 
 @dataclass
@@ -176,18 +180,29 @@ def difference(row: Row, base: Row, metric: str) -> Diff | None:
     seeds = [s for s in base.seeds if s in row.seeds]
     if not seeds or any(metric not in r for s in seeds for r in [*row.seeds[s], *base.seeds[s]]):
         return None
-    d = paired_difference_over_seeds(
-        {s: base.seeds[s] for s in seeds}, {s: row.seeds[s] for s in seeds}, metric
-    )
-    scale = metric_info(metric, "report").scale
-    return Diff(scale * d["mean"], scale * d["ci_low"], scale * d["ci_high"], len(seeds))
+    d = evidence.compare({s: base.seeds[s] for s in seeds}, {s: row.seeds[s] for s in seeds}, metric)
+    return d.scaled(metric_info(metric, "report").scale)
 
 
 def verdict(diff: Diff | None, lower_is_better: bool) -> str:
     if diff is None:
         return NOT_RUN
+    if not diff.over_repeats:
+        return ONE_SEED
     better, worse = (diff.high < 0, diff.low > 0) if lower_is_better else (diff.low > 0, diff.high < 0)
     return HOLDS if better else REVERSED if worse else NOT_SEPARABLE
+
+
+def claim_verdict(claim: ClaimConfig, section: str, ours: Diff | None, paper: float | None) -> Verdict:
+    """The verdict of ``claim`` in ``section`` from our difference (its row − the other), with the
+    probability of improvement and the seeds the paper's difference would need."""
+    lower = metric_info(claim.metric, "claim").lower_is_better
+    if ours is None:
+        return Verdict(claim, section, None, paper, NOT_RUN)
+    sign = -1.0 if lower else 1.0
+    improvement = evidence.probability_of_improvement([sign * d for d in ours.per_repeat], [0.0] * ours.repeats)
+    needed = evidence.repeats_needed(paper, ours.sd) if paper is not None and ours.sd is not None else None
+    return Verdict(claim, section, ours, paper, verdict(ours, lower), improvement, needed)
 
 
 class NothingToReport(ValueError):
@@ -226,16 +241,7 @@ def build_table(sweep: Sweep) -> Table:
             )
             values = spec.paper.get(name, {})
             a, b = values.get(claim.row, {}).get(claim.metric), values.get(claim.than, {}).get(claim.metric)
-            paper = a - b if a is not None and b is not None else None
-            verdicts.append(
-                Verdict(
-                    claim,
-                    name,
-                    ours,
-                    paper,
-                    verdict(ours, metric_info(claim.metric, "claim").lower_is_better),
-                )
-            )
+            verdicts.append(claim_verdict(claim, name, ours, a - b if a is not None and b is not None else None))
     return Table(sweep, sections, verdicts)
 
 
