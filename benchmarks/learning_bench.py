@@ -37,6 +37,11 @@ and its paired ΔSR over the worlds (episodes resampled within each world)::
 
 A variant may set ``correction=...`` (and ``ecf.*``): it is then the ``vlm + AMR`` row's corrective
 fine-tuning, evaluated the same way (its held-out cells are those of the SFT it starts from).
+
+The bench is a tuning tool: it runs on development worlds (``decovln/core/protocol.py``: seeds below
+100) and refuses a test world unless ``--force-test-world`` is given (which then makes it a
+development world: declare it so). Pooled over several worlds, ΔSR's interval is the t-interval over
+the per-world paired differences (``decovln.core.evidence``); one world gives the one over its episodes.
 """
 
 from __future__ import annotations
@@ -55,7 +60,8 @@ from decovln.core.config import register_configs
 from decovln.core.graph import selection, sft
 from decovln.core.graph.eval import evaluate
 from decovln.core.loggers import NoLogger
-from decovln.core.metrics import paired_difference_over_seeds
+from decovln.core import evidence
+from decovln.core.protocol import FORCE_FLAG, check_tuning_world, seed_of
 from decovln.core.progress import print_table
 from decovln.core.tasks import RunContext
 
@@ -119,10 +125,11 @@ def _records(episodes: dict[str, float]) -> list[dict[str, Any]]:
 
 def paired_delta(baselines: dict[Any, dict[str, Any]], results: dict[Any, dict[str, Any]]) -> str:
     """ΔSR of ``results`` against ``baselines`` (both: world -> bench result), paired by episode
-    within each world, mean over worlds [95 % CI, episodes resampled within each world]."""
-    d = paired_difference_over_seeds({w: _records(b["episodes"]) for w, b in baselines.items()},
-                                     {w: _records(r["episodes"]) for w, r in results.items()}, "sr")
-    return f"{100 * d['mean']:+.1f} [{100 * d['ci_low']:+.1f}, {100 * d['ci_high']:+.1f}]"
+    within each world, mean over worlds [95 % t-interval over the worlds' differences; one world: over
+    its episodes]."""
+    d = evidence.compare({w: _records(b["episodes"]) for w, b in baselines.items()},
+                         {w: _records(r["episodes"]) for w, r in results.items()}, "sr").scaled(100)
+    return f"{d.mean:+.1f} [{d.low:+.1f}, {d.high:+.1f}]" + ("" if d.over_repeats else " (episodes)")
 
 
 def pooled(path: Path, against: str | None = None) -> None:
@@ -185,6 +192,8 @@ def main() -> None:
     parser.add_argument("--pooled", type=Path, help="print the variants of this --out file against each world's "
                         "baseline (paired ΔSR over the worlds) and exit; runs nothing")
     parser.add_argument("--against", help="with --pooled: pair every variant with this one instead of the baseline")
+    parser.add_argument(FORCE_FLAG, action="store_true", help="run on a test world (seed >= 100) anyway; it is then "
+                        "a development world (decovln/core/protocol.py)")
     args = parser.parse_args()
     if args.pooled is not None:
         return pooled(args.pooled, args.against)
@@ -198,6 +207,7 @@ def main() -> None:
     register_configs()
     runs = args.runs.resolve()
     world = args.world.split() if args.world is not None else job_overrides(runs, args.job)
+    check_tuning_world(seed_of(world), "learning bench", args.force_test_world)
     print(f"learning bench: the world of {runs}: {' '.join(world) or '(defaults)'}")
     results = []
     baseline = "baseline (the default recipe)" if args.world is not None else "baseline (the job's row)"

@@ -32,6 +32,7 @@ from decovln.core.builders import build_policy
 from decovln.core.config import compose_config, register_configs
 from decovln.core.graph import demos, sft
 from decovln.core.loggers import NoLogger
+from decovln.core.protocol import FORCE_FLAG, check_tuning_world, seed_of
 from decovln.core.report.render import markdown_table
 from decovln.core.tasks import RunContext
 from decovln.core.training.ablation import spread_samples, swap_sample_instructions
@@ -74,7 +75,9 @@ def main() -> None:
     parser.add_argument("--runs", required=True, help="the world's runs folder (its cache/ holds the SFT)")
     parser.add_argument("--checkpoint", help="score these weights (a policy folder) instead of the SFT's kept ones")
     parser.add_argument("overrides", nargs="*", help="the world's and the row's overrides (seed=1 ...)")
+    parser.add_argument(FORCE_FLAG, action="store_true", help="score a test world (seed >= 100) anyway")
     args = parser.parse_args()
+    check_tuning_world(seed_of(args.overrides), "swap_gap", args.force_test_world)
     register_configs()
     cfg = compose_config(["policy=vlm", "memory=amr", *args.overrides, f"paths.runs={args.runs}", "logger=none"])
     if not cfg.policy.get("packing"):

@@ -7,7 +7,9 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 from omegaconf.errors import ConfigAttributeError, ValidationError
 
+from decovln.core.protocol import development_seeds
 from decovln.core.report.callback import SweepReport, check_experiment
+from decovln.core.report.sweep import expand_grid
 from tests.conftest import CONF_DIR, compose_config
 
 GROUPS = sorted(p.name for p in CONF_DIR.iterdir()
@@ -80,6 +82,12 @@ def test_unknown_plugin_option_fails():
         compose_config(["memory.no_such_option=3"])
 
 
+def test_small_evaluates_100_of_300_episodes_over_20_houses_and_experiments_all():
+    cfg = compose_config([])
+    assert (cfg.simulator.num_val_unseen_scenes, cfg.dataset.num_episodes.val_unseen, cfg.eval.num_episodes) == (20, 300, 100)
+    assert compose_config(["dataset=rxr_style"]).dataset.num_episodes.val_unseen == 300
+
+
 EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
 
 
@@ -90,10 +98,13 @@ def test_experiment_composes_and_declares_its_sweep(name, tmp_path):
     cfg = compose_config([f"+experiment={name}"], runs_dir=tmp_path, hydra=True)
     assert cfg.experiment_name == name
     params = OmegaConf.load(CONF_DIR / "experiment" / f"{name}.yaml").hydra.sweeper.params
-    assert params.seed == "0,1,2", f"conf/experiment/{name}.yaml: sweep seed: 0,1,2 (three seeds by default)"
-    for key, values in params.items():
-        for value in str(values).split(","):  # every swept value composes
-            compose_config([f"+experiment={name}", f"{key}={value}"], runs_dir=tmp_path)
+    grid = expand_grid(OmegaConf.to_container(params), [])
+    seeds = sorted({p.coords["seed"] for p in grid})
+    assert not development_seeds(seeds) and len(seeds) >= (3 if name == "ablation_memory_weights" else 5), (
+        f"conf/experiment/{name}.yaml: the sweep runs test worlds only (decovln/core/protocol.py), got seeds {seeds}")
+    assert cfg.eval.num_episodes is None  # every episode of the split, not the main job's 100
+    for override in sorted({o for p in grid for o in p.overrides if not o.startswith("seed=")}):  # every swept value composes
+        compose_config([f"+experiment={name}", override], runs_dir=tmp_path)
     check_experiment(cfg)  # its report block names rows and sections its own sweep makes
     assert cfg.report.baseline is not None and cfg.report.claims and cfg.report.paper_source
 

@@ -107,6 +107,17 @@ def test_eval_writes_valid_metrics(runs, policy):
     assert any((ctx.run_dir / "episodes").glob("*.png")) and any((ctx.run_dir / "episodes").glob("*.mp4"))
 
 
+def test_eval_records_name_their_house_and_a_subset_spans_every_house(runs):
+    cfg, ctx = setup(runs, "policy=forward", "memory=recent", "eval.maps=0", "eval.num_episodes=3")
+    split = episodes_for(cfg, ctx, "val_unseen")
+    houses = list(dict.fromkeys(e.scene_id for e in split))
+    assert len(houses) >= 2 and split[1].scene_id == split[0].scene_id  # the split holds a house's episodes together
+    records = evaluate(cfg, ctx)["records"]
+    assert [r["scene_id"] for r in records[: len(houses)]] == houses  # round robin: one episode of each house first
+    by_id = {e.episode_id: e.scene_id for e in split}
+    assert all(r["scene_id"] == by_id[r["episode_id"]] for r in records) and len(records) == 3
+
+
 def test_eval_video_option_is_checked(runs):
     from decovln.core.checks import check_config
 

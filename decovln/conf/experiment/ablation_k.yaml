@@ -2,13 +2,16 @@
 # The paper's memory-size ablation (tab:k_param and the left of fig:k_param): K = 2 / 4 / 8 / 12
 # historical frames chosen by AMR, no CF, on both datasets; each row's SR and SPL difference from
 # K = 8 (the default), paired by episode and seed, and SR against K as a figure (results.png).
-#   python -m decovln +experiment=ablation_k -m            # both datasets x seeds 0, 1, 2: one table
+#   python -m decovln +experiment=ablation_k -m            # both datasets x test worlds 100-104: one table
 defaults:
   - override /policy: vlm
   - override /memory: amr
   - override /task: table
 
 experiment_name: ablation_k
+
+eval:
+  num_episodes: null    # every episode of the split (val_unseen: 300 over 20 houses a world at scale=small)
 
 task:
   baseline: K = 8
@@ -46,4 +49,4 @@ hydra:
   sweeper:
     params:
       dataset: r2r_style,rxr_style
-      seed: 0,1,2
+      seed: range(100,105)  # 5 test worlds (decovln/core/protocol.py: seeds >= 100; no recipe choice has seen them)

@@ -4,13 +4,16 @@
 # rows sweep w_T too), each swept around the default 0.5 with the other fixed, and uniform memory
 # for reference; each row's SR and SPL difference from the default, paired by episode and seed, and
 # SR against each weight as a figure (results.png). The paper gives no numbers for this figure.
-#   python -m decovln +experiment=ablation_memory_weights -m     # seeds 0, 1, 2: one table
+#   python -m decovln +experiment=ablation_memory_weights -m     # test worlds 100-102: one table
 defaults:
   - override /policy: vlm
   - override /memory: amr
   - override /task: table
 
 experiment_name: ablation_memory_weights
+
+eval:
+  num_episodes: null    # every episode of the split (val_unseen: 300 over 20 houses a world at scale=small)
 
 task:
   baseline: default (lambda_R = 0.5, w_V = 0.5)
@@ -47,4 +50,4 @@ report:
 hydra:
   sweeper:
     params:
-      seed: 0,1,2
+      seed: range(100,103)  # 3 test worlds (decovln/core/protocol.py: seeds >= 100; no recipe choice has seen them)

@@ -2,12 +2,15 @@
 # The paper's module ablation (tab:module_abl, R2R Val-Unseen): AMR x CF on and off for the VLM,
 # including uniform + CF, which the paper leaves out; each row's SR and SPL difference from uniform
 # memory without CF, paired by episode and seed.
-#   python -m decovln +experiment=ablation_modules -m        # seeds 0, 1, 2: one table
+#   python -m decovln +experiment=ablation_modules -m        # test worlds 100-109: one table
 defaults:
   - override /policy: vlm
   - override /task: table
 
 experiment_name: ablation_modules
+
+eval:
+  num_episodes: null    # every episode of the split (val_unseen: 300 over 20 houses a world at scale=small)
 
 task:
   baseline: uniform
@@ -35,4 +38,4 @@ report:
 hydra:
   sweeper:
     params:
-      seed: 0,1,2
+      seed: range(100,110)  # 10 test worlds (decovln/core/protocol.py: seeds >= 100; no recipe choice has seen them)

@@ -3,13 +3,16 @@
 # tau = 1 / 3 / 6 m, each fine-tuned from the one cached SFT checkpoint (vlm + AMR) of its dataset
 # and seed at the same ecf.budget, evaluated on eval.split; one job per tau, dataset and seed, each
 # row's SR and SPL difference from tau = 3 m (the paper's default), paired by episode and seed.
-#   python -m decovln +experiment=ablation_tau -m          # 3 tau x 2 datasets x 3 seeds: one table
+#   python -m decovln +experiment=ablation_tau -m          # 3 tau x 2 datasets x test worlds 100-104: one table
 defaults:
   - override /memory: amr
   - override /correction: trust_region
   - override /task: eval
 
 experiment_name: ablation_tau
+
+eval:
+  num_episodes: null    # every episode of the split (val_unseen: 300 over 20 houses a world at scale=small)
 
 report:
   baseline: tau = 3 m
@@ -36,4 +39,4 @@ hydra:
     params:
       correction.tau: 1.0,3.0,6.0
       dataset: r2r_style,rxr_style
-      seed: 0,1,2
+      seed: range(100,105)  # 5 test worlds (decovln/core/protocol.py: seeds >= 100; no recipe choice has seen them)

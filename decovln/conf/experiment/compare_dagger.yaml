@@ -6,13 +6,16 @@
 # gives each row's SR and SPL difference from SFT, paired by episode and seed.
 # The policy is the seq2seq reference, the small-scale policy that navigates (it trains on whole
 # correction episodes, the pairs' steps labelled, and answers no VL questions).
-#   python -m decovln +experiment=compare_dagger -m        # seeds 0, 1, 2: one table
+#   python -m decovln +experiment=compare_dagger -m        # test worlds 100-104: one table
 defaults:
   - override /policy: seq2seq
   - override /memory: recent
   - override /task: table
 
 experiment_name: compare_dagger
+
+eval:
+  num_episodes: null    # every episode of the split (val_unseen: 300 over 20 houses a world at scale=small)
 
 trainer:
   max_epochs: 20            # SFT of the reference (as its main-table row)
@@ -54,4 +57,4 @@ report:
 hydra:
   sweeper:
     params:
-      seed: 0,1,2             # -m: one job per seed (a seed also regenerates episodes, encoder and demos), one table
+      seed: range(100,105)  # 5 test worlds (decovln/core/protocol.py: seeds >= 100; no recipe choice has seen them)

@@ -6,13 +6,16 @@
 # one SFT checkpoint for one pass over its pairs, replayed demo chunks and VL questions (the scale's
 # ecf.mix), so the trust-region row is the main table's AMR + CF.
 # compare_dagger runs the same rows on the seq2seq reference.
-#   python -m decovln +experiment=compare_dagger_vlm -m        # seeds 0, 1, 2: one table
+#   python -m decovln +experiment=compare_dagger_vlm -m        # test worlds 100-104: one table
 defaults:
   - override /policy: vlm
   - override /memory: amr
   - override /task: table
 
 experiment_name: compare_dagger_vlm
+
+eval:
+  num_episodes: null    # every episode of the split (val_unseen: 300 over 20 houses a world at scale=small)
 
 task:
   baseline: SFT
@@ -40,4 +43,4 @@ report:
 hydra:
   sweeper:
     params:
-      seed: 0,1,2             # -m: one job per seed (a seed also regenerates episodes, encoder and demos), one table
+      seed: range(100,105)  # 5 test worlds (decovln/core/protocol.py: seeds >= 100; no recipe choice has seen them)

@@ -6,12 +6,15 @@
 # DecoVLN, the paper's "Ours"), on both datasets. Beside the metrics: the memory each episode held at
 # its peak (the strategy's own bytes plus the frames the loop holds for it) and the memory selection
 # time per decision. Each row's SR and SPL difference from uniform, paired by episode and seed.
-#   python -m decovln +experiment=compare_streamvln -m      # both datasets x seeds 0, 1, 2: one table
+#   python -m decovln +experiment=compare_streamvln -m      # both datasets x test worlds 100-104: one table
 defaults:
   - override /policy: vlm
   - override /task: table
 
 experiment_name: compare_streamvln
+
+eval:
+  num_episodes: null    # every episode of the split (val_unseen: 300 over 20 houses a world at scale=small)
 
 task:
   baseline: uniform (RGB)
@@ -44,4 +47,4 @@ hydra:
   sweeper:
     params:
       dataset: r2r_style,rxr_style
-      seed: 0,1,2
+      seed: range(100,105)  # 5 test worlds (decovln/core/protocol.py: seeds >= 100; no recipe choice has seen them)

@@ -3,7 +3,7 @@
 # (stitched episodes over 18 m), trained on the same train split as the other tables; each row's SR
 # and SPL difference from uniform, paired by episode and seed, and SR against four equal-count bins
 # of the reference path length as a figure (results.png). The paper's figure gives no numbers.
-#   python -m decovln +experiment=long_horizon -m          # seeds 0, 1, 2: one table
+#   python -m decovln +experiment=long_horizon -m          # test worlds 100-104: one table
 defaults:
   - override /dataset: long_horizon
   - override /policy: vlm
@@ -12,6 +12,7 @@ defaults:
 experiment_name: long_horizon
 
 eval:
+  num_episodes: null    # every episode of the split (val_unseen: 300 over 20 houses a world at scale=small)
   split: long_horizon
 
 # A stitched path may double back along itself: the expert picks the path segment that agrees with
@@ -44,4 +45,4 @@ report:
 hydra:
   sweeper:
     params:
-      seed: 0,1,2
+      seed: range(100,105)  # 5 test worlds (decovln/core/protocol.py: seeds >= 100; no recipe choice has seen them)

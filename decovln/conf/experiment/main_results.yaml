@@ -4,11 +4,14 @@
 # (DecoVLN) and the expert, each with its SR and SPL difference from forward-until-collision, paired
 # by episode and seed. The table task's rows are the main job's (conf/task/pipeline.yaml).
 #   python -m decovln +experiment=main_results            # r2r_style, seed 0 (the main job's table)
-#   python -m decovln +experiment=main_results -m         # r2r_style and rxr_style x seeds 0, 1, 2: one table
+#   python -m decovln +experiment=main_results -m         # r2r_style and rxr_style x test worlds 100-109: one table
 defaults:
   - override /task: pipeline
 
 experiment_name: main_results
+
+eval:
+  num_episodes: null    # every episode of the split (val_unseen: 300 over 20 houses a world at scale=small)
 
 report:
   baseline: forward-until-collision
@@ -32,4 +35,4 @@ hydra:
   sweeper:
     params:
       dataset: r2r_style,rxr_style
-      seed: 0,1,2
+      seed: range(100,110)  # 10 test worlds (decovln/core/protocol.py: seeds >= 100; no recipe choice has seen them)

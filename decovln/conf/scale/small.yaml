@@ -9,6 +9,9 @@ trainer:
 collect:
   noise: 0.1
   noise_length: 3
+eval:
+  num_episodes: 100        # the main job: 100 of val_unseen's 300 episodes, round robin over its 20 houses
+                           #   (conf/experiment/* evaluate all 300)
 sft:
   inflection_weight: 3.2   # VLN-CE's weight on actions that differ from the previous one: the learning bench's
                            #   vlm + AMR at seed 1 went SR 17 -> 31, and reads its instruction (swapped: 18)

@@ -43,3 +43,16 @@ def step_limit(cfg: DictConfig, split: list[Episode]) -> int | None:
         raise ValueError(f"eval.step_limit_factor={factor}: the split's episodes have no expert trajectories "
                          "(gt_locations); set eval.step_limit_factor=null")
     return int(math.ceil(float(factor) * max(lengths)))
+
+
+def across_scenes(split: list[Episode], count: int) -> list[Episode]:
+    """The first ``count`` episodes of ``split`` taken round robin over its scenes (each scene's
+    episodes in split order), so that a subset covers every house instead of the first few."""
+    if count < 0:
+        raise ValueError(f"eval.num_episodes={count}: must be >= 0 (null: the whole split)")
+    by_scene: dict[str, list[Episode]] = {}
+    for e in split:
+        by_scene.setdefault(e.scene_id, []).append(e)
+    rounds = max((len(v) for v in by_scene.values()), default=0)
+    order = [episodes[i] for i in range(rounds) for episodes in by_scene.values() if i < len(episodes)]
+    return order[:count]

@@ -1,7 +1,8 @@
 """Evaluations: rollouts of the configured policy and memory through the one loop, per-episode
 records cached under ``<cache>/eval/<hash(key)>`` (``task=eval``).
 
-``eval.shard=i/n`` runs every n-th episode; shards of one evaluation meet in one cache folder and
+``eval.num_episodes=n`` evaluates ``n`` episodes drawn across all the split's houses (round robin
+over its scenes). Every record names its house (``scene_id``). ``eval.shard=i/n`` runs every n-th episode; shards of one evaluation meet in one cache folder and
 are merged, checked against the exact episode set, as soon as the last one finishes; a finished
 shard file that lost records (its last whole line, or a line cut mid-way) is named and re-run for
 the missing episodes first. A finished evaluation is not run again. Two jobs that need the same
@@ -84,7 +85,7 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
     index, count = parse_shard(cfg.eval.shard)
     all_episodes = episodes.for_split(cfg, ctx, cfg.eval.split)
     if cfg.eval.num_episodes is not None:
-        all_episodes = all_episodes[: int(cfg.eval.num_episodes)]
+        all_episodes = episodes.across_scenes(all_episodes, int(cfg.eval.num_episodes))
     ablate = check_ablation(cfg.eval.get("ablate"))
     if ablate == "instruction":
         all_episodes = swap_instructions(all_episodes)
@@ -109,7 +110,8 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
     for i in range(count):
         _complete_shard(cfg, ctx, folder / f"shard-{i}-of-{count}.jsonl", all_episodes[i::count], all_episodes,
                         limit, label)
-    records = merge_shards(folder, count, [e.episode_id for e in all_episodes])
+    scenes = {e.episode_id: e.scene_id for e in all_episodes}
+    records = [{**r, "scene_id": scenes[r["episode_id"]]} for r in merge_shards(folder, count, list(scenes))]
     summary = aggregate(records, METRIC_KEYS, seed=int(cfg.seed))
     summary["parse_failures"] = {"mean": sum(r["parse_failures"] for r in records) / max(1, sum(r["decisions"] for r in records))}
     for ending in ENDINGS:

@@ -1,4 +1,4 @@
 num_episodes:
   train: 1000
   val_seen: 50
-  val_unseen: 100
+  val_unseen: 300   # 15 a house; the main job evaluates 100 of them across all houses (scale/small.yaml), experiments all
