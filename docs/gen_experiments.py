@@ -50,10 +50,16 @@ def declared(name: str) -> tuple[str | None, dict[str, str]]:
 
 
 def grid_size(params: dict[str, str]) -> int:
-    size = 1
-    for value in params.values():
-        size *= len(value.split(","))
-    return size
+    from decovln.core.report.sweep import expand_grid
+
+    return len(expand_grid(params, []))
+
+
+def first_seed(params: dict[str, str]) -> int:
+    """The world of the declared sweep's first job (its ``seed``; 0 when it sweeps none)."""
+    from decovln.core.report.sweep import expand_grid
+
+    return int(expand_grid(params, [])[0].coords.get("seed", 0))
 
 
 def sweep_table(name: str):
@@ -108,7 +114,7 @@ def render_page(name: str, table) -> str:
         "",
         "```bash",
         f"python -m decovln +experiment={name} -m                      # every job of the declared sweep, then the table",
-        f"python -m decovln +experiment={name} seed=0" + (" dataset=r2r_style" if "dataset" in params else "")
+        f"python -m decovln +experiment={name} seed={first_seed(params)}" + (" dataset=r2r_style" if "dataset" in params else "")
         + f" hydra.run.dir={folder}/<job>   # one job",
         f"python -m decovln task=report sweep={folder}          # the table of the jobs found there",
         "```",

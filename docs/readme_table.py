@@ -60,6 +60,16 @@ def table_from_records(job_dir: Path, job: dict) -> list[str]:
     return table_text(results, True, baseline if baseline in labels else None).splitlines()
 
 
+def houses_text(job_dir: Path, job: dict) -> str:
+    """`` over N houses`` when the job's records name their house (``scene_id``), else empty."""
+    from decovln.core.metrics import read_metrics
+
+    records = read_metrics(job_dir / job["rows"][0]["records"]) if job["rows"] else []
+    if not records or not all("scene_id" in r for r in records):
+        return ""
+    return f" over {len({r['scene_id'] for r in records})} houses"
+
+
 def render_block(job_dir: str | Path) -> str:
     """The README's block, markers included."""
     job_dir = Path(job_dir)
@@ -69,13 +79,14 @@ def render_block(job_dir: str | Path) -> str:
     job = json.loads(job_file.read_text())
     table = table_from_results(job_dir) if (job_dir / "results.md").is_file() else table_from_records(job_dir, job)
     episodes = sorted({row.get("episodes") for row in job["rows"]})
+    houses = houses_text(job_dir, job)
     date = dt.datetime.fromtimestamp(float(job["finished"]), dt.timezone.utc).strftime("%Y-%m-%d")
     code = f"`{job['code']}`" if job.get("code") else "not recorded (its job.json predates the field)"
     wall = (f"{job['wall_s'] / 60:.1f} min" if job.get("wall_s") is not None
             else "not recorded (its job.json predates the field)")
     lines = [
         START,
-        f"`{job.get('split', 'val_unseen')}`, {'/'.join(map(str, episodes))} episodes, seed {job['seed']}, "
+        f"`{job.get('split', 'val_unseen')}`, {'/'.join(map(str, episodes))} episodes{houses}, seed {job['seed']}, "
         f"`{job.get('dataset')}`: NE in metres, the rest in %; each cell the mean and its 95 % bootstrap CI "
         "over episodes; \"ended by STOP\" the share of episodes the policy ended itself; the Δ columns "
         "each row's difference from forward-until-collision, paired by episode.",
