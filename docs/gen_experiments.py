@@ -83,6 +83,8 @@ def demoted(text: str) -> list[str]:
 
 
 def jobs_lines(table) -> list[str]:
+    from decovln.core.protocol import is_development
+
     sweep = table.sweep
     rows = []
     for point, job in sorted(sweep.jobs.items(), key=lambda kv: str(kv[1].folder)):
@@ -90,10 +92,11 @@ def jobs_lines(table) -> list[str]:
         finished = dt.datetime.fromtimestamp(r.finished, dt.timezone.utc).strftime("%Y-%m-%d")
         wall = f"{r.wall_s / 60:.1f} min" if r.wall_s is not None else "not recorded"
         dataset = job.value("dataset") or "?"
-        rows.append(f"| `{job.folder.name}` | {r.seed} | {dataset} | {r.code or 'not recorded'} | {wall} | {finished} |")
+        world = "development" if is_development(r.seed) else "test"
+        rows.append(f"| `{job.folder.name}` | {r.seed} ({world}) | {dataset} | {r.code or 'not recorded'} | {wall} | {finished} |")
     if not rows:
         return []
-    return ["| job folder | seed | dataset | code (job.json) | wall time | finished (UTC) |",
+    return ["| job folder | seed (world) | dataset | code (job.json) | wall time | finished (UTC) |",
             "|---|---|---|---|---|---|", *rows, ""]
 
 
