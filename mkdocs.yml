@@ -4,7 +4,6 @@ docs_dir: docs
 strict: true
 exclude_docs: |
   experiments/notes/
-  *.py
 
 theme:
   name: material

@@ -2,12 +2,9 @@
 
 from __future__ import annotations
 
-import importlib.util
 import os
-import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from types import ModuleType
 
 import pytest
 from hydra import compose, initialize_config_dir
@@ -20,15 +17,6 @@ os.environ.setdefault("WANDB_SILENT", "true")
 
 REPO = Path(__file__).resolve().parent.parent
 CONF_DIR = REPO / "decovln" / "conf"
-
-
-def docs_script(name: str) -> ModuleType:
-    """``docs/<name>.py`` imported as a module (the docs scripts are not a package)."""
-    spec = importlib.util.spec_from_file_location(f"docs_{name}", REPO / "docs" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
 
 
 def compose_config(overrides: Sequence[str] = (), runs_dir: str | Path | None = None,

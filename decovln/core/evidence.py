@@ -55,12 +55,12 @@ class Difference:
         """Whether ``low``/``high`` cover the variation between repeats (two or more of them)."""
         return self.repeats >= 2
 
-    def scaled(self, factor: float) -> "Difference":
+    def scaled(self, factor: float) -> Difference:
         """The same difference in other units (e.g. rates as percentages)."""
-        s = lambda v: None if v is None else factor * v  # noqa: E731
+        sd, mde = (None if v is None else factor * v for v in (self.sd, self.mde))
         return Difference(factor * self.mean, factor * self.low, factor * self.high, self.repeats, self.episodes,
                           tuple(factor * v for v in self.per_repeat), factor * self.episode_low,
-                          factor * self.episode_high, s(self.sd), s(self.mde))
+                          factor * self.episode_high, sd, mde)
 
 
 def per_repeat_differences(

@@ -29,12 +29,15 @@ def test_a_tuning_tool_refuses_a_test_world_unless_forced():
 
 
 @pytest.mark.parametrize("script, arguments", [
-    ("benchmarks/learning_bench.py", ["--runs", "{tmp}", "--world", "seed=123 dataset=rxr_style"]),
-    ("docs/swap_gap.py", ["--runs", "{tmp}", "seed=123"]),
+    (str(REPO / "benchmarks" / "learning_bench.py"), ["--runs", "{tmp}", "--world", "seed=123 dataset=rxr_style"]),
+    ("decovln.tools.swap_gap", ["--runs", "{tmp}", "seed=123"]),
 ])
 def test_the_learning_bench_and_swap_gap_refuse_a_test_world_before_building_anything(
         tmp_path, monkeypatch, script, arguments):
     monkeypatch.setattr(sys, "argv", [script, *(a.format(tmp=tmp_path) for a in arguments)])
     with pytest.raises(SystemExit, match="seed=123 is a test world"):
-        runpy.run_path(str(REPO / script), run_name="__main__")
+        if script.endswith(".py"):
+            runpy.run_path(script, run_name="__main__")
+        else:
+            runpy.run_module(script, run_name="__main__")
     assert not any(tmp_path.iterdir())  # nothing built

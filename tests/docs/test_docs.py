@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import re
 import subprocess
+from importlib import import_module
 from pathlib import Path
 
 import pytest
 import yaml
-
-from tests.conftest import docs_script as script
 
 REPO = Path(__file__).resolve().parents[2]
 TEXT = {".md", ".csv", ".json", ".yaml", ".yml"}
@@ -33,8 +32,8 @@ def checked_in(*roots: str) -> list[Path]:
 
 
 def test_the_config_reference_is_what_conf_renders():
-    gen = script("gen_config_reference")
-    assert gen.PAGE.read_text() == gen.render(), "run: python docs/gen_config_reference.py"
+    gen = import_module("decovln.tools.gen_config_reference")
+    assert gen.PAGE.read_text() == gen.render(), "run: python -m decovln.tools.gen_config_reference"
 
 
 def test_the_config_reference_covers_every_group_and_option():
@@ -46,10 +45,10 @@ def test_the_config_reference_covers_every_group_and_option():
 
 
 def test_the_experiment_pages_are_what_runs_sweeps_renders():
-    gen = script("gen_experiments")
+    gen = import_module("decovln.tools.gen_experiments")
     pages = gen.render()
     stale = [p.relative_to(REPO).as_posix() for p, text in pages.items() if not p.is_file() or p.read_text() != text]
-    assert not stale, f"{stale} differ from what the jobs give: run python docs/gen_experiments.py"
+    assert not stale, f"{stale} differ from what the jobs give: run python -m decovln.tools.gen_experiments"
     names = {p.stem for p in (REPO / "conf" / "experiment").glob("*.yaml")}
     assert {p.stem for p in pages} == names | {"index"}
 
@@ -77,10 +76,10 @@ def test_every_page_is_in_the_site_navigation():
 def test_the_readme_is_short_and_its_main_table_is_generated():
     text = (REPO / "README.md").read_text()
     assert len(text.splitlines()) <= 250
-    gen = script("readme_table")
+    gen = import_module("decovln.tools.readme_table")
     assert text.count(gen.START) == 1 and text.count(gen.END) == 1
     block = text[text.index(gen.START): text.index(gen.END)]
-    assert "| method |" in block and "python docs/readme_table.py" in block
+    assert "| method |" in block and "python -m decovln.tools.readme_table" in block
     assert "pip install torch==2.13.0 -e '.[dev]'" in text
 
 

@@ -10,8 +10,8 @@ from collections.abc import Sequence
 
 from decovln.core import evidence
 from decovln.core.metrics import format_mean_ci
-from decovln.core.protocol import FIRST_TEST_WORLD, development_seeds
 from decovln.core.progress import print_table
+from decovln.core.protocol import FIRST_TEST_WORLD, development_seeds
 from decovln.core.report.spec import metric_info
 from decovln.core.report.sweep import GridPoint, shown_path
 from decovln.core.report.table import Bins, Cell, Diff, Section, Table, Verdict, length_bins

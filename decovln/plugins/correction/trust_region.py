@@ -14,7 +14,7 @@ episode (README, "Corrective fine-tuning").
 
 ``DM`` is measured to the episode's reference polyline (waypoints every 2 m), not, as the paper
 writes, to the nearest of the expert's states. Replayed on the seed-1 main job's collection (1,003
-recorded steps, tau = 3 m; ``python docs/dm_reference.py --runs <the job's runs>``), the two
+recorded steps, tau = 3 m; ``python -m decovln.tools.dm_reference --runs <the job's runs>``), the two
 differ by 1.7 cm at the median and 0.49 m at most, and change 0.30 % of the labels (two skips
 become stores, one store a skip; no abort moves), so only the polyline is offered.
 """

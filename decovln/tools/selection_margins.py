@@ -1,6 +1,6 @@
 """How far apart the two candidates of each held-out weight choice were, and whether the houses could tell.
 
-    python docs/selection_margins.py runs/cache [more caches ...] [--margin 3]
+    python -m decovln.tools.selection_margins runs/cache [more caches ...] [--margin 3]
 
 An SFT with ``sft.select_episodes`` keeps the starting weights or the fine-tuned ones by their SR on
 its held-out houses (``selection.json`` in each ``sft/`` entry). Per choice this prints both SRs, the

@@ -8,7 +8,7 @@ reference polyline (as recorded) and to the expert's own states (its ground-trut
 dense polyline of its distinct locations, 0.25 m apart). It prints the share of steps whose label
 (store / skip / abort) differs, and how far the two distances lie apart::
 
-    python docs/dm_reference.py --runs runs_job      # after a main job (its AMR + CF row)
+    python -m decovln.tools.dm_reference --runs runs_job      # after a main job (its AMR + CF row)
 
 Steps after an abort were never taken, so only the recorded steps are compared.
 """

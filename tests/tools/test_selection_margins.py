@@ -1,17 +1,16 @@
-"""docs/selection_margins.py: how far apart the candidates of each held-out weight choice were."""
+"""decovln/tools/selection_margins.py: how far apart the candidates of each held-out weight choice were."""
 
 from __future__ import annotations
 
 import json
+from importlib import import_module
 
 import pytest
-
-from tests.conftest import docs_script
 
 
 @pytest.fixture(scope="module")
 def margins():
-    return docs_script("selection_margins")
+    return import_module("decovln.tools.selection_margins")
 
 
 def selection(cache, key: str, start: list[int], tuned: list[int], kept: str) -> None:

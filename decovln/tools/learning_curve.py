@@ -6,7 +6,7 @@ over houses in id order, so fewer episodes also means fewer houses) and trains f
 ``1000 / N`` epochs, so every point sees about the same number of sample passes; the 1,000-episode
 point is the main job's own SFT. Every stage is cached, so a rerun only prints and plots::
 
-    python docs/learning_curve.py --runs runs          # after `python -m decovln`
+    python -m decovln.tools.learning_curve --runs runs          # after `python -m decovln`
 """
 
 from __future__ import annotations
@@ -18,18 +18,18 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-from hydra import compose, initialize_config_dir  # noqa: E402
+import matplotlib.pyplot as plt
+from hydra import compose, initialize_config_dir
 
-from decovln.core.config import register_configs# noqa: E402
-from decovln.core.loggers import NoLogger  # noqa: E402
-from decovln.core.demos import EpisodeStore  # noqa: E402
-from decovln.core.graph import demos, sft  # noqa: E402
-from decovln.core.progress import print_table  # noqa: E402
-from decovln.core.graph.eval import evaluate  # noqa: E402
-from decovln.core.tasks import RunContext  # noqa: E402
+from decovln.core.config import register_configs
+from decovln.core.demos import EpisodeStore
+from decovln.core.graph import demos, sft
+from decovln.core.graph.eval import evaluate
+from decovln.core.loggers import NoLogger
+from decovln.core.progress import print_table
+from decovln.core.tasks import RunContext
 
-CONF = Path(__file__).resolve().parent.parent / "conf"
+CONF = Path(__file__).resolve().parents[1] / "conf"
 POINTS = ((250, 4), (500, 2), (1000, 1))  # (train episodes, epochs): equal compute
 
 
@@ -53,7 +53,7 @@ def measure(runs: Path, episodes: int, epochs: int) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=Path, default=Path("runs"))
-    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "learning_curve.png")
+    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[2] / "docs" / "learning_curve.png")
     parser.add_argument("--points", nargs="+", default=[f"{n}:{e}" for n, e in POINTS],
                         help="train episodes:epochs per point (default: %(default)s)")
     args = parser.parse_args()

@@ -1,7 +1,7 @@
 """How many episodes each row of a job changes against one of its rows: where the trajectory differs
 and where the success flips.
 
-    python docs/rows_differ.py "runs/sweeps/ablation_memory_weights/0_seed=0" --against "default (lambda_R = 0.5, w_V = 0.5)"
+    python -m decovln.tools.rows_differ "runs/sweeps/ablation_memory_weights/0_seed=0" --against "default (lambda_R = 0.5, w_V = 0.5)"
 
 A paired ΔSR near zero can hide two very different things: a setting that leaves the policy's
 behaviour alone, or one that changes many episodes with wins and losses that cancel. Per row this
@@ -16,10 +16,7 @@ import sys
 from pathlib import Path
 
 from decovln.core.report.render import markdown_table
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from compare_jobs import rows_of  # noqa: E402  (a job's rows by label, as compare_jobs reads them)
+from decovln.tools.compare_jobs import rows_of  # a job's rows by label, as compare_jobs reads them
 
 TRAJECTORY = ("steps", "path_length", "ne", "sr")  # a flipped success is a changed trajectory too
 

@@ -1,9 +1,10 @@
-"""docs/dm_reference.py replays a cached trust-region collection: DM measured to the expert's states
+"""decovln/tools/dm_reference.py replays a cached trust-region collection: DM measured to the expert's states
 against DM to the reference polyline, on a real smoke collection."""
 
 from __future__ import annotations
 
 import json
+from importlib import import_module
 
 import numpy as np
 import pytest
@@ -13,7 +14,6 @@ from decovln.core.config import resolved_dict
 from decovln.core.correction import reference_xy
 from decovln.core.episodes import episodes_key
 from decovln.core.interfaces import CORRECTIONS, SIMULATORS
-from tests.conftest import docs_script
 from tests.correction.test_correction import make_hook, run, setup  # noqa: F401  (module fixture)
 
 REGION = {"name": "trust_region", "tau": 1.0, "on_path_tolerance": 0.1}
@@ -21,7 +21,7 @@ REGION = {"name": "trust_region", "tau": 1.0, "on_path_tolerance": 0.1}
 
 @pytest.fixture(scope="module")
 def dm_reference():
-    return docs_script("dm_reference")
+    return import_module("decovln.tools.dm_reference")
 
 
 @pytest.fixture(scope="module")

@@ -1,15 +1,17 @@
-"""docs/compare_jobs.py: two jobs of one seed paired by episode; jobs of different episodes refused."""
+"""decovln/tools/compare_jobs.py: two jobs of one seed paired by episode; jobs of different episodes refused."""
 
 from __future__ import annotations
 
+from importlib import import_module
+
 import pytest
 
-from tests.conftest import docs_script
 from tests.core.test_report import job, records
+
 
 @pytest.fixture(scope="module")
 def compare_jobs():
-    return docs_script("compare_jobs")
+    return import_module("decovln.tools.compare_jobs")
 
 
 def test_shared_rows_are_paired_by_episode(tmp_path, compare_jobs):

@@ -1,20 +1,21 @@
-"""docs/swap_gap.py: the held-out swap gap split by kind of decision adds up to the whole gap."""
+"""decovln/tools/swap_gap.py: the held-out swap gap split by kind of decision adds up to the whole gap."""
 
 from __future__ import annotations
+
+from importlib import import_module
 
 import numpy as np
 import pytest
 
 from decovln.core.actions import Action
 from decovln.core.types import Decision
-from tests.conftest import docs_script
 
 F, L, S = Action.MOVE_FORWARD, Action.TURN_LEFT, Action.STOP
 
 
 @pytest.fixture(scope="module")
 def swap_gap():
-    return docs_script("swap_gap")
+    return import_module("decovln.tools.swap_gap")
 
 
 def test_each_decision_has_one_kind(swap_gap):

@@ -1,16 +1,16 @@
-"""docs/voxel_pruning.py: the share of memory tokens voxel pruning drops, at the patch grid and pooled."""
+"""decovln/tools/voxel_pruning.py: the share of memory tokens voxel pruning drops, at the patch grid and pooled."""
 
 from __future__ import annotations
+
+from importlib import import_module
 
 import numpy as np
 import pytest
 
-from tests.conftest import docs_script
-
 
 @pytest.fixture(scope="module")
 def voxel_pruning():
-    return docs_script("voxel_pruning")
+    return import_module("decovln.tools.voxel_pruning")
 
 
 def test_a_pooled_token_is_dropped_only_when_all_its_patches_are(voxel_pruning):

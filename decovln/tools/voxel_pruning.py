@@ -1,6 +1,6 @@
 """How many memory tokens voxel pruning removes: at its patch grid, and at the grid the ``vlm`` reads.
 
-    python docs/voxel_pruning.py --runs runs [--episodes 100] [OVERRIDE ...]   # e.g. seed=1 dataset=rxr_style
+    python -m decovln.tools.voxel_pruning --runs runs [--episodes 100] [OVERRIDE ...]   # e.g. seed=1 dataset=rxr_style
 
 The expert walks the world's ``eval.split`` episodes with ``memory=voxel``; at every decision the
 memory's selection (K uniform frames, each frame's patch tokens pruned to the newest per voxel) is
@@ -20,8 +20,8 @@ from decovln.core.builders import build_policy, build_simulators, memory_factory
 from decovln.core.config import compose_config, register_configs
 from decovln.core.episodes import load_episodes
 from decovln.core.interfaces import EXPERTS
-from decovln.core.rollout import RolloutHook, SlotState, rollout
 from decovln.core.report.render import markdown_table
+from decovln.core.rollout import RolloutHook, SlotState, rollout
 from decovln.plugins.policies.vlm.vision import pooled_grid, resize_mask
 
 

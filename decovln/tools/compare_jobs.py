@@ -4,7 +4,7 @@ For jobs that evaluated the same episodes under different settings, for example 
 ``scale=small`` and at ``scale=medium`` on one seed (the ``val_unseen`` episodes of a seed do not
 depend on the number of train houses or episodes)::
 
-    python docs/compare_jobs.py runs/sweeps/main_results/0_dataset=r2r_style,seed=0 runs/jobs/scale_medium_seed_0
+    python -m decovln.tools.compare_jobs runs/sweeps/main_results/0_dataset=r2r_style,seed=0 runs/jobs/scale_medium_seed_0
 
 Each cell is the row's mean over episodes in A and in B, then the paired difference with its 95 %
 bootstrap CI, printed as a markdown table. A row whose episodes differ between the jobs (other ids,

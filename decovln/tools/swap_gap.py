@@ -1,6 +1,6 @@
 """Where another episode's instruction costs the ``vlm`` its held-out chunk accuracy.
 
-    python docs/swap_gap.py --runs runs [OVERRIDE ...]       # e.g. seed=1; the row: policy=vlm memory=amr
+    python -m decovln.tools.swap_gap --runs runs [OVERRIDE ...]       # e.g. seed=1; the row: policy=vlm memory=amr
 
 Reads the world's ``vlm + AMR`` SFT (its kept weights; the cache entry must be complete) and the
 held-out houses its input ablation scored (the same sequences, ``input_ablation.json``), then scores
@@ -15,7 +15,7 @@ so its figures, printed beside, can differ a little.
 ``--checkpoint DIR`` scores those weights instead (a packaged base, an exported policy) on the same
 held-out houses; the world's demos must be cached, its SFT need not be::
 
-    python docs/swap_gap.py --runs runs --checkpoint decovln/bases/vlm_small_contrast seed=1
+    python -m decovln.tools.swap_gap --runs runs --checkpoint decovln/bases/vlm_small_contrast seed=1
 """
 
 from __future__ import annotations

@@ -1,15 +1,17 @@
-"""docs/rows_differ.py: per row, the episodes whose trajectory differs from a reference row and whose success flips."""
+"""decovln/tools/rows_differ.py: per row, the episodes whose trajectory differs from a reference row and whose success flips."""
 
 from __future__ import annotations
 
+from importlib import import_module
+
 import pytest
 
-from tests.conftest import docs_script
 from tests.core.test_report import job, records
+
 
 @pytest.fixture(scope="module")
 def rows_differ():
-    return docs_script("rows_differ")
+    return import_module("decovln.tools.rows_differ")
 
 
 def with_steps(recs: list[dict], steps: list[int]) -> list[dict]:

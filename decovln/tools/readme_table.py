@@ -2,8 +2,8 @@
 ``<!-- main-table:start -->`` and ``<!-- main-table:end -->``: the table, the date, the git commit,
 the machine and the wall time, so that the README's headline numbers are never edited by hand.
 
-    python docs/readme_table.py JOB_DIR            # rewrite the README's block
-    python docs/readme_table.py JOB_DIR --check    # exit 1 when the README's block differs
+    python -m decovln.tools.readme_table JOB_DIR            # rewrite the README's block
+    python -m decovln.tools.readme_table JOB_DIR --check    # exit 1 when the README's block differs
 
 JOB_DIR is the run folder of a finished ``python -m decovln`` (``runs/pipeline/<date>/<time>``:
 ``results.md`` beside ``job.json``) or a job folder of ``+experiment=main_results``
@@ -20,7 +20,7 @@ import json
 import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 README = REPO / "README.md"
 START, END = "<!-- main-table:start -->", "<!-- main-table:end -->"
 MACHINE = "this project's 2-core CPU machine, no GPU"  # for a job.json that predates its "machine" field
@@ -94,7 +94,7 @@ def render_block(job_dir: str | Path) -> str:
         *table,
         "",
         f"Job folder `{shown(job_dir)}` · finished {date} (UTC) · commit {code} · machine: {job.get('machine') or MACHINE} · "
-        f"wall time {wall}. Written by `python docs/readme_table.py {shown(job_dir)}`.",
+        f"wall time {wall}. Written by `python -m decovln.tools.readme_table {shown(job_dir)}`.",
         END,
     ]
     return "\n".join(lines)

@@ -5,7 +5,7 @@ Held-out chunk accuracy with the episode's own instruction against another episo
 whether the path from instruction tokens to the answer works. The frozen tower comes from the
 main job's encoder, the sizes are the small-scale ``vlm``'s; held-out houses as in ``task=sft``::
 
-    python docs/probe_first_chunk.py --demos runs/cache/demos/<key> --encoder runs/cache/encoder/<key>
+    python -m decovln.tools.probe_first_chunk --demos runs/cache/demos/<key> --encoder runs/cache/encoder/<key>
 """
 
 from __future__ import annotations
