@@ -9,11 +9,19 @@ chunk boundary (``sft.sample_stride=4``, today's samples), ``sft.data.batch_size
 one sequence per episode with a decision at every step (``SequenceSamples``), ``sft.sequence_batch_size``
 episodes a batch (2 at ``small``).
 Each timed step is forward, backward and an AdamW update, after one warm-up step.
+
+Beside the rates, in the same run: the machine's matmul peak (a 2048² matmul on the benchmark's
+threads, fp32 and, where the CPU has it, bf16), each recipe's FLOPs per decision (torch's
+``FlopCounterMode`` around one forward and backward), the GFLOP/s it achieves and its share of each
+peak, and a profile of one step (torch.profiler) split into matmul, attention (SDPA and the packed
+attention's gathers), elementwise and other tensor ops, the optimizer, collate, and the rest (Python
+and dispatch: the step's wall time less every op's own time).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
 
@@ -67,6 +75,76 @@ def sequences(demos) -> list[EpisodeSequence]:
     ) for e, (actions, feats) in enumerate(demos)]
 
 
+MATMUL = ("aten::mm", "aten::addmm", "aten::bmm", "aten::matmul", "aten::linear", "aten::baddbmm", "aten::_mkldnn")
+ATTENTION = ("scaled_dot_product", "aten::index_select", "aten::index_add", "aten::_softmax", "aten::_safe_softmax")
+PHASES = ("collate", "forward and backward", "optimizer")
+
+
+def matmul_peak(dtype: torch.dtype, n: int = 2048, repeats: int = 5) -> float:
+    """GFLOP/s of an ``n``² matmul in ``dtype`` (the best of ``repeats``, after a warm-up)."""
+    a, b = torch.randn(n, n).to(dtype), torch.randn(n, n).to(dtype)
+    a @ b
+    best = math.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - start)
+    return 2 * n**3 / best / 1e9
+
+
+def has_bf16() -> bool:
+    return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+
+
+def step_flops(policy, chunk) -> int:
+    """FLOPs of one forward and backward of ``chunk`` (torch's counter: matmuls and SDPA)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    batch = policy.collate(chunk)
+    with FlopCounterMode(display=False) as counter:
+        loss, _ = policy.loss(batch)
+        loss.backward()
+    policy.model.zero_grad(set_to_none=True)
+    return int(counter.get_total_flops())
+
+
+def step_profile(policy, chunk, optimizer) -> dict[str, float]:
+    """Seconds of one training step by kind: the ops' own CPU time grouped by name, the optimizer and
+    collate phases, and the rest of the step's wall time (Python, dispatch, allocation)."""
+    from torch.profiler import ProfilerActivity, profile, record_function
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        with record_function("collate"):
+            batch = policy.collate(chunk)
+        with record_function("forward and backward"):
+            loss, _ = policy.loss(batch)
+            loss.backward()
+        with record_function("optimizer"):
+            optimizer.step()
+            optimizer.zero_grad()
+    phases = {e.key: e.cpu_time_total / 1e6 for e in prof.key_averages() if e.key in PHASES}
+    shares = {"matmul": 0.0, "attention": 0.0, "elementwise and other ops": 0.0}
+    for e in prof.events():  # ops of the forward and backward only (the optimizer's are its own row)
+        if e.key in PHASES or not e.key.startswith("aten::") or _inside(e, ("optimizer", "collate")):
+            continue
+        kind = "matmul" if e.key.startswith(MATMUL) else "attention" if any(a in e.key for a in ATTENTION) else "elementwise and other ops"
+        shares[kind] += e.self_cpu_time_total / 1e6
+    shares["optimizer"] = phases.get("optimizer", 0.0)
+    shares["collate"] = phases.get("collate", 0.0)
+    total = sum(phases.values())
+    shares["Python and dispatch"] = max(0.0, total - sum(shares.values()))
+    return {k: v / total for k, v in shares.items()}
+
+
+def _inside(event, names: tuple[str, ...]) -> bool:
+    parent = event.cpu_parent
+    while parent is not None:
+        if parent.name in names:
+            return True
+        parent = parent.cpu_parent
+    return False
+
+
 def rate(policy, samples, batch_size: int, steps: int, decisions_of) -> tuple[float, float]:
     """``(supervised decisions per second, language-model tokens per decision)`` over ``steps`` updates."""
     policy.model.train()
@@ -101,22 +179,38 @@ def main() -> None:
     with initialize_config_dir(config_dir=str(Path(__file__).resolve().parent.parent / "conf"), version_base="1.3"):
         cfg = compose("config", overrides=[f"scale={args.scale}", "policy=vlm", "policy.device=cpu",
                                            "policy.pretrained=null", "policy.vision_init=null", "policy.vision_hidden=128"])
-    rows = []
+    peaks = {"fp32": matmul_peak(torch.float32)}
+    if has_bf16():
+        peaks["bf16"] = matmul_peak(torch.bfloat16)
+    print("matmul peak (2048², {} threads): {}".format(
+        args.threads, ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in peaks.items())))
+    rows, profiles = [], {}
     for packing in (False, True):
         policy = POLICIES.build(cfg.policy, corpus=[TEXT], packing=packing)
         shape = (policy.frame_tokens, policy.model.config.vision_config.hidden_size)
         demos = synthetic_demos(args.episodes, shape)
         if packing:
             batch = args.packed_batch or int(cfg.sft.sequence_batch_size)
-            per_s, tokens = rate(policy, sequences(demos), batch, args.steps, lambda c: sum(len(s.decisions) for s in c))
+            samples, decisions_of = sequences(demos), (lambda c: sum(len(s.decisions) for s in c))
         else:
-            per_s, tokens = rate(policy, chunk_samples(demos, 4), int(cfg.sft.data.batch_size), args.steps, len)
-        label = f"packed (every step), {batch} episodes a batch" if packing else f"per-decision (chunk boundaries), {cfg.sft.data.batch_size} a batch"
-        rows.append([label, per_s, per_s * CHUNK_SIZE, tokens])
+            batch, samples, decisions_of = int(cfg.sft.data.batch_size), chunk_samples(demos, 4), len
+        per_s, tokens = rate(policy, samples, batch, args.steps, decisions_of)
+        first = samples[:batch]
+        flops = step_flops(policy, first) / decisions_of(first)
+        optimizer = torch.optim.AdamW([p for g in policy.parameter_groups(1e-4, None) for p in g["params"]], lr=1e-4)
+        label = f"packed (every step), {batch} episodes a batch" if packing else f"per-decision (chunk boundaries), {batch} a batch"
+        profiles[label] = step_profile(policy, first, optimizer)
+        achieved = per_s * flops / 1e9
+        rows.append([label, per_s, per_s * CHUNK_SIZE, tokens, flops / 1e6, achieved,
+                     *(f"{100 * achieved / peak:.0f} %" for peak in peaks.values())])
     for row in rows:
-        row.append(row[1] / rows[0][1])
+        row.insert(4, row[1] / rows[0][1])
     print_table(f"vlm SFT throughput, scale={args.scale}, {args.threads} thread(s)",
-                ["recipe", "decisions/s", "labelled actions/s", "LM tokens per decision", "x per-decision"], rows)
+                ["recipe", "decisions/s", "labelled actions/s", "LM tokens per decision", "x per-decision",
+                 "MFLOP per decision", "GFLOP/s", *(f"share of {k} peak" for k in peaks)], rows)
+    kinds = list(next(iter(profiles.values())))
+    print_table("one training step, share of its time (torch.profiler)", ["recipe", *kinds],
+                [[label, *(f"{100 * p[k]:.0f} %" for k in kinds)] for label, p in profiles.items()])
 
 
 if __name__ == "__main__":
