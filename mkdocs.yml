@@ -51,6 +51,7 @@ nav:
   - Writing a plugin: plugins.md
   - Configuration reference: reference/config.md
   - The protocol behind a verdict: protocol.md
+  - Glossary: glossary.md
   - Experiments:
       - experiments/index.md
       - main_results: experiments/main_results.md
