@@ -30,6 +30,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 EXPERIMENTS = REPO / "conf" / "experiment"
 SWEEPS = REPO / "runs" / "sweeps"
+DEVELOPMENT = SWEEPS / "development"  # <name>/: an experiment's jobs on development worlds, shown beside its test worlds
 PAGES = REPO / "docs" / "experiments"
 NOTES = PAGES / "notes"
 # the order of the paper's tables
@@ -63,16 +64,15 @@ def first_seed(params: dict[str, str]) -> int:
     return int(expand_grid(params, [])[0].coords.get("seed", 0))
 
 
-def sweep_table(name: str):
-    """The report's table of ``runs/sweeps/<name>`` (None when no job is checked in)."""
+def sweep_table(folder: Path):
+    """The report's table of the sweep folder ``folder`` (None when it does not exist)."""
     from decovln.core.report.sweep import open_sweep
     from decovln.core.report.table import build_table
 
-    folder = SWEEPS / name
     if not folder.is_dir():
         return None
     with contextlib.chdir(REPO):
-        return build_table(open_sweep(Path("runs") / "sweeps" / name))
+        return build_table(open_sweep(folder.relative_to(REPO)))
 
 
 def demoted(text: str) -> list[str]:
@@ -101,9 +101,23 @@ def jobs_lines(table) -> list[str]:
             "|---|---|---|---|---|---|", *rows, ""]
 
 
-def render_page(name: str, table) -> str:
+def table_lines(table, folder: str) -> list[str]:
+    """A sweep's table as the page shows it: the report's text, the figure, the jobs."""
     from decovln.core.report.render import markdown
 
+    with contextlib.chdir(REPO):
+        text = markdown(table)
+    out = [f"As `python -m decovln task=report sweep={folder}` computes it from the job folders "
+           f"(it writes the same text to `{folder}/results.md`).", ""]
+    out += demoted(text)
+    if (REPO / folder / "results.png").is_file():
+        out += ["", f"The figure: `{folder}/results.png`."]
+    return out + ["", "### The jobs", "", *jobs_lines(table)]
+
+
+def render_page(name: str, table, development=None) -> str:
+    """An experiment's page: its file's comment, commands, the table of its test-world jobs and, when
+    ``runs/sweeps/development/<name>`` holds jobs, the table on the development worlds."""
     header, _, _ = parse(EXPERIMENTS / f"{name}.yaml")
     source, params = declared(name)
     folder = f"runs/sweeps/{name}"
@@ -129,14 +143,13 @@ def render_page(name: str, table) -> str:
     if table is None:
         out += [f"No job of this experiment is checked in (`{folder}/` does not exist): no small-scale table yet.", ""]
     else:
-        with contextlib.chdir(REPO):
-            text = markdown(table)
-        out += [f"As `python -m decovln task=report sweep={folder}` computes it from the job folders "
-                f"(it writes the same text to `{folder}/results.md`).", ""]
-        out += demoted(text)
-        if (SWEEPS / name / "results.png").is_file():
-            out += ["", f"The figure: `{folder}/results.png`."]
-        out += ["", "### The jobs", "", *jobs_lines(table)]
+        out += table_lines(table, folder)
+    if development is not None:
+        dev_folder = f"runs/sweeps/development/{name}"
+        out += ["## The table on the development worlds", "",
+                "The jobs this experiment ran before its test worlds were declared, on the worlds the recipe "
+                "was tuned on (kept beside the test worlds for one release; [the protocol](../protocol.md)).", "",
+                *table_lines(development, dev_folder)]
     notes = NOTES / f"{name}.md"
     if notes.is_file():
         out += ["## Notes on the small-scale runs", "", notes.read_text().strip(), ""]
@@ -166,8 +179,8 @@ def render_index(tables: dict) -> str:
 
 def render() -> dict[Path, str]:
     """Every experiment page and the index: ``{path: text}``."""
-    tables = {name: sweep_table(name) for name in experiment_names()}
-    pages = {PAGES / f"{name}.md": render_page(name, table) for name, table in tables.items()}
+    tables = {name: sweep_table(SWEEPS / name) for name in experiment_names()}
+    pages = {PAGES / f"{name}.md": render_page(name, table, sweep_table(DEVELOPMENT / name)) for name, table in tables.items()}
     pages[PAGES / "index.md"] = render_index(tables)
     return pages
 
