@@ -15,7 +15,7 @@ so its figures, printed beside, can differ a little.
 ``--checkpoint DIR`` scores those weights instead (a packaged base, an exported policy) on the same
 held-out houses; the world's demos must be cached, its SFT need not be::
 
-    python -m decovln.tools.swap_gap --runs runs --checkpoint decovln/bases/vlm_small_contrast seed=1
+    python -m decovln.tools.swap_gap --runs runs --checkpoint decovln/bases/vlm_small_weighted_10 seed=1
 """
 
 from __future__ import annotations

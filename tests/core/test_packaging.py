@@ -53,7 +53,7 @@ def test_a_wheel_without_the_source_tree_runs_task_info(tmp_path: Path) -> None:
                    capture_output=True)
     wheel = next(dist.glob("decovln-*.whl"))
     subprocess.run([*pip, "install", "--no-deps", "--target", str(site), str(wheel)], check=True, capture_output=True)
-    assert (site / "decovln" / "bases" / "vlm_small" / "_complete.json").is_file()
+    assert (site / "decovln" / "bases" / "vlm_small_contrast_05" / "_complete.json").is_file()
     env = {**os.environ, "PYTHONPATH": str(site), "WANDB_MODE": "disabled"}
     out = subprocess.run([sys.executable, "-c", "import decovln; print(decovln.__file__)"], cwd=tmp_path, env=env,
                          capture_output=True, text=True, check=True).stdout

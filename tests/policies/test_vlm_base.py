@@ -21,6 +21,7 @@ from decovln.core.graph.sft import split_by_scene
 from decovln.core.loggers import NoLogger
 from decovln.core.tasks import RunContext
 from decovln.core.interfaces import POLICIES
+from decovln.core.graph import sft as sft_module
 from decovln.core.graph.sft import key as sft_key
 from decovln.core.stages.pretrain_policy import recipe, recipe_config
 from decovln.core.run import run_task
@@ -34,7 +35,7 @@ def built_base(tmp_path_factory):
     """A smoke-scale base exported into a private bases folder: (bases folder, run dir)."""
     root = tmp_path_factory.mktemp("base")
     cfg = compose_config([*SMOKE, "task=pretrain_policy", f"task.output={root / 'bases' / 'tiny'}",
-                          "task.recipe=['policy=vlm','memory=uniform','seed=7']"], runs_dir=root / "runs")
+                          "task.common=[]", "task.recipe=['policy=vlm','memory=uniform','seed=7']"], runs_dir=root / "runs")
     out = run_task(cfg, root / "run")
     return root / "bases", root, out
 
@@ -94,14 +95,29 @@ def test_a_recipe_continues_the_base_it_names_and_otherwise_starts_from_scratch(
         start("['policy=vlm','policy.pretrained=base:x']")
 
 
+def recipe_key(name: str, scale: str, monkeypatch) -> dict:
+    """The SFT key ``task=pretrain_policy task.base=<name>`` builds under today; a parent base that is
+    not packaged enters it by the key its own recipe builds (what rebuilding it first would give)."""
+    def fingerprint(pretrained):
+        parent = bases.base_name(pretrained)
+        if parent is None or parent in bases.available_bases():
+            return bases.base_fingerprint(pretrained)
+        return config_hash(recipe_key(parent, scale, monkeypatch))
+
+    monkeypatch.setattr(sft_module, "base_fingerprint", fingerprint)
+    cfg = compose_config([f"scale={scale}", "logger=none", "task=pretrain_policy", f"task.base={name}"])
+    return sft_key(recipe_config(cfg))
+
+
 @pytest.mark.parametrize("name", bases.available_bases())
-def test_packaged_base_matches_its_recipe_and_loads(name):
+def test_packaged_base_matches_its_recipe_and_loads(name, monkeypatch):
     """The shipped base is what ``task=pretrain_policy`` builds today: same SFT key (so the recipe,
-    the data and the code's defaults that enter the key are unchanged), and it loads."""
+    the data and the code's defaults that enter the key are unchanged), and it loads. Today's recipe
+    holds every override the base was built with; it may add pins that keep the key (the key says)."""
     info = bases.base_info(name)
     cfg = compose_config([f"scale={info['scale']}", "logger=none", "task=pretrain_policy", f"task.base={name}"])
-    assert recipe(cfg) == info["recipe"], f"conf/task/pretrain_policy.yaml's recipe of {name} changed"
-    assert config_hash(sft_key(recipe_config(cfg))) == config_hash(bases.base_key(name))
+    assert set(info["recipe"]) <= set(recipe(cfg)), f"conf/task/pretrain_policy.yaml's recipe of {name} changed"
+    assert config_hash(recipe_key(name, info["scale"], monkeypatch)) == config_hash(bases.base_key(name))
     policy = POLICIES.build(compose_config([f"scale={info['scale']}", f"policy.pretrained=base:{name}"]).policy)
     assert policy.model.config.text_config.num_hidden_layers == bases.base_key(name)["policy"]["text_layers"]
 
@@ -187,6 +203,7 @@ def test_each_base_has_its_recipe_and_an_unknown_base_is_named():
 
     assert "sft.inflection_weight=1.0" in recipe_of("task.base=vlm_small")
     assert "sft.inflection_weight=3.2" in recipe_of("task.base=vlm_small_weighted")
-    assert recipe_of("task.base=mine", "task.recipe=['seed=5']") == ["seed=5"]
+    common = recipe_of("task.base=vlm_small")[:-2]  # every recipe starts with task.common
+    assert "seed=1000" in common and recipe_of("task.base=mine", "task.recipe=['seed=5']") == [*common, "seed=5"]
     with pytest.raises(ValueError, match=r"task.base='nope': no recipe .*\(valid: vlm_small, vlm_small_weighted, vlm_small_weighted_10, vlm_small_contrast, vlm_small_contrast_05\)"):
         recipe_of("task.base=nope")

@@ -1,6 +1,6 @@
 """``task=pretrain_policy``: build a packaged policy base (``policy.pretrained=base:<name>``).
 
-The base is the SFT artifact of its recipe (``task.recipes.<task.base>``, or ``task.recipe``) — overrides composed over this run's scale, by
+The base is the SFT artifact of its recipe (``task.common`` then ``task.recipes.<task.base>``, or ``task.recipe``) — overrides composed over this run's scale, by
 default a world the main job never sees (its own seed, so other houses and episodes), more houses
 and more passes than the main job can afford — trained through the ``sft`` stage and cache (from
 scratch, unless the recipe continues another base with ``policy.pretrained=base:<name>``), then
@@ -33,9 +33,9 @@ WEIGHTS = "model.safetensors"
 
 
 def recipe(cfg: DictConfig) -> list[str]:
-    """``task.recipe``: by default the entry of ``task.base`` in ``task.recipes``."""
+    """``task.common`` then ``task.recipe`` (by default the entry of ``task.base`` in ``task.recipes``)."""
     try:
-        return [str(o) for o in cfg.task.recipe]
+        return [str(o) for o in [*(cfg.task.get("common") or []), *cfg.task.recipe]]
     except InterpolationKeyError:
         valid = ", ".join(cfg.task.get("recipes") or {}) or "none"
         raise ValueError(f"task.base={cfg.task.base!r}: no recipe for it in conf/task/pretrain_policy.yaml's "
