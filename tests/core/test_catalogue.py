@@ -130,6 +130,7 @@ def test_an_unreadable_episode_file_is_named(tmp_path, episodes):
     assert f"{tmp_path / 'data' / 'val_unseen.json.gz'}: not UTF-8 text" in failure(tmp_path, *overrides)
 
 
+@pytest.mark.slow
 def test_invalid_episodes_are_skipped_with_a_count_by_option(tmp_path, episodes, caplog):
     overrides = write(tmp_path / "data", broken(episodes, goals=[{"position": [-0.3, 0.0, -1.0]}]))
     cfg = compose_config([*SMOKE, *overrides, "dataset.invalid=skip"], runs_dir=tmp_path / "runs")
@@ -137,6 +138,7 @@ def test_invalid_episodes_are_skipped_with_a_count_by_option(tmp_path, episodes,
     assert "split val_unseen: skipped 1 of 2 invalid episodes" in caplog.text
 
 
+@pytest.mark.slow
 def test_the_cli_prints_the_message_and_exits_2_without_a_traceback(tmp_path):
     env = {**os.environ, "WANDB_MODE": "disabled"}
     out = subprocess.run([sys.executable, "-m", "decovln", *SMOKE, "task=pipeline", "memory.k=abc",

@@ -4,6 +4,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 
 def run(*args: str, cwd) -> subprocess.CompletedProcess:
     env = {**os.environ, "WANDB_MODE": "disabled"}
@@ -12,6 +14,7 @@ def run(*args: str, cwd) -> subprocess.CompletedProcess:
     )
 
 
+@pytest.mark.slow
 def test_info_lists_families(tmp_path):
     out = run("task=info", "logger=none", f"paths.runs={tmp_path}", cwd=tmp_path)
     assert out.returncode == 0, out.stderr

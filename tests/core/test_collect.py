@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import pytest
+
 from decovln.core.run import run_task
 
 
+@pytest.mark.slow
 def test_collect_reports_size_per_step_and_rate(make_cfg, tmp_path, capsys):
     cfg = make_cfg("task=collect", "collect.num_workers=1")
     first = run_task(cfg, tmp_path / "collect")

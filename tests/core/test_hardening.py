@@ -91,6 +91,7 @@ def test_a_corrupt_last_checkpoint_is_set_aside_with_a_warning(tmp_path, caplog)
     assert set_aside_unreadable(last, "sft.resume") is None and last.exists()  # a whole one stays
 
 
+@pytest.mark.slow
 def test_an_eval_shard_that_lost_records_is_named_and_run_again(tmp_path, caplog):
     """Issue 31: a shard that lost its last whole line gave "merged shards miss 1 and add 0 episodes"
     with neither the file nor the fix; one cut mid-line was named but not re-run."""

@@ -148,6 +148,7 @@ def test_bad_shard_is_named(runs):
         evaluate(cfg, ctx)
 
 
+@pytest.mark.slow
 def test_vlm_encodes_each_frame_once_across_desynchronised_slots(runs):
     """Episodes end at different times, so slots decide at different steps; no frame is re-encoded."""
 

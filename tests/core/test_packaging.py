@@ -10,6 +10,8 @@ import textwrap
 from importlib.resources import files
 from pathlib import Path
 
+import pytest
+
 from tests.conftest import CONF_DIR, REPO
 
 
@@ -44,6 +46,7 @@ def test_plugin_conf_found_through_entry_point(tmp_path: Path) -> None:
     assert out.stdout.strip().endswith("3")
 
 
+@pytest.mark.slow
 def test_a_wheel_without_the_source_tree_runs_task_info(tmp_path: Path) -> None:
     """The built wheel alone (installed into a folder, run from elsewhere) has its configs, its
     packaged base and every plugin: ``task=info`` lists them."""

@@ -84,6 +84,7 @@ def slow_parts(**kwargs):
     time.sleep(60)
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_the_workers_with_one_traceback_and_no_leaks(tmp_path):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")])}
     run = subprocess.Popen([sys.executable, "-c", INTERRUPTED_RUN], stdout=subprocess.PIPE, stderr=subprocess.PIPE,

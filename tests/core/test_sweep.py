@@ -25,6 +25,8 @@ import pytest
 
 from decovln.core.report.make import IncompleteSweep, make_report
 
+pytestmark = pytest.mark.slow  # builds a base / runs a sweep per module
+
 GRID = ["correction.tau=3.0", "dataset=r2r_style", "seed=0,1"]
 SMOKE = [
     "+experiment=ablation_tau",

@@ -40,6 +40,7 @@ def test_vlqa_answers_come_from_the_scene(setup, tmp_path):
             assert sample.answer in colours
 
 
+@pytest.mark.slow
 def test_ecf_mixture_fine_tuning_lowers_the_loss(setup, tmp_path):
     cfg, _, episodes = setup
     torch.manual_seed(0)

@@ -106,6 +106,7 @@ def test_the_page_has_a_worked_example_per_family():
         assert "check_config(" in test and "check_behaviour(" in test, f"{package}/tests/test_contracts.py"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("package", sorted(PACKAGES))
 def test_the_example_package_passes_its_contract_tests(tmp_path: Path, package: str):
     folder = write(tmp_path, package)

@@ -27,6 +27,8 @@ from decovln.core.stages.pretrain_policy import recipe, recipe_config
 from decovln.core.run import run_task
 from tests.conftest import compose_config
 
+pytestmark = pytest.mark.slow  # builds a base / runs a sweep per module
+
 SMOKE = ["scale=smoke", "logger=none", "sft.val_fraction=0.25", "collect.num_workers=1"]
 
 

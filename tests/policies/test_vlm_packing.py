@@ -314,6 +314,7 @@ def test_the_per_decision_prompt_counts_its_cached_tokens(stream):
     assert policy.episode_nbytes("a") == 0
 
 
+@pytest.mark.slow
 def test_training_steps_lower_the_loss_and_save_load_keeps_packing(packed, stream, tmp_path):
     history, actions, masks = stream
     if isinstance(packed.model, LlavaOnevisionForConditionalGeneration):  # a fresh model of the fixture's class

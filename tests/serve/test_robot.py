@@ -15,6 +15,7 @@ import urllib.request
 from pathlib import Path
 
 import numpy as np
+import pytest
 from scipy import ndimage
 
 from decovln.core import geometry
@@ -117,6 +118,7 @@ class _Watched(HousesEnv):
         return out
 
 
+@pytest.mark.slow
 def test_robot_recovers_from_a_server_killed_mid_episode(tmp_path):
     port = _free_port()
     command = [sys.executable, "-m", "decovln", "task=serve", "policy=forward", "memory=recent", "scale=smoke",
