@@ -13,6 +13,7 @@ defaults:
   - task: pipeline
   - logger: wandb
   - trainer: default
+  - plan: default
   - collect: default
   - sft: default
   - eval: default

@@ -40,6 +40,8 @@ from typing import Any
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from decovln.core.distributed import rank
+
 COMPLETE_MARKER = "_complete.json"
 TMP_INFIX = ".tmp-"
 LOCK_SUFFIX = ".lock"
@@ -309,14 +311,6 @@ def stale_after() -> float:
     return value
 
 
-def _distributed_rank() -> int:
-    """This process's rank in a distributed (DDP / SLURM) job; 0 outside one."""
-    for name in ("RANK", "LOCAL_RANK", "SLURM_PROCID"):
-        if os.environ.get(name, "").isdigit():
-            return int(os.environ[name])
-    return 0
-
-
 def _read_owner(lock: Path) -> tuple[str, float] | None:
     """``(owner tag, mtime)`` of a lock file, ``None`` when it is gone; an owner not yet written is ``""``."""
     try:
@@ -378,13 +372,15 @@ def _remove_if_stale(lock: Path, path: Path, me: str, timeout: float) -> bool:
 
 
 @contextlib.contextmanager
-def artifact_lock(path: str | os.PathLike, poll: float = 0.5) -> Iterator[None]:
+def artifact_lock(path: str | os.PathLike, poll: float = 0.5, every_rank: bool = False) -> Iterator[None]:
     """Hold the build lock of the cache entry ``path``; wait while another process holds it.
 
-    Only rank 0 of a distributed job takes locks: the other ranks join its training, so a rank that
-    waited for its own rank 0 would never start.
+    Only rank 0 of a distributed job takes locks on the entries it builds for all ranks (the others
+    join its training or wait for what it builds, so a rank that waited for its own rank 0's lock
+    would never start); ``every_rank``: an entry that each rank builds for itself (its evaluation
+    shard) is locked on every rank.
     """
-    if _distributed_rank() != 0:
+    if rank() != 0 and not every_rank:
         yield
         return
     path, lock = Path(path), lock_path(path)
@@ -416,12 +412,22 @@ def artifact_lock(path: str | os.PathLike, poll: float = 0.5) -> Iterator[None]:
                 lock.unlink()
 
 
-def build_once(path: str | os.PathLike, build: Callable[[], object]) -> Path:
+def build_once(path: str | os.PathLike, build: Callable[[], object], collective: bool = False) -> Path:
     """The cache entry ``path``: returned when complete, else ``build()`` under its lock. A job that
-    waited for another job's lock finds the entry complete and loads it instead of building it."""
+    waited for another job's lock finds the entry complete and loads it instead of building it.
+
+    In a data-parallel job rank 0 builds and writes the entry; another rank waits until rank 0 has
+    completed it, and first runs ``build()`` too when the build is ``collective`` (a training that
+    every rank joins; its ``build`` writes only on rank 0, ``decovln.core.distributed``).
+    """
     path = Path(path)
     if is_complete(path):
         _note_reused(path)
+        return path
+    if rank() != 0:
+        if collective:
+            build()
+        wait_for_other_rank(path, lambda: is_complete(path), "rank 0")
         return path
     with artifact_lock(path):
         if is_complete(path):
@@ -431,6 +437,29 @@ def build_once(path: str | os.PathLike, build: Callable[[], object]) -> Path:
                 build()
             _record_build_s(path, own[0])
     return path
+
+
+def wait_for_other_rank(path: Path, done: Callable[[], bool], who: str, poll: float = 0.5) -> None:
+    """Block until ``done()``: another process of this job (``who``) builds ``path`` under its lock.
+    Raises when that lock is stale (its process is gone, or it went unrefreshed), or when nobody took
+    it for ``DECOVLN_LOCK_STALE_S`` seconds."""
+    lock, timeout, since = lock_path(path), stale_after(), time.monotonic()
+    told = False
+    while not done():
+        held = _read_owner(lock)
+        if held is not None:
+            since = time.monotonic()
+            reason = _stale_reason(*held, timeout)
+            if reason is not None:
+                raise RuntimeError(f"rank {rank()}: waiting for {who} to build {path}, whose lock is stale ({reason}); "
+                                   f"{who} stopped: see its log")
+        elif time.monotonic() - since > timeout:
+            raise RuntimeError(f"rank {rank()}: {who} did not start building {path} within {STALE_ENV}={timeout:g} s; "
+                               f"{who} stopped or took another path: see its log")
+        if not told:
+            print(f"rank {rank()}: waiting for {who} to build {path}", flush=True)
+            told = True
+        time.sleep(poll)
 
 
 def _record_build_s(path: Path, build_s: float) -> None:

@@ -49,6 +49,7 @@ class DecoVLNConfig:
     correction: Any = MISSING
     logger: Any = MISSING
     trainer: Any = MISSING
+    plan: Any = MISSING
     collect: Any = MISSING
     sft: Any = MISSING
     eval: Any = MISSING

@@ -12,7 +12,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -27,6 +27,9 @@ from decovln.core.types import (
     MemorySelection,
     TrainingSample,
 )
+
+if TYPE_CHECKING:
+    from decovln.core.model_shape import ModelShape
 
 
 # --------------------------------------------------------------------------- scene semantics
@@ -397,9 +400,39 @@ class TrainablePolicy(Policy):
     def loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """``(mean cross-entropy on the action text, fraction of chunks predicted exactly)``."""
 
+    def loss_terms(self, batch: dict[str, torch.Tensor]) -> tuple[list[tuple[torch.Tensor, torch.Tensor]], torch.Tensor]:
+        """The training loss as ratios, ``([(numerator, denominator), ...], accuracy)``: the loss is
+        the sum of numerator / denominator (a weighted sum over labelled tokens, over their weight).
+        A data-parallel fit divides each numerator by its denominator summed over the ranks, so that
+        ranks holding shares of a batch step as one process on the whole batch; the terms must be the
+        same list on every rank (a zero pair for one that a batch lacks). Default: ``loss`` as one
+        term of weight 1 (each rank's share then weighs the same, whatever it holds)."""
+        loss, accuracy = self.loss(batch)
+        return [(loss, torch.ones((), device=loss.device))], accuracy
+
     @abstractmethod
     def parameter_groups(self, lr_lm: float, lr_vision: float | None) -> list[dict[str, Any]]:
         """AdamW groups; ``lr_vision=None`` freezes the vision tower (no grads, no group)."""
+
+    def shard_units(self) -> list[torch.nn.Module]:
+        """The blocks of ``model`` that a sharded fit (``trainer=fsdp``) gathers one at a time (its
+        transformer layers); ``[]`` (the default): the whole model is one unit."""
+        return []
+
+    def checkpoint_activations(self, enabled: bool) -> None:
+        """Recompute the layers' activations in the backward pass instead of keeping them
+        (``trainer.activation_checkpointing``); the default has no such layers."""
+        raise ValueError(f"trainer.activation_checkpointing=true: policy {type(self).__name__} cannot recompute "
+                         "its activations; set it to false")
+
+    @classmethod
+    def model_shape(cls, options: dict[str, Any], memory_frames: int, episode_steps: int) -> ModelShape | None:
+        """The model that ``options`` (the policy's config node) build, from the config alone: built
+        on the meta device (no weights, no download) and described for the memory plan
+        (``decovln.core.training.plan``); ``memory_frames``: the memory strategy's frames per
+        decision; ``episode_steps``: the steps of a training episode, for a policy that trains on
+        whole episodes. ``None`` (the default): no plan for this policy."""
+        return None
 
     def frame_features(self, records: Sequence[FrameRecord]) -> np.ndarray | None:
         """What the policy's frozen frame encoder makes of each frame (a vision tower's output of
@@ -415,8 +448,9 @@ class TrainablePolicy(Policy):
         return None
 
     @abstractmethod
-    def save(self, directory: str | Path) -> None:
-        """Write weights and whatever ``load`` needs into ``directory``."""
+    def save(self, directory: str | Path, state_dict: dict[str, torch.Tensor] | None = None) -> None:
+        """Write weights and whatever ``load`` needs into ``directory``; ``state_dict``: the weights to
+        write instead of the model's own (a sharded model's, gathered to one process)."""
 
     @classmethod
     @abstractmethod

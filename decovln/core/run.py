@@ -6,6 +6,7 @@ and finished before the next job starts.
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,7 @@ from omegaconf import DictConfig
 from decovln.core.artifacts import clean_cache, reset_ledger
 from decovln.core.checks import check_config
 from decovln.core.config import resolved_dict
+from decovln.core.distributed import rank
 from decovln.core.loggers import LOGGERS, NoLogger, RunLogger
 from decovln.core.stages import import_stages
 from decovln.core.tasks import TASKS, RunContext
@@ -32,17 +34,39 @@ def build_logger(cfg: DictConfig) -> RunLogger:
 
 
 def run_task(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any] | None:
-    """Check every option (``decovln.core.checks``), remove temporary folders that killed runs left
+    """Check every option (``decovln.core.checks``) and, for a stage that trains the policy on GPUs,
+    its memory plan (``decovln.core.training.plan``); remove temporary folders that killed runs left
     in the cache, start the job's cache ledger, build the logger, run the selected stage, and always
-    finish the logger."""
+    finish the logger. In a data-parallel job the job's outputs are rank 0's: another rank logs
+    nothing and writes its run-directory files into a scratch folder that is removed at its end."""
     import_stages()
     stage = TASKS.get(cfg.task.name)
     check_config(cfg)
+    if getattr(stage, "trains_policy", False) and uses_gpus(resolved_dict(cfg.trainer)):
+        from decovln.core.training.plan import check_plan
+
+        check_plan(cfg)
+    if rank() != 0:
+        with tempfile.TemporaryDirectory(prefix=f".decovln-rank{rank()}-") as scratch:
+            return _run(stage, cfg, RunContext(Path(scratch), Path(cfg.paths.cache), NoLogger()))
+    logger = NoLogger() if getattr(stage, "own_logger", False) else build_logger(cfg)
+    return _run(stage, cfg, RunContext(Path(run_dir), Path(cfg.paths.cache), logger))
+
+
+def _run(stage, cfg: DictConfig, ctx: RunContext) -> dict[str, Any] | None:
     clean_cache(cfg.paths.cache)
     reset_ledger()
-    logger = NoLogger() if getattr(stage, "own_logger", False) else build_logger(cfg)
-    ctx = RunContext(Path(run_dir), Path(cfg.paths.cache), logger)
     try:
         return stage(cfg, ctx)
     finally:
         ctx.logger.finish()
+
+
+def uses_gpus(trainer: dict[str, Any]) -> bool:
+    """Whether the trainer group trains on GPUs (``accelerator: gpu | cuda``, or ``auto`` where CUDA is)."""
+    accelerator = str(trainer.get("accelerator", "auto"))
+    if accelerator == "auto":
+        import torch
+
+        return torch.cuda.is_available()
+    return accelerator in ("gpu", "cuda")

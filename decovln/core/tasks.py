@@ -3,7 +3,8 @@
 A stage is ``fn(cfg, ctx) -> dict | None``; ``ctx`` gives it the run directory, the artifact cache
 and the logger. Stages live in ``decovln/core/stages/`` and reach plugins only through registries.
 A stage that makes its own runs (``task=report``: the summary run of a sweep's group) sets
-``fn.own_logger = True`` and gets ``NoLogger``. In a multirun, each job's wandb run is named after
+``fn.own_logger = True`` and gets ``NoLogger``. A stage that may train the policy sets
+``fn.trains_policy = True``: on GPUs its memory plan is checked at start-up (``decovln.core.run``). In a multirun, each job's wandb run is named after
 its overrides (``hydra.job.override_dirname``) and finished before the next job starts.
 """
 

@@ -38,7 +38,8 @@ def test_operations():
 
 def test_augmentation_is_on_in_training_only(samples):
     module = PolicyDataModule(samples, samples, collate=list, batch_size=4, seed=3)
-    train = next(iter(module.train_dataloader()))
+    train, scale = next(iter(module.train_dataloader()))
+    assert scale == 1.0
     val = next(iter(module.val_dataloader()))
     by_id = {s.episode_id: s for s in samples}
     assert any(not np.array_equal(s.recent_rgb, by_id[s.episode_id].recent_rgb) for s in train)
@@ -47,9 +48,24 @@ def test_augmentation_is_on_in_training_only(samples):
 
 
 def test_sampler_is_seeded_per_epoch():
-    a, b = SeededEpochSampler(10, seed=0), SeededEpochSampler(10, seed=0)
+    a, b = SeededEpochSampler(10, seed=0, batch_size=3), SeededEpochSampler(10, seed=0, batch_size=3)
     first, second = list(a), list(a)
     assert first == list(b) and first != second
-    assert sorted(i for i, _ in first) == list(range(10))
+    assert [len(batch) for batch in first] == [3, 3, 3, 1] == [len(batch) for batch in second]
+    assert sorted(i for batch in first for i, _, _ in batch) == list(range(10))
     b.set_epoch(1)
     assert list(b) == second
+
+
+def test_ranks_share_each_step_and_see_every_sample_once_an_epoch():
+    """Two ranks of batch 2 take, step by step, the halves of one rank's batches of 4 (same order and
+    augmentation seeds); the short last step's empty share is a stand-in at loss scale 0."""
+    one = list(SeededEpochSampler(9, seed=4, batch_size=4))
+    ranks = [list(SeededEpochSampler(9, seed=4, batch_size=2, rank=r, world=2)) for r in range(2)]
+    assert len(ranks[0]) == len(ranks[1]) == len(one) == 3
+    for whole, *shares in zip(one, *ranks):
+        kept = [key for share in shares for key in share if key[2] == 1.0]
+        assert kept == whole
+    seen = [i for share in ranks for batch in share for i, _, scale in batch if scale]
+    assert sorted(seen) == list(range(9))
+    assert ranks[1][-1] == [(*ranks[0][-1][0][:2], 0.0)]

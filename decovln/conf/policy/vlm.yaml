@@ -38,5 +38,5 @@ tokenizer_vocab_size: 1000
 image_mean: [0.5, 0.5, 0.5]
 image_std: [0.5, 0.5, 0.5]
 dtype: float32           # float32 | bfloat16 | float16
-device: auto             # auto (cuda if available) | cpu | cuda | cuda:N
+device: auto             # auto (cuda if available: cuda:<local rank> in a data-parallel job) | cpu | cuda | cuda:N
 seed: ${train_seed}

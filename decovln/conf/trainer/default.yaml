@@ -1,9 +1,11 @@
-# Lightning Trainer options (passed through). `trainer=ddp` for several GPUs or nodes.
+# Lightning Trainer options (passed through, but for `strategy: fsdp` and `activation_checkpointing`:
+# decovln/core/training/strategy.py). `trainer=ddp` or `trainer=fsdp` for several GPUs or nodes.
 accelerator: auto
 devices: 1
 num_nodes: 1
-strategy: auto
-precision: 32-true
+strategy: auto               # auto | ddp (a replica per process) | fsdp (sharded: FSDP2) | another Lightning strategy name
+precision: 32-true           # 32-true | bf16-mixed, 16-mixed (float32 master weights, 16-bit compute) | bf16-true, 16-true
+activation_checkpointing: false  # true: recompute each layer's activations in the backward pass (less memory, ~1/3 more compute)
 max_epochs: 10               # passes over the training set (>= 1); -1: no epoch limit, training stops at max_steps
 max_steps: -1                # optimiser steps to stop at (>= 1); -1: no step limit (max_epochs ends training)
 gradient_clip_val: 1.0

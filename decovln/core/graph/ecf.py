@@ -27,6 +27,7 @@ from decovln.core.builders import build_policy
 from decovln.core.config import resolved_dict, seed_key, train_seed
 from decovln.core.correction import CorrectionEpisodes, CorrectionSamples, CorrectionSequences
 from decovln.core.demos import AsSequences, cached_frame_features
+from decovln.core.distributed import rank, world_size
 from decovln.core.graph import correction, demos, sft, vlqa
 from decovln.core.interfaces import TrainablePolicy
 from decovln.core.progress import print_table
@@ -58,7 +59,7 @@ def optim(cfg: DictConfig) -> dict[str, Any]:
 
 def key(cfg: DictConfig, iteration: int | None = None) -> dict[str, Any]:
     iteration = correction.strategy(cfg).iterations if iteration is None else iteration
-    weights = {k: v for k, v in trainer(cfg).items() if k in sft.TRAINING_OPTIONS}
+    weights = sft.trainer_key(trainer(cfg))
     options = {**resolved_dict(cfg.ecf), "optim": optim(cfg)}  # (lr_scale 1: the keys as before it existed)
     return {"format": FORMAT, "sft": sft.key(cfg), "data": [correction_key(cfg, j) for j in range(1, iteration + 1)],
             "replay": demos.key(cfg), "train": {k: options[k] for k in TRAIN_OPTIONS},
@@ -69,7 +70,7 @@ def artifact(cfg: DictConfig, ctx: RunContext, iteration: int | None = None) -> 
     """The ECF checkpoint after round ``iteration`` (default: the last), built when missing."""
     iteration = correction.strategy(cfg).iterations if iteration is None else iteration
     path = artifact_path(ctx.cache_dir, "ecf", key(cfg, iteration))
-    return build_once(path, lambda: train(cfg, ctx, iteration, path))
+    return build_once(path, lambda: train(cfg, ctx, iteration, path), collective=True)
 
 
 def collector_key(cfg: DictConfig, iteration: int) -> dict[str, Any]:
@@ -82,7 +83,12 @@ def correction_key(cfg: DictConfig, iteration: int) -> dict[str, Any]:
 
 
 def correction_artifact(cfg: DictConfig, ctx: RunContext, iteration: int) -> Path:
+    """Round ``iteration``'s correction data; its collecting policy is built only when the data
+    are, except in a data-parallel job: there every rank first joins that policy's training (rank 0
+    alone collects, and would otherwise train it inside the collection, without the other ranks)."""
     collector = (lambda: sft.artifact(cfg, ctx)) if iteration == 1 else (lambda: artifact(cfg, ctx, iteration - 1))
+    if world_size() > 1:
+        collector()
     return correction.artifact(cfg, ctx, iteration, collector_key(cfg, iteration), collector)
 
 
@@ -132,13 +138,17 @@ def train(cfg: DictConfig, ctx: RunContext, iteration: int, path: Path) -> None:
     if not len(pairs):
         raise ValueError(f"{cfg.correction.name}: no correction pairs were collected; nothing to fine-tune on")
     train_set, counts = mixture(pairs, extras, train_seed(cfg))
+    round_key = key(cfg, iteration)
+    common = dict(logger=ctx.logger, ckpt_dir=ctx.cache_dir / "ecf-checkpoints" / config_hash(round_key),
+                  resume=bool(cfg.ecf.resume), resume_option="ecf.resume")
+    data = sft.data_options(cfg, policy, "ecf.data")
+    if rank() != 0:  # data-parallel: this rank joins the training; rank 0 writes the artifact
+        fit(policy, train_set, None, trainer(cfg), optim(cfg), data, **common)
+        return
     probe = Subset(train_set, np.random.default_rng([train_seed(cfg), 7]).permutation(len(train_set))[: int(cfg.ecf.probe_samples)].tolist())
     before = probe_loss(policy, probe)
-    round_key = key(cfg, iteration)
     with building(path, round_key) as tmp:
-        fit(policy, train_set, None, trainer(cfg), optim(cfg), sft.data_options(cfg, policy, "ecf.data"),
-            logger=ctx.logger, ckpt_dir=ctx.cache_dir / "ecf-checkpoints" / config_hash(round_key),
-            resume=bool(cfg.ecf.resume), resume_option="ecf.resume", save_dir=tmp)
+        policy = fit(policy, train_set, None, trainer(cfg), optim(cfg), data, save_dir=tmp, **common)
         after = probe_loss(policy, probe)
         report = {"round": iteration, "samples": counts, "probe_loss_before": before, "probe_loss_after": after}
         atomic_write_json(tmp / "ecf.json", report)

@@ -1,9 +1,10 @@
 """Evaluations: rollouts of the configured policy and memory through the one loop, per-episode
 records cached under ``<cache>/eval/<hash(key)>`` (``task=eval``).
 
-``eval.shard=i/n`` runs every n-th episode; shards of one evaluation meet in one cache folder and
-are merged, checked against the exact episode set, as soon as the last one finishes; a finished
-shard file that lost records (its last whole line, or a line cut mid-way) is named and re-run for
+``eval.shard=i/n`` runs every n-th episode (the ranks of a data-parallel job shard the episodes
+themselves, rank ``i`` of ``n``); shards of one evaluation meet in one cache folder and are merged,
+checked against the exact episode set, as soon as the last one finishes; a finished shard file that
+lost records (its last whole line, or a line cut mid-way) is named and re-run for
 the missing episodes first. A finished evaluation is not run again. Two jobs that need the same
 evaluation run it once (a lock; the second waits, then reads it). Top-down maps and videos of the
 first ``eval.maps`` episodes (of each shard) go into the run directory.
@@ -21,8 +22,9 @@ import numpy as np
 from omegaconf import DictConfig
 
 from decovln.core.artifacts import (artifact_lock, atomic_write_json, atomic_write_text, config_hash, entry_id, note_built,
-                                    note_reused, timed_build)
+                                    note_reused, timed_build, wait_for_other_rank)
 from decovln.core.config import resolved_dict, seed_key
+from decovln.core.distributed import rank, world_size
 from decovln.core.geometry import position_to_xy
 from decovln.core.graph import episodes, policy, rollouts
 from decovln.core.input_ablation import check_ablation, swap_instructions
@@ -48,6 +50,18 @@ def parse_shard(text: str) -> tuple[int, int]:
     if not 0 <= index < count:
         raise ValueError(f"eval.shard={text!r}: expected 'i/n' with 0 <= i < n, e.g. 0/4")
     return index, count
+
+
+def shard_of(cfg: DictConfig) -> tuple[int, int]:
+    """``eval.shard``; in a data-parallel job of N processes, this process's rank of N."""
+    index, count = parse_shard(cfg.eval.shard)
+    processes = world_size()
+    if processes == 1:
+        return index, count
+    if count != 1:
+        raise ValueError(f"eval.shard={cfg.eval.shard}: this job's {processes} processes shard the episodes over their "
+                         "ranks already; leave eval.shard=0/1")
+    return rank(), processes
 
 
 def merge_shards(folder: Path, count: int, expected_ids: list[str]) -> list[dict[str, Any]]:
@@ -80,8 +94,9 @@ def key(cfg: DictConfig, episode_ids: list[str], limit: int | None, ablate: str 
 def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict[str, Any]:
     """The evaluation of the configured policy and memory on ``cfg.eval.split`` (run now when it is
     not cached): its summary, per-episode ``records`` and cache ``folder``; or, while other shards
-    are missing, ``{"shard": path}``."""
-    index, count = parse_shard(cfg.eval.shard)
+    are missing, ``{"shard": path}``. In a data-parallel job every rank rolls out its shard and
+    rank 0 waits for the others' and merges them (the other ranks return ``{"shard": path}``)."""
+    index, count = shard_of(cfg)
     all_episodes = episodes.for_split(cfg, ctx, cfg.eval.split)
     if cfg.eval.num_episodes is not None:
         all_episodes = all_episodes[: int(cfg.eval.num_episodes)]
@@ -95,7 +110,7 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
     shard_path = folder / f"shard-{index}-of-{count}.jsonl"
     partial = shard_path.with_suffix(".jsonl.partial")
     if not shard_path.exists():
-        with artifact_lock(shard_path):
+        with artifact_lock(shard_path, every_rank=True):
             if not shard_path.exists():
                 with timed_build() as own:  # its rollouts, less a policy trained for them on the way
                     _run_shard(cfg, ctx, mine, all_episodes, limit, partial, label)
@@ -103,7 +118,13 @@ def evaluate(cfg: DictConfig, ctx: RunContext, label: str | None = None) -> dict
                 os.replace(partial, shard_path)
                 note_built(entry_id(folder), own[0])
     note_reused(entry_id(folder), shard_seconds(shard_path))  # (not when this job built it)
-    if not all((folder / f"shard-{i}-of-{count}.jsonl").exists() for i in range(count)):
+    shards = [folder / f"shard-{i}-of-{count}.jsonl" for i in range(count)]
+    if world_size() > 1 and rank() != 0:  # rank 0 merges the ranks' shards
+        return {"shard": shard_path}
+    if world_size() > 1:
+        for i, shard in enumerate(shards):
+            wait_for_other_rank(shard, shard.exists, f"rank {i}")
+    elif not all(shard.exists() for shard in shards):
         print(f"shard {index}/{count} written to {shard_path}; the merge waits for the other shards")
         return {"shard": shard_path}
     for i in range(count):

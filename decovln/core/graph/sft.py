@@ -9,7 +9,6 @@ give the input ablation (``input_ablation.json``). Lightning checkpoints live in
 
 from __future__ import annotations
 
-import os
 import tempfile
 from collections import Counter
 from pathlib import Path
@@ -25,11 +24,13 @@ from decovln.core.bases import base_fingerprint
 from decovln.core.builders import memory_factory
 from decovln.core.config import resolved_dict, seed_key, train_seed
 from decovln.core.demos import ChunkSamples, EpisodeSamples, EpisodeStore, SequenceSamples, StoreMemo, cached_frame_features
+from decovln.core.distributed import rank
 from decovln.core.graph import demos, encoder, episodes, selection
 from decovln.core.interfaces import POLICIES, TrainablePolicy
 from decovln.core.progress import print_table
 from decovln.core.tasks import RunContext
 from decovln.core.training import fit
+from decovln.core.training.strategy import data_parallel_size
 from decovln.core.training.ablation import input_ablation
 
 ABLATION_FILE = "input_ablation.json"
@@ -43,9 +44,9 @@ def is_trainable(cfg: DictConfig) -> bool:
 def key(cfg: DictConfig) -> dict[str, Any]:
     """Demos, memory, policy (``packing`` and its ``training_options`` only when set), the SFT
     options (``select_episodes`` and the selection's rollout options only when it selects), the
-    trainer options that change the weights, the seeds; and the packaged base the policy starts from
+    trainer options that change the weights (``trainer_key``), the seeds; and the packaged base the policy starts from
     (``policy.pretrained=base:<name>``), by its own key."""
-    trainer = {k: v for k, v in resolved_dict(cfg.trainer).items() if k in TRAINING_OPTIONS}
+    trainer = trainer_key(resolved_dict(cfg.trainer))
     policy = resolved_dict(cfg.policy)
     if policy.get("packing") is False:  # the per-decision prompt: keys as before the option existed
         del policy["packing"]
@@ -65,6 +66,14 @@ def key(cfg: DictConfig) -> dict[str, Any]:
     return out if base is None else {**out, "base": base}
 
 
+def trainer_key(options: dict[str, Any]) -> dict[str, Any]:
+    """The trainer options that change the weights and, for a data-parallel fit, its process count
+    (the global batch is the per-process batch times it; one process: keys as before it counted)."""
+    out = {k: v for k, v in options.items() if k in TRAINING_OPTIONS}
+    processes = data_parallel_size(options)
+    return {**out, "data_parallel": processes} if processes > 1 else out
+
+
 def path(cfg: DictConfig, ctx: RunContext) -> Path:
     """Where the SFT artifact of ``cfg`` lives (complete or not)."""
     return artifact_path(ctx.cache_dir, "sft", key(cfg))
@@ -72,7 +81,7 @@ def path(cfg: DictConfig, ctx: RunContext) -> Path:
 
 def artifact(cfg: DictConfig, ctx: RunContext) -> Path:
     target = path(cfg, ctx)
-    return build_once(target, lambda: train(cfg, ctx, target))
+    return build_once(target, lambda: train(cfg, ctx, target), collective=True)
 
 
 Samples = ChunkSamples | EpisodeSamples | SequenceSamples
@@ -170,14 +179,14 @@ def train(cfg: DictConfig, ctx: RunContext, target: Path) -> None:
     ckpt_dir = ctx.cache_dir / "sft-checkpoints" / config_hash(key(cfg))
     data = data_options(cfg, policy)
     common = dict(logger=ctx.logger, ckpt_dir=ckpt_dir, resume=bool(cfg.sft.resume), resume_option="sft.resume")
-    if int(os.environ.get("RANK", os.environ.get("LOCAL_RANK", 0))) != 0:  # ddp: rank 0 writes the artifact
+    if rank() != 0:  # data-parallel: this rank joins the training; rank 0 writes the artifact
         fit(policy, train_set, val, cfg.trainer, cfg.sft.optim, data, **common)
         return
     with building(target, key(cfg)) as tmp:
         if selection.selects(cfg) and len(val):
             policy = fit_and_select(cfg, ctx, policy, samples, train_set, val, data, common, tmp)
         else:
-            fit(policy, train_set, val, cfg.trainer, cfg.sft.optim, data, save_dir=tmp, **common)
+            policy = fit(policy, train_set, val, cfg.trainer, cfg.sft.optim, data, save_dir=tmp, **common)
         if len(val):
             report = {**input_ablation(policy, val), "majority chunk (baseline)": majority_baseline(samples, train_set, val)}
             atomic_write_json(tmp / ABLATION_FILE, report)
@@ -191,7 +200,7 @@ def fit_and_select(cfg: DictConfig, ctx: RunContext, policy: TrainablePolicy, sa
     heldout = selection.heldout_episodes(cfg, ctx, samples, val)
     with tempfile.TemporaryDirectory(dir=ctx.cache_dir, prefix=".sft-start-") as start:
         policy.save(start)
-        fit(policy, train_set, val, cfg.trainer, cfg.sft.optim, data, save_dir=tmp, **common)
+        policy = fit(policy, train_set, val, cfg.trainer, cfg.sft.optim, data, save_dir=tmp, **common)
         scores = selection.success_rates(cfg, ctx, dict(zip(selection.CANDIDATES, (Path(start), tmp))), heldout)
         kept = selection.choose(scores)
         if kept == selection.CANDIDATES[0]:

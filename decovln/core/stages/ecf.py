@@ -28,3 +28,6 @@ def ecf(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     path = ecf_artifacts.artifact(cfg, ctx)
     print(f"ecf checkpoint: {path}")
     return {"path": str(path), "rounds": reports}
+
+
+ecf.trains_policy = True  # trains the policy when its artifact is missing: the memory plan is checked first

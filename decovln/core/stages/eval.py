@@ -37,3 +37,6 @@ def eval_stage(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
         report(cfg, ctx, summary)
         write_job(ctx.run_dir, cfg, [(None, summary["records"], summary["folder"])], ctx.started)
     return summary
+
+
+eval_stage.trains_policy = True  # trains the policy when its artifact is missing: the memory plan is checked first

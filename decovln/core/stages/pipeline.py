@@ -115,8 +115,13 @@ def pipeline(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
         if sft.is_trainable(row_cfg):
             sft.artifact(row_cfg, ctx)
         summary = evaluate(row_cfg, ctx, label=label)
+        if "records" not in summary:  # a shard of a row whose merge another process makes
+            continue
         report(row_cfg, ctx, summary, label)
         results.append((label, summary))
+    if len(results) < len(variants):
+        print(f"task={cfg.task.name}: this process evaluated its shards; the table is made where they merge")
+        return {"rows": {}}
     minutes = (time.perf_counter() - start) / 60
     baseline = cfg.task.get("baseline")
     title = f"{cfg.eval.split}: NE (m), OS/SR/SPL/nDTW (%), mean [95 % bootstrap CI] — {minutes:.1f} min"
@@ -128,3 +133,6 @@ def pipeline(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     print(f"results table: {ctx.run_dir / 'results.md'}")
     rows = {label: {k: v for k, v in s.items() if k not in ("records", "folder")} for label, s in results}
     return {"rows": rows, "minutes": minutes}
+
+
+pipeline.trains_policy = True  # trains the policy when its artifact is missing: the memory plan is checked first

@@ -24,6 +24,7 @@ from safetensors.torch import load_file, save_file
 from decovln.core.artifacts import COMPLETE_MARKER, building
 from decovln.core.bases import BASE_INFO, BASES_DIR
 from decovln.core.config import compose_config
+from decovln.core.distributed import rank
 from decovln.core.graph import sft
 from decovln.core.progress import console
 from decovln.core.report.sweep import parse_override
@@ -79,6 +80,8 @@ def pretrain_policy(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
                   f"{' '.join(recipe(cfg))} (scale={cfg.scale_name})")
     started = time.time()
     artifact = sft.artifact(base_cfg, ctx)
+    if rank() != 0:  # data-parallel: rank 0 exports the base
+        return {"path": str(out), "sft_artifact": str(artifact)}
     ablation = artifact / sft.ABLATION_FILE
     held_out = json.loads(ablation.read_text()) if ablation.exists() else {}
     if held_out:

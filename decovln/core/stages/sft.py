@@ -22,3 +22,6 @@ def sft(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     if not fresh and report.exists():  # a fresh run printed it when it trained
         sft_artifact.report_ablation(json.loads(report.read_text()), ctx)
     return {"path": str(path)}
+
+
+sft.trains_policy = True  # trains the policy when its artifact is missing: the memory plan is checked first

@@ -1,14 +1,17 @@
 """Training data: any torch ``Dataset`` of ``TrainingSample``s, augmented (train only) and batched
 by the policy's ``collate``.
 
-The train sampler yields ``(index, augmentation seed)`` pairs drawn from ``(seed, epoch)``, so a
-seed fixes the order and the augmentations of every epoch, with or without worker processes.
-Lightning calls ``set_epoch``; under DDP it wraps the sampler and each pass advances the epoch.
+The train batches hold ``(index, augmentation seed, loss scale)`` keys drawn from ``(seed, epoch)``,
+so a seed fixes the order and the augmentations of every epoch, with or without worker processes
+and whatever the number of processes: ``N`` data-parallel ranks share each batch of ``batch_size x N``
+samples, so every sample is seen once an epoch across them (Lightning's distributed sampler would
+repeat samples to even out the ranks; it is turned off, ``decovln.core.training.strategy``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -31,7 +34,11 @@ class AugmentedSamples(Dataset):
     def __len__(self) -> int:
         return len(self.samples)
 
-    def __getitem__(self, key: int | tuple[int, int]) -> TrainingSample:
+    def __getitem__(self, key: int | tuple[int, int] | tuple[int, int, float]) -> TrainingSample | tuple[TrainingSample, float]:
+        """An index gives the sample as recorded; ``(index, seed)`` it augmented with ``seed``;
+        ``(index, seed, loss scale)`` that and the scale (``SeededEpochSampler``'s keys)."""
+        if isinstance(key, tuple) and len(key) == 3:
+            return self[key[:2]], key[2]
         index, seed = key if isinstance(key, tuple) else (key, None)
         sample = self.samples[index]
         if isinstance(sample, EpisodeSequence):
@@ -47,23 +54,51 @@ class AugmentedSamples(Dataset):
 
 
 class SeededEpochSampler(Sampler):
-    """Shuffled ``(index, augmentation seed)`` pairs, a fresh draw each epoch from ``(seed, epoch)``."""
+    """Batches of ``(index, augmentation seed, loss scale)`` keys, a fresh shuffled draw each epoch
+    from ``(seed, epoch)``, for rank ``rank`` of ``world`` processes.
 
-    def __init__(self, size: int, seed: int, shuffle: bool = True) -> None:
-        self.size, self.seed, self.shuffle, self.epoch = size, seed, shuffle, 0
+    The epoch's order is cut into steps of ``batch_size x world`` samples (the last one may be
+    shorter), and each step into ``world`` contiguous shares of at most ``batch_size``: rank ``r``
+    takes share ``r``, so the ranks together see every sample once and step as one process would on
+    each whole step (``PolicyModule`` normalises the loss over all of them); one process gets the
+    batches it always had. A rank whose share of a short last step is empty takes that step's first
+    sample at loss scale 0, since every rank must step.
+    """
+
+    def __init__(self, size: int, seed: int, batch_size: int, shuffle: bool = True, rank: int = 0, world: int = 1) -> None:
+        if not 0 <= rank < world:
+            raise ValueError(f"sampler: rank {rank} of {world} processes")
+        self.size, self.seed, self.batch_size, self.shuffle, self.epoch = size, seed, batch_size, shuffle, 0
+        self.rank, self.world = rank, world
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
 
     def __len__(self) -> int:
-        return self.size
+        return math.ceil(self.size / (self.batch_size * self.world))
 
-    def __iter__(self) -> Iterator[tuple[int, int]]:
+    def __iter__(self) -> Iterator[list[tuple[int, int, float]]]:
         rng = np.random.default_rng([self.seed, self.epoch])
         self.epoch += 1
         order = rng.permutation(self.size) if self.shuffle else np.arange(self.size)
         seeds = rng.integers(0, 2**62, size=self.size)
-        return iter([(int(i), int(seeds[i])) for i in order])
+        step = self.batch_size * self.world
+        batches = []
+        for start in range(0, self.size, step):
+            share = np.array_split(order[start: start + step], self.world)[self.rank]
+            keys, scale = (share, 1.0) if len(share) else (order[start: start + 1], 0.0)
+            batches.append([(int(i), int(seeds[i]), scale) for i in keys])
+        return iter(batches)
+
+
+class ScaledBatch:
+    """The DataLoader's collate of keyed samples: ``(policy batch, loss scale)``."""
+
+    def __init__(self, collate: Callable[[Sequence[TrainingSample]], dict[str, Any]]) -> None:
+        self.collate = collate
+
+    def __call__(self, items: Sequence[tuple[TrainingSample, float]]) -> tuple[dict[str, Any], torch.Tensor]:
+        return self.collate([s for s, _ in items]), torch.tensor(items[0][1])
 
 
 class PolicyDataModule(L.LightningDataModule):
@@ -84,16 +119,17 @@ class PolicyDataModule(L.LightningDataModule):
         self.val, self.collate = val, collate
         self.batch_size, self.num_workers, self.seed = batch_size, num_workers, seed
 
-    def _loader(self, dataset: Dataset, sampler: Sampler | None) -> DataLoader:
-        return DataLoader(
-            dataset, batch_size=self.batch_size, sampler=sampler, collate_fn=self.collate,
-            num_workers=self.num_workers, persistent_workers=self.num_workers > 0,
-        )
-
     def train_dataloader(self) -> DataLoader:
-        return self._loader(self.train, SeededEpochSampler(len(self.train), self.seed))
+        """This rank's batches (``SeededEpochSampler``), each with its loss scale."""
+        parallel = getattr(self.trainer.strategy, "distributed_sampler_kwargs", None) if self.trainer is not None else None
+        rank, world = (parallel["rank"], parallel["num_replicas"]) if parallel else (0, 1)
+        sampler = SeededEpochSampler(len(self.train), self.seed, self.batch_size, rank=rank, world=world)
+        return DataLoader(self.train, batch_sampler=sampler, collate_fn=ScaledBatch(self.collate),
+                          num_workers=self.num_workers, persistent_workers=self.num_workers > 0)
 
     def val_dataloader(self) -> DataLoader | list:
+        """The whole validation set on every rank (its metrics are the mean over the ranks)."""
         if self.val is None or len(self.val) == 0:
             return []
-        return self._loader(self.val, None)
+        return DataLoader(self.val, batch_size=self.batch_size, collate_fn=self.collate,
+                          num_workers=self.num_workers, persistent_workers=self.num_workers > 0)

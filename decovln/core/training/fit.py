@@ -1,9 +1,11 @@
-"""``fit``: train a ``TrainablePolicy`` with Lightning from config nodes; resumable, DDP-ready."""
+"""``fit``: train a ``TrainablePolicy`` with Lightning from config nodes; resumable, on one process or
+data-parallel (DDP or FSDP, ``decovln.core.training.strategy``)."""
 
 from __future__ import annotations
 
 import logging
 import os
+import tempfile
 import time
 import zipfile
 from collections.abc import Mapping, Sequence
@@ -21,8 +23,10 @@ from decovln.core.interfaces import TrainablePolicy
 from decovln.core.loggers import RunLogger
 from decovln.core.training.data import PolicyDataModule
 from decovln.core.training.module import OptimConfig, PolicyModule
+from decovln.core.training.strategy import full_state_dict, is_mixed, is_sharded, lightning_options
 
 DATA_OPTIONS = ("batch_size", "num_workers", "augment", "seed")
+SHARDED_METADATA = "meta.pt"  # written by rank 0 after every rank's shard (Lightning's ModelParallelStrategy)
 log = logging.getLogger(__name__)
 
 
@@ -50,25 +54,31 @@ def fit(
     save_dir: str | Path | None = None,
     resume_option: str = "resume",
 ) -> TrainablePolicy:
-    """Fine-tune ``policy`` in place and return it.
+    """Fine-tune ``policy`` and return it.
 
-    ``cfg_trainer``: ``lightning.Trainer`` options (``conf/trainer``); ``cfg_optim``: ``OptimConfig``
-    fields; ``cfg_data``: ``batch_size``, ``num_workers``, ``augment``, ``seed``. Checkpoints (the
-    latest and ``last.ckpt``) go to ``ckpt_dir``; ``resume`` continues from ``last.ckpt`` there when it
-    exists; an unreadable one is moved aside with a warning (``resume_option`` names the option that
-    turns resuming off) and training starts over. ``save_dir``: global rank 0 writes
-    ``policy.save(save_dir)`` after training.
+    ``cfg_trainer``: ``lightning.Trainer`` options (``conf/trainer``, through
+    ``decovln.core.training.strategy``); ``cfg_optim``: ``OptimConfig`` fields; ``cfg_data``:
+    ``batch_size`` (per process), ``num_workers``, ``augment``, ``seed``. Checkpoints (the latest and
+    ``last.ckpt``; folders of shards under ``strategy: fsdp``) go to ``ckpt_dir``; ``resume``
+    continues from ``last.ckpt`` there when it exists; an unreadable one is moved aside with a
+    warning (``resume_option`` names the option that turns resuming off) and training starts over.
+    ``save_dir``: global rank 0 writes ``policy.save(save_dir)`` after training. The policy is
+    trained in place, except under ``strategy: fsdp``: its sharded model is gathered to rank 0, which
+    returns a policy loaded from the saved weights (the other ranks return the sharded one).
     """
     data = resolved_dict(cfg_data)
     unknown = sorted(set(data) - set(DATA_OPTIONS))
     if unknown:
         raise ValueError(f"data: unknown option(s) {', '.join(unknown)}; valid: {', '.join(DATA_OPTIONS)}")
+    options = resolved_dict(cfg_trainer)
     datamodule = PolicyDataModule(train_dataset, val_dataset, policy.collate, **data)
-    module = PolicyModule(policy, OptimConfig.from_mapping(resolved_dict(cfg_optim)))
+    sharded, checkpointing = is_sharded(options), bool(options.get("activation_checkpointing", False))
+    module = PolicyModule(policy, OptimConfig.from_mapping(resolved_dict(cfg_optim)), sharded=sharded,
+                          checkpointing=checkpointing, precision=str(options.get("precision", "32-true")))
     ckpt_dir = Path(ckpt_dir)
     checkpoint = ModelCheckpoint(dirpath=ckpt_dir, filename="{epoch}-{step}", save_last=True)
     trainer = L.Trainer(
-        **resolved_dict(cfg_trainer),
+        **lightning_options(options),
         logger=logger.lightning() if isinstance(logger, RunLogger) else logger,
         callbacks=[checkpoint],
         default_root_dir=str(ckpt_dir),
@@ -76,18 +86,46 @@ def fit(
     last = ckpt_dir / "last.ckpt"
     if resume and last.exists():
         set_aside_unreadable(last, resume_option)
+    dtype = next(policy.model.parameters()).dtype
+    master = is_mixed(options) and dtype != torch.float32  # mixed precision trains a float32 master copy
+    if master:
+        policy.model.to(torch.float32)
     trainer.fit(module, datamodule=datamodule, ckpt_path=str(last) if resume and last.exists() else None)
-    if save_dir is not None:
-        if trainer.is_global_zero:
-            policy.save(save_dir)
-        trainer.strategy.barrier()
+    if checkpointing:
+        policy.checkpoint_activations(False)
+    if sharded:
+        return gathered(policy, trainer, save_dir)
+    if master:
+        policy.model.to(dtype)
+    if save_dir is not None and trainer.is_global_zero:
+        policy.save(save_dir)
+    trainer.strategy.barrier()  # every rank: only rank 0 has a save_dir in a data-parallel fit
     policy.model.eval()
     return policy
 
 
+def gathered(policy: TrainablePolicy, trainer: L.Trainer, save_dir: str | Path | None) -> TrainablePolicy:
+    """After a sharded fit: the whole weights gathered to rank 0, saved there (to ``save_dir``, or a
+    temporary folder) and loaded back as an unsharded policy in eval mode; the other ranks' policy."""
+    weights = full_state_dict(policy.model)
+    if not trainer.is_global_zero:
+        trainer.strategy.barrier()
+        return policy
+    with tempfile.TemporaryDirectory(prefix=".fsdp-gathered-") as scratch:
+        target = Path(save_dir) if save_dir is not None else Path(scratch)
+        policy.save(target, state_dict=weights)
+        del weights
+        unsharded = type(policy).load(target)
+    trainer.strategy.barrier()
+    unsharded.model.eval()
+    return unsharded
+
+
 def checkpoint_problem(path: Path) -> str | None:
     """Why ``path`` is not a whole torch checkpoint (a zip whose members' CRCs match; a killed save
-    leaves it cut short), or ``None``."""
+    leaves it cut short; a sharded checkpoint's folder gets its metadata file last), or ``None``."""
+    if path.is_dir():
+        return None if (path / SHARDED_METADATA).is_file() else f"a sharded checkpoint without its {SHARDED_METADATA}"
     try:
         with zipfile.ZipFile(path) as archive:
             bad = archive.testzip()

@@ -1,4 +1,5 @@
-"""``PolicyModule``: Lightning training of any ``TrainablePolicy`` (AdamW, warmup + cosine)."""
+"""``PolicyModule``: Lightning training of any ``TrainablePolicy`` (AdamW, warmup + cosine), on one
+process or data-parallel (``decovln.core.training.strategy``)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import lightning as L
 import torch
 
 from decovln.core.interfaces import TrainablePolicy
+from decovln.core.training.strategy import shard
 
 
 @dataclass(frozen=True)
@@ -50,26 +52,58 @@ def warmup_cosine(step: int, total: int, warmup: int, min_ratio: float) -> float
 
 
 class PolicyModule(L.LightningModule):
-    def __init__(self, policy: TrainablePolicy, optim: OptimConfig) -> None:
+    """Trains ``policy.model`` on ``policy.loss_terms``.
+
+    Across the N processes of a data-parallel fit each loss term's numerator is divided by its
+    denominator summed over the ranks (times N, as DDP and FSDP average gradients), so that N ranks
+    with a share of a batch each take the step one process takes on the whole batch. A training
+    batch comes as ``(batch, loss scale)``: scale 0 marks a rank's stand-in for an empty share
+    (``decovln.core.training.data``). ``sharded``: FSDP2 over the policy's ``shard_units()`` in
+    ``configure_model``, with this module as the root unit; ``checkpointing``: the policy recomputes
+    its layers' activations in the backward pass.
+    """
+
+    def __init__(self, policy: TrainablePolicy, optim: OptimConfig, sharded: bool = False,
+                 checkpointing: bool = False, precision: str = "32-true") -> None:
         super().__init__()
         self.policy, self.optim = policy, optim
         self.model = policy.model
+        self.sharded, self.checkpointing, self.precision = sharded, checkpointing, precision
+
+    def configure_model(self) -> None:
+        if self.checkpointing:
+            self.policy.checkpoint_activations(True)
+        if self.sharded:
+            shard(self, self.policy.shard_units(), self.device_mesh["data_parallel"], self.precision)
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> tuple[list[tuple[torch.Tensor, torch.Tensor]], torch.Tensor]:
+        return self.policy.loss_terms(batch)
 
     def on_fit_start(self) -> None:
         self.model.train()  # the policy keeps its model in eval mode for acting
 
-    def _step(self, batch: dict[str, torch.Tensor], stage: str) -> torch.Tensor:
-        loss, accuracy = self.policy.loss(batch)
+    def _global_loss(self, terms: list[tuple[torch.Tensor, torch.Tensor]], scale: torch.Tensor) -> torch.Tensor:
+        numerators = torch.stack([n for n, _ in terms]) * scale
+        denominators = torch.stack([d.detach().to(numerators.dtype) for _, d in terms]) * scale
+        world = self.trainer.world_size
+        if world > 1:
+            denominators = self.trainer.strategy.reduce(denominators.clone(), reduce_op="sum")
+        return (numerators * world / denominators.clamp(min=1e-12)).sum()
+
+    def _log(self, stage: str, batch: dict[str, torch.Tensor], loss: torch.Tensor, accuracy: torch.Tensor) -> None:
         size = int(batch["batch_size"]) if "batch_size" in batch else len(batch["input_ids"]) if "input_ids" in batch else None
         self.log(f"{stage}/loss", loss, prog_bar=True, batch_size=size, sync_dist=stage == "val")
         self.log(f"{stage}/chunk_accuracy", accuracy, prog_bar=True, batch_size=size, sync_dist=stage == "val")
-        return loss
 
-    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        return self._step(batch, "train")
+    def training_step(self, batch: tuple[dict[str, torch.Tensor], torch.Tensor], batch_idx: int) -> torch.Tensor:
+        batch, scale = batch
+        terms, accuracy = self(batch)
+        self._log("train", batch, sum(n.detach() / d.detach().clamp(min=1e-12) for n, d in terms), accuracy)
+        return self._global_loss(terms, scale)
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
-        self._step(batch, "val")
+        terms, accuracy = self(batch)
+        self._log("val", batch, sum(n / d.clamp(min=1e-12) for n, d in terms), accuracy)
 
     def configure_optimizers(self) -> dict[str, Any]:
         o = self.optim

@@ -154,10 +154,11 @@ class Seq2SeqPolicy(TrainablePolicy):
     def model(self) -> nn.Module:
         return self._model
 
-    def save(self, directory: str | Path) -> None:
+    def save(self, directory: str | Path, state_dict: dict[str, torch.Tensor] | None = None) -> None:
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
-        save_file({k: v.contiguous() for k, v in self._model.state_dict().items()}, directory / WEIGHTS_FILE)
+        weights = self._model.state_dict() if state_dict is None else state_dict
+        save_file({k: v.contiguous() for k, v in weights.items()}, directory / WEIGHTS_FILE)
         self.tokenizer.save_pretrained(directory)
         atomic_write_json(directory / OPTIONS_FILE, self.options)
 

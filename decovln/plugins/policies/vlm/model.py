@@ -54,24 +54,35 @@ def pretrained_vision(name: str):
     return config, tower.state_dict()
 
 
-def build_model(tokenizer, vision, text_hidden: int, text_layers: int, text_heads: int, text_kv_heads: int, seed: int):
-    """A fresh LLaVA with a Qwen2 language model and ``vision`` (a SigLIP config, or ``(config,
-    weights)`` of a pretrained tower), seeded init."""
-    from transformers import LlavaConfig, LlavaForConditionalGeneration, Qwen2Config
+def model_config(vision_config, vocab_size: int, token_ids: dict[str, int], text_hidden: int, text_layers: int,
+                 text_heads: int, text_kv_heads: int):
+    """The ``LlavaConfig`` of a fresh LLaVA: a Qwen2 language model of ``vocab_size`` tokens (tied
+    embeddings) over ``vision_config``; ``token_ids``: its ``pad``, ``bos``, ``eos`` and ``image`` ids."""
+    from transformers import LlavaConfig, Qwen2Config
 
-    vision_config, vision_weights = vision if isinstance(vision, tuple) else (vision, None)
     text = Qwen2Config(
-        vocab_size=len(tokenizer), hidden_size=text_hidden, num_hidden_layers=text_layers,
+        vocab_size=vocab_size, hidden_size=text_hidden, num_hidden_layers=text_layers,
         num_attention_heads=text_heads, num_key_value_heads=text_kv_heads, intermediate_size=4 * text_hidden,
-        max_position_embeddings=32768, tie_word_embeddings=True, pad_token_id=tokenizer.pad_token_id,
-        bos_token_id=tokenizer.bos_token_id, eos_token_id=tokenizer.eos_token_id,
+        max_position_embeddings=32768, tie_word_embeddings=True, pad_token_id=token_ids["pad"],
+        bos_token_id=token_ids["bos"], eos_token_id=token_ids["eos"],
     )
     grid = vision_config.image_size // vision_config.patch_size
-    config = LlavaConfig(
-        vision_config=vision_config, text_config=text, image_token_id=tokenizer.convert_tokens_to_ids(SPECIAL_TOKENS[0]),
+    return LlavaConfig(
+        vision_config=vision_config, text_config=text, image_token_id=token_ids["image"],
         vision_feature_select_strategy=VISION_TOWERS[vision_config.model_type], vision_feature_layer=-1,
         image_seq_length=grid * grid + (vision_config.model_type in CLS_TOWERS),
     )
+
+
+def build_model(tokenizer, vision, text_hidden: int, text_layers: int, text_heads: int, text_kv_heads: int, seed: int):
+    """A fresh LLaVA with a Qwen2 language model and ``vision`` (a SigLIP config, or ``(config,
+    weights)`` of a pretrained tower), seeded init."""
+    from transformers import LlavaForConditionalGeneration
+
+    vision_config, vision_weights = vision if isinstance(vision, tuple) else (vision, None)
+    token_ids = {"pad": tokenizer.pad_token_id, "bos": tokenizer.bos_token_id, "eos": tokenizer.eos_token_id,
+                 "image": tokenizer.convert_tokens_to_ids(SPECIAL_TOKENS[0])}
+    config = model_config(vision_config, len(tokenizer), token_ids, text_hidden, text_layers, text_heads, text_kv_heads)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         model = LlavaForConditionalGeneration(config)

@@ -37,6 +37,7 @@ import torch.nn.functional as F
 from decovln.core.actions import ActionChunk, parse_actions
 from decovln.core.artifacts import atomic_write_json
 from decovln.core.bases import resolve_pretrained
+from decovln.core.distributed import local_rank
 from decovln.core.interfaces import POLICIES, RECENT_FRAMES, PolicyContext, TrainablePolicy
 from decovln.core.training.ablation import swap_sample_instructions
 from decovln.core.types import EpisodeSequence, FrameRecord, TrainingSample
@@ -148,8 +149,8 @@ class VLMPolicy(TrainablePolicy):
         self.trie = AnswerTrie(self.prompt)
         self.pad_id = tokenizer.pad_token_id if tokenizer.pad_token_id is not None else self.prompt.end_id
         vlm_model.freeze_unused_vision(model)
-        if device == "auto":
-            device = "cuda" if torch.cuda.is_available() else "cpu"
+        if device == "auto":  # a data-parallel job's process takes its own GPU
+            device = f"cuda:{local_rank()}" if torch.cuda.is_available() else "cpu"
         self._model = model.to(device).eval()
         vision = model.config.vision_config
         self.image_size, self.grid, self.pool = vision.image_size, vision.image_size // vision.patch_size, pool
@@ -191,9 +192,12 @@ class VLMPolicy(TrainablePolicy):
     def model(self) -> torch.nn.Module:
         return self._model
 
-    def save(self, directory: str | Path) -> None:
+    def save(self, directory: str | Path, state_dict: dict[str, torch.Tensor] | None = None) -> None:
+        """Weights (``state_dict`` in the policy's ``dtype`` when given), tokenizer and options."""
         directory = Path(directory)
-        self._model.save_pretrained(directory)
+        if state_dict is not None:
+            state_dict = {k: v.to(DTYPES[self.options["dtype"]]) if v.is_floating_point() else v for k, v in state_dict.items()}
+        self._model.save_pretrained(directory, state_dict=state_dict)
         self.tokenizer.save_pretrained(directory)
         atomic_write_json(directory / OPTIONS_FILE, self.options)
 
@@ -421,7 +425,14 @@ class VLMPolicy(TrainablePolicy):
 
     def loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """Weighted cross-entropy of the labelled tokens (in train mode the instruction's too, when
-        ``instruction_loss`` > 0; in eval mode the answer only) and exact-answer accuracy."""
+        ``instruction_loss`` > 0; in eval mode the answer only) and exact-answer accuracy: the sum of
+        ``loss_terms``."""
+        terms, accuracy = self.loss_terms(batch)
+        return sum(n / d for n, d in terms), accuracy
+
+    def loss_terms(self, batch: dict[str, torch.Tensor]) -> tuple[list[tuple[torch.Tensor, torch.Tensor]], torch.Tensor]:
+        """The weighted cross-entropy as (sum over the labelled tokens, their weight); packed with
+        ``instruction_contrast`` in training, also its term (sum over the decisions, their count)."""
         if self.options["packing"]:
             return self._packed_loss(batch)
         ids, mask, labels = batch["input_ids"], batch["attention_mask"], batch["labels"]
@@ -431,14 +442,14 @@ class VLMPolicy(TrainablePolicy):
         embeds = self._inputs(ids, self._batch_tokens(batch))
         labelled = labels != IGNORE
         keep = ids.shape[1] - int(labelled.float().argmax(1).min()) + 1
-        out = self._model(inputs_embeds=embeds, attention_mask=mask, position_ids=positions(mask), logits_to_keep=keep)
+        out = self._model(inputs_embeds=embeds, attention_mask=mask, position_ids=positions(mask), logits_to_keep=keep,
+                          use_cache=False)
         logits, target = out.logits[:, :-1].float(), labels[:, -(keep - 1):]
         loss = F.cross_entropy(logits.flatten(0, 1), target.flatten(), ignore_index=IGNORE, reduction="none")
         weights = batch["loss_weights"][:, -(keep - 1):].flatten() * (target.flatten() != IGNORE)
-        loss = (loss * weights).sum() / weights.sum()
         scored = answer[:, -(keep - 1):]
         correct = ((logits.argmax(-1) == target) | ~scored).all(dim=1)
-        return loss, correct.float().mean()
+        return [((loss * weights).sum(), weights.sum())], correct.float().mean()
 
     def _collate_sequences(self, samples: Sequence[EpisodeSequence]) -> dict[str, torch.Tensor]:
         """One packed row of every sequence and, with ``instruction_contrast``, the row of the same
@@ -556,24 +567,28 @@ class VLMPolicy(TrainablePolicy):
         hidden = self.packed_hidden(batch["packed_ids"], visual, batch["packed_positions"], plan)
         return self._model.lm_head(hidden[batch["label_positions"]]).float()
 
-    def _packed_loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    def _packed_loss(self, batch: dict[str, torch.Tensor]) -> tuple[list[tuple[torch.Tensor, torch.Tensor]], torch.Tensor]:
         """Weighted cross-entropy of the labelled tokens (in eval mode the answers only) and the
-        fraction of decisions whose answer is predicted exactly; in training plus
-        ``instruction_contrast`` times the mean ``-log sigmoid(log p_own - log p_swapped)`` of the
-        decisions' answers, when the batch has a swapped row."""
+        fraction of decisions whose answer is predicted exactly; in training with
+        ``instruction_contrast``, its term: that weight times the sum over the decisions of
+        ``-log sigmoid(log p_own - log p_swapped)`` over their count (zero when the batch has no
+        swapped row)."""
         contrast = self._model.training and self.instruction_contrast and "swap_packed_ids" in batch
         # with a swapped row, the own row's random draws are undone, so both rows drop the same history
         with torch.random.fork_rng(devices=[self.device] if self.device.type == "cuda" else [], enabled=bool(contrast)):
             logits = self._packed_logits(batch)
         labels, decision = batch["labels"], batch["label_decision"]
         weights = batch["loss_weights"] * ((decision >= 0) | self._model.training)
-        loss = (F.cross_entropy(logits, labels, reduction="none") * weights).sum() / weights.sum()
+        terms = [((F.cross_entropy(logits, labels, reduction="none") * weights).sum(), weights.sum())]
         if contrast:
             swap = {k.removeprefix("swap_"): v for k, v in batch.items() if k.startswith("swap_")}
             own = self._decision_logp(logits, labels, decision)
             swapped = self._decision_logp(self._packed_logits(swap), swap["labels"], swap["label_decision"])
-            loss = loss + self.instruction_contrast * F.softplus(swapped - own).mean()
-        return loss, self._exact_answers(logits, labels, decision).float().mean()
+            margins = F.softplus(swapped - own)
+            terms.append((self.instruction_contrast * margins.sum(), torch.tensor(float(len(margins)), device=logits.device)))
+        elif self._model.training and self.instruction_contrast:  # every rank's terms are the same list
+            terms.append((logits.new_zeros(()), logits.new_zeros(())))
+        return terms, self._exact_answers(logits, labels, decision).float().mean()
 
     @staticmethod
     def _decision_logp(logits: torch.Tensor, labels: torch.Tensor, decision: torch.Tensor) -> torch.Tensor:
@@ -601,6 +616,27 @@ class VLMPolicy(TrainablePolicy):
         logits, labels, decision = self._packed_logits(batch), batch["labels"], batch["label_decision"]
         logp = self._decision_logp(logits, labels, decision)
         return self._exact_answers(logits, labels, decision).cpu().numpy(), logp.cpu().numpy()
+
+    def shard_units(self) -> list[torch.nn.Module]:
+        """The decoder layers and the vision tower's encoder layers."""
+        from transformers.modeling_layers import GradientCheckpointingLayer
+
+        return [m for m in self._model.modules() if isinstance(m, GradientCheckpointingLayer)]
+
+    def checkpoint_activations(self, enabled: bool) -> None:
+        """transformers' gradient checkpointing of the same layers (non-reentrant: it composes with
+        DDP and FSDP)."""
+        if enabled:
+            self._model.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
+        else:
+            self._model.gradient_checkpointing_disable()
+
+    @classmethod
+    def model_shape(cls, options: dict[str, Any], memory_frames: int, episode_steps: int):
+        """``vlm/shape.py``: the model of ``options`` on the meta device."""
+        from decovln.plugins.policies.vlm.shape import model_shape
+
+        return model_shape(options, memory_frames, episode_steps)
 
     def parameter_groups(self, lr_lm: float, lr_vision: float | None) -> list[dict[str, Any]]:
         vision = list(self._model.model.vision_tower.parameters())
