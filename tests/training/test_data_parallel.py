@@ -23,12 +23,13 @@ FITS = {
 FSDP_BF16 = dict(packing=True, strategy="fsdp", precision="bf16-mixed", activation_checkpointing=True, save=True)
 COUNT, HALF = 8, 2  # samples per epoch; per-rank batch (the one-process reference takes 2 x HALF)
 CPU = ["trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2", "trainer.precision=32-true",
-       "dataset.num_episodes.train=4", "encoder.pretrain.epochs=1", "ecf.budget=8", "eval.maps=0",
-       "eval.num_workers=1", "collect.num_workers=1", "ecf.num_workers=1"]
+       "dataset.num_episodes.train=4", "encoder.pretrain.epochs=1", "ecf.budget=8", "ecf.round_episodes=1",
+       "ecf.max_pairs_per_episode=8", "eval.step_limit_factor=1.0", "eval.maps=0", "eval.num_workers=1",
+       "collect.num_workers=1", "ecf.num_workers=1"]  # smaller than smoke: seconds a stage
 STAGES = {
     "sft_packed": (["task=sft"], {"sft"}),
-    "sft_decision": (["task=sft", "policy.packing=false"], {"sft"}),
-    "ecf": (["task=ecf", "correction=trust_region"], {"correction", "vlqa", "ecf"}),
+    "sft_decision": (["task=sft", "policy.packing=false", "sft.sample_stride=8"], {"sft"}),
+    "ecf": (["task=ecf", "correction=trust_region"], {"correction", "ecf"}),
     "eval": (["task=eval", "correction=trust_region"], {"eval"}),
 }
 
