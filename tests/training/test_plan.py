@@ -15,9 +15,10 @@ from decovln.core.training.plan import memory_plan
 from decovln.plugins.policies.vlm import VLMPolicy
 from tests.conftest import compose_config
 
-# lmms-lab/LLaVA-Video-7B-Qwen2 on the Hugging Face Hub: 8.03 B parameters (its safetensors' count, BF16);
-# the sum of Qwen2-7B's published 7.62 B and SigLIP-so400m's vision tower (26 layers, no head) at 0.40 B.
-PUBLISHED_7B = 8.03e9
+# lmms-lab/LLaVA-Video-7B-Qwen2's parameters as the Hugging Face Hub gives them for its safetensors
+# (https://huggingface.co/lmms-lab/LLaVA-Video-7B-Qwen2: 8.03 B, 8,030,348,832); the plan counts the same
+# number today, and is held to the 2 % that another transformers version's module layout may move it.
+PUBLISHED_7B = 8_030_348_832
 PAPER_8_GPUS = ["scale=paper", "policy=llava_video_7b", "trainer.devices=8", "logger=none"]
 
 
