@@ -426,9 +426,9 @@ class VLMPolicy(TrainablePolicy):
     def loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """Weighted cross-entropy of the labelled tokens (in train mode the instruction's too, when
         ``instruction_loss`` > 0; in eval mode the answer only) and exact-answer accuracy: the sum of
-        ``loss_terms``."""
+        ``loss_terms`` (a term of weight 0, one the batch lacks, adds 0)."""
         terms, accuracy = self.loss_terms(batch)
-        return sum(n / d for n, d in terms), accuracy
+        return sum(n / d.clamp(min=1e-12) for n, d in terms), accuracy
 
     def loss_terms(self, batch: dict[str, torch.Tensor]) -> tuple[list[tuple[torch.Tensor, torch.Tensor]], torch.Tensor]:
         """The weighted cross-entropy as (sum over the labelled tokens, their weight); packed with
