@@ -15,6 +15,8 @@ from data_parallel import fit_job, fit_samples, run_ranks, tiny_policy
 
 from decovln.core.artifacts import COMPLETE_MARKER, TMP_INFIX, is_complete, mismatch
 
+pytestmark = pytest.mark.slow  # two gloo ranks spawned for the module
+
 FITS = {
     "ddp_packed": dict(packing=True, strategy="ddp"),
     "ddp_decision": dict(packing=False, strategy="ddp"),
