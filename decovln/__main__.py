@@ -12,6 +12,7 @@ from omegaconf import DictConfig
 from decovln.core.config import CONFIG_MODULE, register_configs, validate
 from decovln.core.registry import RegistryError
 from decovln.core.run import run_task
+from decovln.core.tasks import StageFailed
 
 log = logging.getLogger("decovln")
 INTERRUPTED = "interrupted: every finished artifact stays in {cache}; the same command resumes from them"
@@ -27,6 +28,9 @@ def app(cfg: DictConfig) -> None:
     except (RegistryError, ValueError) as exc:
         log.error("%s", exc)
         sys.exit(2)
+    except StageFailed as exc:
+        log.error("%s", exc)
+        sys.exit(exc.exit_code)
     except KeyboardInterrupt:
         log.warning(INTERRUPTED.format(cache=cfg.paths.cache))
         sys.exit(130)

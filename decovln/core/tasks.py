@@ -21,6 +21,14 @@ from decovln.core.loggers import RunLogger
 from decovln.core.registry import Registry
 
 
+class StageFailed(RuntimeError):
+    """A stage that could not finish for a reason outside its config (a policy server that went away):
+    ``python -m decovln`` prints the message, which says what happened and what to do, without a
+    traceback, and exits with ``exit_code``."""
+
+    exit_code = 1
+
+
 @dataclass
 class RunContext:
     run_dir: Path

@@ -8,13 +8,18 @@ out right behind ``hello`` (the server reads a connection's messages in order), 
 comes one round trip after the connection opens, not two. When the server goes away the link reconnects
 with exponential back-off (with jitter), resumes its session, or opens a new one when the server
 lost it (restarted, or the session expired), and tells the robot through ``poll`` so it can ask
-again. Errors during the handshake that retrying cannot fix (bad token, version mismatch, server
-full) end the link: ``poll`` raises ``LinkError`` with the server's message.
+again. Refusals the server marks temporary (``retry_after_s``: a crowded server,
+``too_many_connections``, ``too_many_sessions``) are retried the same way. The loss, every failed
+attempt (with its count) and the reconnection are logged as they happen. A link alone (never
+connected, or lost) for ``reconnect_timeout_s`` gives up: ``poll`` raises ``ServerLost`` naming the
+server. Errors during the handshake that retrying cannot fix (bad token, version mismatch) end the
+link: ``poll`` raises ``LinkError`` with the server's message.
 """
 
 from __future__ import annotations
 
 import asyncio
+import logging
 import random
 import time
 from collections import deque
@@ -24,14 +29,30 @@ from typing import Any
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
 
+from decovln.core.tasks import StageFailed
 from decovln.serve import protocol
 
+log = logging.getLogger(__name__)
 RETRYABLE_HANDSHAKE = ("unknown_session", "session_expired", "idle_timeout")
 
 
 class LinkError(ValueError):
-    """The server refused this robot for a reason reconnecting cannot fix (a token, a version, a
-    full server: configuration to correct)."""
+    """The server refused this robot for a reason reconnecting cannot fix (a token, a version:
+    configuration to correct)."""
+
+
+class ServerLost(StageFailed):
+    """No server answered for ``reconnect_timeout_s`` (never reached, or lost and not back)."""
+
+    exit_code = 3
+
+
+class _Refused(Exception):
+    """A refusal the server marks temporary (``retry_after_s``): try again after the back-off."""
+
+    def __init__(self, reply: dict[str, Any]) -> None:
+        super().__init__(f"{reply.get('code')}: {reply.get('message')}")
+        self.retry_after_s = float(reply["retry_after_s"])
 
 
 @dataclass(frozen=True)
@@ -43,6 +64,7 @@ class LinkOptions:
     backoff_max_s: float = 3.0
     open_timeout_s: float = 5.0
     max_message_bytes: int = 8 * 1024 * 1024
+    reconnect_timeout_s: float = 30.0
 
     def __post_init__(self) -> None:
         if not self.url.startswith(("ws://", "wss://")):
@@ -52,6 +74,8 @@ class LinkOptions:
         if not 0 < self.backoff_initial_s <= self.backoff_max_s:
             raise ValueError(f"robot.backoff_initial_s={self.backoff_initial_s} and backoff_max_s="
                              f"{self.backoff_max_s}: need 0 < initial <= max")
+        if not self.reconnect_timeout_s > 0:
+            raise ValueError(f"robot.reconnect_timeout_s={self.reconnect_timeout_s} must be > 0")
 
 
 @dataclass
@@ -79,14 +103,24 @@ class Link:
         self._wake = asyncio.Event()
         self._events: list[Event] = []
         self._requested: dict[int, float] = {}
-        self._failure: LinkError | None = None
+        self._failure: LinkError | ServerLost | None = None
+        self._alone_since: float | None = None  # (loop time) since when no server has served the link
+        self.attempts = 0  # failed attempts to reach the server since then
+        self.problem = "not connected yet"  # the last thing that went wrong
         self._connection: ClientConnection | None = None
         self._task: asyncio.Task | None = None
         self._closing = False
 
     # ------------------------------------------------------------------ robot side (never blocks)
     def start(self) -> None:
+        self._alone_since = asyncio.get_running_loop().time()
         self._task = asyncio.create_task(self._run())
+
+    def alone_s(self) -> float:
+        """Seconds since a server last served the link (since it started, if none has): 0 while connected."""
+        if self.connected or self._alone_since is None:
+            return 0.0
+        return asyncio.get_running_loop().time() - self._alone_since
 
     @property
     def accepting(self) -> bool:
@@ -115,6 +149,10 @@ class Link:
         return True
 
     def poll(self) -> list[Event]:
+        """What arrived since the last poll; raises ``LinkError`` (refused for good) or ``ServerLost``
+        (alone for ``reconnect_timeout_s``)."""
+        if self._failure is None and self.alone_s() > self.options.reconnect_timeout_s:
+            self._fail(ServerLost(self._lost_message()))
         if self._failure is not None:
             raise self._failure
         events, self._events = self._events, []
@@ -140,7 +178,7 @@ class Link:
     # ------------------------------------------------------------------ background
     async def _run(self) -> None:
         delay = self.options.backoff_initial_s
-        while not self._closing:
+        while not self._closing and self._failure is None:
             try:
                 connection = await connect(self.options.url, proxy=None, compression=None,
                                            open_timeout=self.options.open_timeout_s,
@@ -149,17 +187,22 @@ class Link:
             except InvalidURI as exc:
                 self._fail(LinkError(f"robot.server={self.options.url!r}: {exc}"))
                 return
-            except (OSError, InvalidHandshake, asyncio.TimeoutError):
-                await asyncio.sleep(delay * random.uniform(0.8, 1.2))
+            except (OSError, InvalidHandshake, asyncio.TimeoutError) as exc:
+                await self._retry(describe(exc), delay)
                 delay = min(2 * delay, self.options.backoff_max_s)
                 continue
             self._connection = connection
+            served, problem, hint = False, "", 0.0
             try:
                 await self._handshake(connection)
-                delay = self.options.backoff_initial_s
+                served, delay = True, self.options.backoff_initial_s
                 await self._serve(connection)
-            except (ConnectionClosed, asyncio.TimeoutError):
-                pass
+            except ConnectionClosed:
+                problem = closed(connection)
+            except asyncio.TimeoutError:
+                problem = f"no welcome within {self.options.open_timeout_s:g} s of hello"
+            except _Refused as exc:
+                problem, hint = f"refused for now: {exc}", exc.retry_after_s
             except (LinkError, protocol.ProtocolError) as exc:
                 self._fail(exc if isinstance(exc, LinkError) else LinkError(f"server sent a bad message: {exc}"))
                 await connection.close()
@@ -169,7 +212,35 @@ class Link:
                     self.connected = False
                     self._drop_pending()
                     self._events.append(Event("lost"))
-            await asyncio.sleep(delay * random.uniform(0.8, 1.2))
+            if served:
+                self._alone_since, self.attempts = asyncio.get_running_loop().time(), 0
+                self.problem = problem = problem or closed(connection)
+                log.warning("lost the server %s: %s; reconnecting (robot.reconnect_timeout_s=%g)", self.options.url,
+                            problem, self.options.reconnect_timeout_s)
+                await asyncio.sleep(delay * random.uniform(0.8, 1.2))
+            else:
+                wait = min(max(delay, hint), self.options.backoff_max_s)
+                await self._retry(problem, wait)
+                delay = min(2 * delay, self.options.backoff_max_s)
+
+    async def _retry(self, problem: str, delay: float) -> None:
+        """Count and log a failed attempt, then wait ``delay`` (with jitter) before the next."""
+        self.attempts += 1
+        self.problem = problem
+        wait = delay * random.uniform(0.8, 1.2)
+        log.warning("attempt %d to reach the server %s failed: %s; next in %.1f s (alone %.1f s of "
+                    "robot.reconnect_timeout_s=%g)", self.attempts, self.options.url, problem, wait, self.alone_s(),
+                    self.options.reconnect_timeout_s)
+        await asyncio.sleep(wait)
+
+    def _lost_message(self) -> str:
+        if self.connects == 0:
+            return (f"no policy server answered at {self.options.url} within robot.reconnect_timeout_s="
+                    f"{self.options.reconnect_timeout_s:g} s ({self.attempts} attempts; the last: {self.problem}): "
+                    "start task=serve there, or point robot.server at a running one")
+        return (f"lost the policy server {self.options.url}: it did not come back within robot.reconnect_timeout_s="
+                f"{self.options.reconnect_timeout_s:g} s ({self.attempts} attempts; the last: {self.problem}); the "
+                "base is stopped. Restart task=serve there and run the robot again")
 
     async def _handshake(self, connection: ClientConnection) -> None:
         for resume in ([self.session, None] if self.session else [None]):
@@ -180,16 +251,28 @@ class Link:
             data = await asyncio.wait_for(connection.recv(), self.options.open_timeout_s)
             reply = protocol.unpack(data, self.options.max_message_bytes)
             if reply["type"] == "welcome":
-                self.session, self.welcome, self.connected, self.opening = reply["session"], reply, True, False
-                self.connects += 1
-                self.resumes += int(bool(reply.get("resumed")))
-                self.new_sessions += int(not reply.get("resumed"))
-                self._events.append(Event("connected", reply))
+                self._welcomed(reply)
                 return
             if reply["type"] == "error" and reply.get("code") in RETRYABLE_HANDSHAKE and resume is not None:
                 continue  # the server lost the session: open a new one on this connection
+            if reply["type"] == "error" and isinstance(reply.get("retry_after_s"), (int, float)):
+                raise _Refused(reply)
             raise LinkError(f"server {self.options.url} refused the robot: {reply.get('code')}: {reply.get('message')}")
         raise LinkError(f"server {self.options.url}: no welcome after hello")
+
+    def _welcomed(self, reply: dict[str, Any]) -> None:
+        resumed = bool(reply.get("resumed"))
+        if self.attempts or self.connects:
+            log.warning("%s the server %s after %.1f s and %d failed attempts: %s", "reached" if not self.connects
+                        else "reconnected to", self.options.url, self.alone_s(), self.attempts,
+                        "the session resumed" if resumed else "a new session (the server had lost the old one: "
+                        "its memory of the episode starts afresh)" if self.connects else "a new session")
+        self.session, self.welcome, self.connected, self.opening = reply["session"], reply, True, False
+        self.connects += 1
+        self.resumes += int(resumed)
+        self.new_sessions += int(not resumed)
+        self.attempts = 0
+        self._events.append(Event("connected", reply))
 
     async def _serve(self, connection: ClientConnection) -> None:
         """Send and receive on ``connection`` until either side ends; the other is cancelled then, so no
@@ -234,11 +317,28 @@ class Link:
                 self._requested.pop(message.get("req", -1), None)
                 self._events.append(Event("error", message))
 
-    def _fail(self, error: LinkError) -> None:
+    def _fail(self, error: LinkError | ServerLost) -> None:
         self._failure, self.opening = error, False
         self._drop_pending()
 
     def _drop_pending(self) -> None:
+        """Forget what was queued or asked (the frames count as dropped)."""
+        self.frames_dropped += self._queued_frames
         self._outbox.clear()
         self._queued_frames = 0
         self._requested.clear()
+
+
+def describe(exc: BaseException) -> str:
+    """A failed connection attempt as one line: the exception's type and message."""
+    if isinstance(exc, asyncio.TimeoutError):
+        return "no answer (timed out)"
+    return f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+
+
+def closed(connection: ClientConnection) -> str:
+    """How a connection closed, as a line: the close code and reason, or that it dropped without one."""
+    frame = connection.protocol.close_rcvd
+    if frame is None:
+        return "the connection dropped without a close frame"
+    return f"the server closed the connection ({frame.code}{' ' + frame.reason if frame.reason else ''})"

@@ -14,7 +14,8 @@ hfov}, optional ``token``, ``episode`` (a VLN-CE dict, for reference policies th
 server → robot: ``welcome`` (``session``, ``resumed`` and the server's metadata); ``chunk`` (``req``,
 ``actions``, ``names``, ``pose`` [dx, dy, dθ], ``frame_seq`` — the newest frame the decision saw —,
 ``timings``, frame counters); ``reset_ok``; ``bye_ok``; ``error`` (``code``, ``message``, and the
-``req`` / ``seq`` it answers; ``fatal``: the server closes the connection after it).
+``req`` / ``seq`` it answers; ``fatal``: the server closes the connection after it; ``retry_after_s``:
+present when the refusal is temporary).
 """
 
 from __future__ import annotations
@@ -39,14 +40,19 @@ TRANSPORT_LOG.setLevel(logging.WARNING)
 
 class ProtocolError(ValueError):
     """A message the server (or client) refuses; ``code`` is machine-readable, the message names the
-    field and what would be valid. ``fatal``: the connection is closed after the error reply."""
+    field and what would be valid. ``fatal``: the connection is closed after the error reply.
+    ``retry_after_s``: the refusal is temporary, and trying again after about that long may succeed."""
 
-    def __init__(self, code: str, message: str, fatal: bool = False, ref: dict[str, Any] | None = None) -> None:
+    def __init__(self, code: str, message: str, fatal: bool = False, ref: dict[str, Any] | None = None,
+                 retry_after_s: float | None = None) -> None:
         super().__init__(message)
-        self.code, self.fatal, self.ref = code, fatal, dict(ref or {})
+        self.code, self.fatal, self.ref, self.retry_after_s = code, fatal, dict(ref or {}), retry_after_s
 
     def reply(self) -> dict[str, Any]:
-        return {"type": "error", "code": self.code, "message": str(self), "fatal": self.fatal, **self.ref}
+        reply = {"type": "error", "code": self.code, "message": str(self), "fatal": self.fatal, **self.ref}
+        if self.retry_after_s is not None:
+            reply["retry_after_s"] = float(self.retry_after_s)
+        return reply
 
 
 # --------------------------------------------------------------------------- arrays and images

@@ -1,4 +1,6 @@
-"""Tables of robot runs: waiting ratio (and how much of it is the wait for the first chunk), decision latency split, bandwidth, drops, SR / SPL."""
+"""Tables of robot runs: waiting ratio (and how much of it is the wait for the first chunk), decision
+latency split, bandwidth, drops, SR / SPL. An episode that lost its server is counted apart (``server
+lost``) and never enters SR / SPL: it did not run to its end."""
 
 from __future__ import annotations
 
@@ -10,7 +12,7 @@ from decovln.serve.robot import RobotEpisode
 
 LATENCY_PARTS = ("rtt_s", "network_s", "queue_s", "encode_s", "select_s", "generate_s")
 SUMMARY_COLUMNS = ["waiting ratio", "first chunk s", "waiting after it", "episode s (sim / wall)", "decisions", "bytes/frame", "frames dropped",
-                   "watchdog stops", "SR", "SPL"]
+                   "watchdog stops", "server lost", "SR", "SPL"]
 LATENCY_COLUMNS = ["p50 / p95 ms"] + [p.removesuffix("_s") for p in LATENCY_PARTS]
 
 
@@ -19,6 +21,7 @@ def summary_row(results: Sequence[RobotEpisode]) -> list[str]:
     duration = sum(r.duration_s for r in results)
     frames = sum(r.frames_sent for r in results)
     started = [r for r in results if r.decisions]
+    scored = [r for r in results if not r.server_lost]
     after = sum(r.duration_s - r.first_chunk_s for r in started)
     return [
         f"{sum(r.waiting_s for r in results) / max(duration, 1e-9):.1%}",
@@ -27,10 +30,11 @@ def summary_row(results: Sequence[RobotEpisode]) -> list[str]:
         f"{np.mean([r.duration_s for r in results]):.1f} / {np.mean([r.wall_s for r in results]):.1f}",
         str(sum(len(r.decisions) for r in results)),
         f"{sum(r.frame_bytes for r in results) / max(1, frames):.0f}",
-        f"{sum(r.frames_dropped for r in results)} of {frames}",
+        f"{sum(r.frames_dropped for r in results)} of {sum(r.frames_taken for r in results)}",
         str(sum(r.watchdog_stops for r in results)),
-        f"{np.mean([r.metrics['sr'] for r in results]):.2f}",
-        f"{np.mean([r.metrics['spl'] for r in results]):.2f}",
+        f"{len(results) - len(scored)} of {len(results)}",
+        f"{np.mean([r.metrics['sr'] for r in scored]):.2f}" if scored else "-",
+        f"{np.mean([r.metrics['spl'] for r in scored]):.2f}" if scored else "-",
     ]
 
 

@@ -9,13 +9,16 @@ watchdog brakes the base when no chunk came for ``watchdog_s``, the controller's
 base (``Simulator.move_continuous``) and, at ``camera_hz``, the frame taken there is queued for
 sending. A base that makes no progress for ``controller.stall_s`` (blocked) gives up its target and
 the rest of its chunk, and asks for a new one: the next frames report the collision. Nothing in the
-loop waits for the network: it only queues and polls (``Link``).
+loop waits for the network: it only queues and polls (``Link``). A link alone for its
+``reconnect_timeout_s`` (``ServerLost``) ends the episode: the base brakes to rest and the episode
+is recorded as ``server_lost``, and no further episode starts.
 """
 
 from __future__ import annotations
 
 import asyncio
 import math
+import time
 from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
@@ -29,11 +32,12 @@ from decovln.core.interfaces import Simulator
 from decovln.core.rollout import score_episode
 from decovln.core.types import Episode
 from decovln.serve import protocol
-from decovln.serve.client import Link, LinkOptions
+from decovln.serve.client import Link, LinkOptions, ServerLost
 from decovln.serve.controller import EXECUTIONS, Limits, Pose, UnicycleController, compose, moves_before_stop, plan
 from decovln.serve.netem import DelayProxy
 
 TIMING_KEYS = ("queue_s", "encode_s", "select_s", "generate_s")
+OUTCOMES = ("stop", "time_limit", "server_lost")  # how an episode ended: STOP, robot.max_time_s, the server gone
 POSE_LOG = 512  # frames whose pose is remembered (a chunk is composed on the pose of the frame it saw)
 
 
@@ -88,18 +92,26 @@ class RobotEpisode:
     stopped: bool
     duration_s: float
     wall_s: float
+    started_at: float  # epoch seconds when the episode began (the decisions' ``at`` are on the same clock)
     waiting_s: float
     first_chunk_s: float  # simulated time until the first chunk arrived (connect, hello, first decision); nan: none came
-    decisions: list[dict[str, float]]
+    decisions: list[dict[str, float]]  # per chunk: latency parts (s) and ``at``, when it came (epoch s)
+    frames_taken: int
     frames_sent: int
     frame_bytes: int
-    frames_dropped: int
+    frames_dropped: int  # taken but never observed: outbox overflow, offline, lost queued, the server's queue
     watchdog_stops: int
     reconnects: int
     new_sessions: int
     stalls: int
     actions: int
+    outcome: str = "stop"  # one of OUTCOMES
+    lost: str = ""  # server_lost: what the link said (the server, how long, the last attempt)
     served_by: str = ""  # the server's policy and memory, from its welcome ("expert + recent")
+
+    @property
+    def server_lost(self) -> bool:
+        return self.outcome == "server_lost"
 
     @property
     def waiting_ratio(self) -> float:
@@ -113,9 +125,11 @@ class RobotEpisode:
 
     def record(self) -> dict[str, Any]:
         """The per-episode JSONL record (besides ``episode_id``)."""
-        return {**self.metrics, "served_by": self.served_by, "stopped": self.stopped, "duration_s": self.duration_s, "wall_s": self.wall_s,
+        return {**self.metrics, "outcome": self.outcome, "lost": self.lost, "served_by": self.served_by,
+                "stopped": self.stopped, "duration_s": self.duration_s, "wall_s": self.wall_s,
                 "waiting_ratio": self.waiting_ratio, "first_chunk_s": self.first_chunk_s, "decisions": len(self.decisions),
-                "frames_sent": self.frames_sent, "bytes_per_frame": self.frame_bytes / max(1, self.frames_sent),
+                "frames_taken": self.frames_taken, "frames_sent": self.frames_sent,
+                "bytes_per_frame": self.frame_bytes / max(1, self.frames_sent),
                 "frames_dropped": self.frames_dropped, "watchdog_stops": self.watchdog_stops,
                 "reconnects": self.reconnects, "new_sessions": self.new_sessions, "stalls": self.stalls}
 
@@ -155,7 +169,9 @@ class _Episode:
         self.decisions: list[dict[str, float]] = []
         self.req = self.seq = self.watchdog_stops = self.actions = 0
         self.halted = False
-        self.server_dropped = 0
+        self.server_dropped = 0  # the current session's count (its chunks say it)
+        self.earlier_dropped = 0  # those of the sessions before it in this episode (the server restarted)
+        self.lost = ""  # set when the link gave up on the server: the base brakes to rest, and the episode ends
         self.rtt_s = 0.0  # the round trips' running mean (wall seconds): how early to ask
 
     def pose(self) -> Pose:
@@ -167,7 +183,7 @@ class _Episode:
         dt = 1.0 / opts.control_hz
         camera_every = max(1, round(opts.control_hz / opts.camera_hz))
         loop = asyncio.get_running_loop()
-        wall_start, tick, t, waiting = loop.time(), 0, 0.0, 0.0
+        wall_start, started_at, tick, t, waiting = loop.time(), time.time(), 0, 0.0, 0.0
         first_chunk = math.nan  # the base stands still until then: all of it is waiting
         trajectory = [self.sim.agent_state.position.copy()]
         collided = False
@@ -176,8 +192,9 @@ class _Episode:
             self._read_replies(t)
             if self.decisions and math.isnan(first_chunk):
                 first_chunk = t
-            self._maybe_request(t)
-            self._watchdog(t)
+            if not self.lost:
+                self._maybe_request(t)
+                self._watchdog(t)
             if self.controller.target is None and self.targets and not self.controller.moving:
                 self.controller.set_target(compose(self.pose(), self.targets.pop(0)), self.pose())
             stalls = self.controller.stalled
@@ -196,18 +213,23 @@ class _Episode:
             if camera:
                 self._send_frame(obs, t, collided)
                 collided = False
-            if (idle and self.ending) or t >= opts.max_time_s:
+            if (idle and self.ending) or t >= opts.max_time_s or (self.lost and not self.controller.moving):
                 break
             await asyncio.sleep(max(0.0, wall_start + tick * dt / opts.time_scale - loop.time()))
         dense = np.array(trajectory)
         metrics = score_episode(self.episode, resample(dense, self.forward_step), self.sim, self.ending, self.actions)
+        outcome = "server_lost" if self.lost else "stop" if self.ending else "time_limit"
+        if outcome == "time_limit" and self.link.alone_s() > 0:  # the episode's end came while the server was gone
+            outcome, self.lost = "server_lost", (f"the episode reached robot.max_time_s={opts.max_time_s:g} s while "
+                                                 f"the server {self.link.options.url} was gone ({self.link.problem})")
         return RobotEpisode(
             episode_id=self.episode.episode_id, metrics=metrics, trajectory=dense, stopped=self.ending,
-            duration_s=t, wall_s=loop.time() - wall_start, waiting_s=waiting, first_chunk_s=first_chunk, decisions=self.decisions,
-            frames_sent=self.link.frames_sent, frame_bytes=self.link.frame_bytes,
-            frames_dropped=self.link.frames_dropped + self.link.frames_offline + self.server_dropped,
+            duration_s=t, wall_s=loop.time() - wall_start, started_at=started_at, waiting_s=waiting, first_chunk_s=first_chunk, decisions=self.decisions,
+            frames_taken=self.seq, frames_sent=self.link.frames_sent, frame_bytes=self.link.frame_bytes,
+            frames_dropped=self.link.frames_dropped + self.link.frames_offline + self.earlier_dropped + self.server_dropped,
             watchdog_stops=self.watchdog_stops, reconnects=max(0, self.link.connects - 1),
-            new_sessions=max(0, self.link.new_sessions - 1), stalls=self.controller.stalled, actions=self.actions)
+            new_sessions=max(0, self.link.new_sessions - 1), stalls=self.controller.stalled, actions=self.actions,
+            outcome=outcome, lost=self.lost)
 
     # ------------------------------------------------------------------ tick parts
     def _send_frame(self, obs: dict[str, Any], t: float, collided: bool) -> None:
@@ -220,8 +242,19 @@ class _Episode:
         self.seq += 1
 
     def _read_replies(self, t: float) -> None:
-        for event in self.link.poll():
-            if event.kind == "chunk" and self.outstanding and event.message["req"] == self.outstanding[0]:
+        if self.lost:
+            return
+        try:
+            events = self.link.poll()
+        except ServerLost as lost:  # alone too long: brake to rest and end the episode
+            self.lost, self.outstanding, self.targets, self.ending = str(lost), None, [], False
+            self.controller.clear()
+            return
+        for event in events:
+            if event.kind == "connected" and not event.message.get("resumed"):
+                self.earlier_dropped += self.server_dropped  # a new session counts its drops from 0
+                self.server_dropped = 0
+            elif event.kind == "chunk" and self.outstanding and event.message["req"] == self.outstanding[0]:
                 self._start_chunk(event.message, event.rtt_s, t)
             elif event.kind == "lost" or (event.kind == "error" and self.outstanding
                                           and event.message.get("req") == self.outstanding[0]):
@@ -234,7 +267,7 @@ class _Episode:
         server = float(timings["server_s"])
         self.rtt_s = rtt if not self.decisions else 0.7 * self.rtt_s + 0.3 * rtt
         self.decisions.append({"rtt_s": rtt, "network_s": max(0.0, rtt - server), "server_s": server,
-                               **{k: float(timings.get(k, 0.0)) for k in TIMING_KEYS}})
+                               **{k: float(timings.get(k, 0.0)) for k in TIMING_KEYS}, "at": time.time()})
         self.server_dropped = int(message.get("frames_dropped", 0))
         actions = [int(a) for a in message["actions"]]
         moves = plan(actions, self.options.execution, self.forward_step, self.turn_angle)
@@ -296,7 +329,8 @@ async def run_robot(sim: Simulator, episodes: Sequence[Episode], link_options: L
                     delay_s: float = 0.0, jitter_s: float = 0.0, hfov: float = 90.0, forward_step: float = 0.25,
                     turn_angle: float = 15.0, instruction: str | None = None,
                     on_result: Callable[[RobotEpisode], None] | None = None) -> list[RobotEpisode]:
-    """Every episode in turn, through a ``DelayProxy`` when ``delay_s`` or ``jitter_s`` is set."""
+    """Every episode in turn, through a ``DelayProxy`` when ``delay_s`` or ``jitter_s`` is set; an
+    episode that lost its server is the last."""
     proxy = None
     if delay_s or jitter_s:
         parsed = urlsplit(link_options.url)
@@ -310,6 +344,8 @@ async def run_robot(sim: Simulator, episodes: Sequence[Episode], link_options: L
             results.append(result)
             if on_result is not None:
                 on_result(result)
+            if result.server_lost:  # no server to run the next one on
+                break
     finally:
         if proxy is not None:
             await proxy.stop()

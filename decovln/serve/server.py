@@ -9,8 +9,8 @@ thread, so sessions share the policy in arrival order while the event loop keeps
 served. ``GET /health`` on the same port answers in plain HTTP.
 
 Bounded everything: message size (an oversize message gets a ``too_large`` error, far larger ones
-are cut by the transport), connections (and the time one may take to say ``hello``), sessions, the
-frame queue, the transport's receive queue, and bytes: frames are stored at no more than
+are cut by the transport), connections that have not said ``hello`` (a pool apart from the sessions',
+``admission.PendingPool``, each with a short deadline for its hello), sessions, the frame queue, the transport's receive queue, and bytes: frames are stored at no more than
 ``max_image_pixels`` (larger cameras are downscaled as they are decoded), and what a session holds
 (its queued frames, the loop's frames, the memory strategy's state and the policy's caches for the
 episode) stays within
@@ -30,7 +30,7 @@ import logging
 import secrets
 import threading
 import time
-from collections import OrderedDict, deque
+from collections import Counter, OrderedDict, deque
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, fields
@@ -46,13 +46,16 @@ from decovln.core.interfaces import RECENT_FRAMES
 from decovln.core.rollout import SlotState
 from decovln.core.types import Episode, EpisodeError
 from decovln.serve import protocol
+from decovln.serve.admission import PendingPool
 from decovln.serve.engine import PolicyEngine, StreamedFrame
 from decovln.serve.protocol import Camera, ProtocolError
 
 log = logging.getLogger(__name__)
 TRANSPORT_SLACK = 4  # the transport refuses messages over this many times max_message_bytes outright
 LIMITS = ("max_message_bytes", "max_queue_frames", "idle_timeout_s", "max_sessions", "max_image_pixels",
-          "max_session_bytes", "max_bytes", "max_connections", "hello_timeout_s")  # announced in welcome
+          "max_session_bytes", "max_bytes", "max_connections", "max_pending", "max_pending_per_address",
+          "hello_timeout_s")  # announced in welcome
+RETRY_AFTER_S = {"too_many_connections": 0.5, "too_many_sessions": 1.0, "hello_timeout": 0.5}  # temporary refusals
 EXPIRED_IDS = 1024  # ids of evicted sessions remembered, so that their robots hear session_expired
 
 
@@ -67,17 +70,18 @@ class ServerOptions:
     max_queue_frames: int = 64
     max_message_bytes: int = 2 * 1024 * 1024
     idle_timeout_s: float = 60.0
-    transport_queue: int = 32
+    transport_queue: int = 16
     max_image_pixels: int = 256 * 256
     max_session_bytes: int = 256 * 1024 * 1024
     max_bytes: int = 512 * 1024 * 1024
-    max_connections: int = 16
-    hello_timeout_s: float = 10.0
+    max_pending: int = 32
+    max_pending_per_address: int = 16
+    hello_timeout_s: float = 2.0
     prepare: bool = True
 
     def __post_init__(self) -> None:
         for name in ("max_sessions", "max_queue_frames", "max_message_bytes", "transport_queue", "max_image_pixels",
-                     "max_session_bytes", "max_bytes", "max_connections"):
+                     "max_session_bytes", "max_bytes", "max_pending", "max_pending_per_address"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"serve.{name}={getattr(self, name)} must be >= 1")
         for name in ("idle_timeout_s", "hello_timeout_s"):
@@ -95,14 +99,19 @@ class ServerOptions:
         if self.max_bytes < self.max_session_bytes:
             raise ValueError(f"serve.max_bytes={self.max_bytes} must be >= serve.max_session_bytes="
                              f"{self.max_session_bytes} (the budget of all sessions together)")
-        if self.max_connections < self.max_sessions:
-            raise ValueError(f"serve.max_connections={self.max_connections} must be >= serve.max_sessions="
-                             f"{self.max_sessions} (every session needs its robot's connection)")
+        if self.max_pending_per_address > self.max_pending:
+            raise ValueError(f"serve.max_pending_per_address={self.max_pending_per_address} must be <= "
+                             f"serve.max_pending={self.max_pending} (one address's share of the pool)")
         if not 0 <= int(self.port) <= 65535:
             raise ValueError(f"serve.port={self.port} must be in 0..65535 (0: any free port)")
         if not is_loopback(self.host) and not self.token:
             raise ValueError(f"serve.host={self.host} is not a loopback address: set serve.token (or the "
                              "DECOVLN_SERVE_TOKEN environment variable) so that only robots holding it connect")
+
+    @property
+    def max_connections(self) -> int:
+        """The most connections at once: one per session, and the pool of those not in a session yet."""
+        return self.max_sessions + self.max_pending
 
     @property
     def transport_bytes(self) -> int:
@@ -115,6 +124,12 @@ class ServerOptions:
         """The server's options out of the ``serve`` node (which also holds what the stage reads)."""
         names = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in {**dict(node), **overrides}.items() if k in names})
+
+
+def remote_host(connection: ServerConnection) -> str:
+    """The peer's address (its host, without the port): what the pending pool caps per address."""
+    address = connection.remote_address
+    return str(address[0]) if address else "?"
 
 
 def is_loopback(host: str) -> bool:
@@ -201,6 +216,9 @@ class PolicyServer:
                          "limits": {name: getattr(options, name) for name in LIMITS}}
         self.sessions: dict[str, Session] = {}
         self._connections: set[ServerConnection] = set()
+        self._pending = PendingPool(options.max_pending, options.max_pending_per_address)
+        self.counts: Counter[str] = Counter()  # what happened since start (in /health)
+        self._closing: set[asyncio.Task] = set()  # connections pushed out of the pending pool, being closed
         self._expired: OrderedDict[str, str] = OrderedDict()  # evicted session id -> why (bounded)
         self._opening = asyncio.Lock()  # one new session at a time: capacity is checked, then taken
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="decovln-policy")
@@ -212,7 +230,9 @@ class PolicyServer:
         self._server = await serve(
             self._handle, self.options.host, self.options.port, process_request=self._health,
             max_size=TRANSPORT_SLACK * self.options.max_message_bytes, max_queue=self.options.transport_queue,
-            compression=None, ping_interval=5.0, ping_timeout=10.0, logger=protocol.TRANSPORT_LOG,
+            compression=None, ping_interval=5.0, ping_timeout=10.0, open_timeout=self.options.hello_timeout_s,
+            close_timeout=self.options.hello_timeout_s,
+            logger=protocol.TRANSPORT_LOG,
         )
         self._reaper = asyncio.create_task(self._reap())
 
@@ -233,13 +253,16 @@ class PolicyServer:
             await self.stop()
 
     async def stop(self) -> None:
+        """Stop listening, close every connection (1001, going away: robots know at once), then every session."""
         if self._reaper is not None:
             self._reaper.cancel()
-        for session in list(self.sessions.values()):
-            await self._close_session(session, None)
         if self._server is not None:
             self._server.close()
             await self._server.wait_closed()
+        for task in list(self._closing):
+            task.cancel()
+        for session in list(self.sessions.values()):
+            await self._close_session(session, None)
         self._pool.shutdown(wait=True)
         self.engine.shutdown()
 
@@ -247,18 +270,17 @@ class PolicyServer:
         if request.path.split("?")[0] != "/health":
             return None
         body = {"status": "ok", "sessions": len(self.sessions), "connections": len(self._connections),
-                "bytes": self.held_bytes(), **self.metadata}
+                "pending": len(self._pending), "bytes": self.held_bytes(),
+                "frames_dropped": self.counts["frames_dropped"] + sum(s.dropped for s in self.sessions.values()),
+                "counts": dict(self.counts), **self.metadata}
         return connection.respond(HTTPStatus.OK, json.dumps(body) + "\n")
 
     # ------------------------------------------------------------------ connections
     async def _handle(self, connection: ServerConnection) -> None:
-        if len(self._connections) >= self.options.max_connections:
-            await self._refuse(connection, ProtocolError(
-                "too_many_connections", f"the server has {len(self._connections)} connections open, "
-                                        f"serve.max_connections={self.options.max_connections}; try again later",
-                fatal=True))
+        refused = self._enter(connection)
+        if refused is not None:
+            await self._refuse(connection, refused)
             return
-        self._connections.add(connection)
         session: Session | None = None
         hello_by = time.monotonic() + self.options.hello_timeout_s
         try:
@@ -268,7 +290,12 @@ class PolicyServer:
                     message = protocol.unpack(data, self.options.max_message_bytes)
                     kind = message["type"]
                     if kind == "hello":
-                        session = await self._hello(message, connection, session)
+                        self._pending.greeting(connection, True)
+                        try:
+                            session = await self._hello(message, connection, session)
+                        finally:
+                            self._pending.greeting(connection, False)
+                        self._pending.leave(connection)
                         continue
                     if session is None or session.id not in self.sessions:
                         raise ProtocolError("no_session", f"'{kind}' before 'hello' (or after the session closed): "
@@ -282,6 +309,7 @@ class PolicyServer:
                         await self._reset(session, message)
                     elif kind == "bye":
                         await self._close_session(session, None)
+                        self.counts["sessions_bye"] += 1
                         await connection.send(protocol.pack({"type": "bye_ok"}))
                         await connection.close()
                         return
@@ -289,6 +317,8 @@ class PolicyServer:
                         raise ProtocolError("malformed", f"unknown message type {kind!r}; valid: "
                                                          f"{', '.join(protocol.ROBOT_TYPES)}")
                 except ProtocolError as error:
+                    if error.fatal:  # its place in the pool is free at once, not after the closing handshake
+                        self._pending.leave(connection)
                     await connection.send(protocol.pack(error.reply()))
                     if error.fatal:
                         await connection.close(1008, error.code)
@@ -297,9 +327,37 @@ class PolicyServer:
             pass
         finally:
             self._connections.discard(connection)
+            self._pending.leave(connection)
             for held in self.sessions.values():  # also one opened by a hello whose welcome never got out
                 if held.connection is connection:
                     held.connection = None  # kept for a resume until idle_timeout_s
+
+    def _enter(self, connection: ServerConnection) -> ProtocolError | None:
+        """Take a new connection into the pending pool, pushing out the longest-waiting hello-less
+        connection of its address (or of the address holding most of the pool) when it is full; the
+        error to refuse it with only when every one it could replace is saying hello."""
+        address = remote_host(connection)
+        admitted, victim = self._pending.admit(connection, address)
+        if victim is not None:
+            self.counts["pending_evicted"] += 1
+            task = asyncio.create_task(self._refuse(victim, self._crowded(
+                remote_host(victim), "was closed to make room for a newer connection")))
+            self._closing.add(task)
+            task.add_done_callback(self._closing.discard)
+        if not admitted:
+            self.counts["refused"] += 1
+            return self._crowded(address, "is refused: every one is saying hello")
+        self._connections.add(connection)
+        return None
+
+    def _crowded(self, address: str, what: str) -> ProtocolError:
+        mine, pool = self._pending.from_address(address), len(self._pending)
+        return ProtocolError(
+            "too_many_connections", f"{pool} connections are waiting to say hello, {mine} of them from {address} "
+                                    f"(serve.max_pending={self.options.max_pending}, serve.max_pending_per_address="
+                                    f"{self.options.max_pending_per_address}); this one {what}: send hello as soon "
+                                    "as the connection opens, and try again", fatal=True,
+            retry_after_s=RETRY_AFTER_S["too_many_connections"])
 
     async def _receive(self, connection: ServerConnection, hello_by: float | None) -> bytes | str:
         """The next message; before a session is open, only until ``hello_by`` (``hello_timeout``)."""
@@ -308,9 +366,10 @@ class PolicyServer:
         try:
             return await asyncio.wait_for(connection.recv(), max(0.0, hello_by - time.monotonic()))
         except asyncio.TimeoutError:
+            self.counts["hello_timeouts"] += 1
             raise ProtocolError("hello_timeout", f"no session opened within serve.hello_timeout_s="
                                                  f"{self.options.hello_timeout_s:g} s of connecting: send hello "
-                                                 "first", fatal=True) from None
+                                                 "first", fatal=True, retry_after_s=RETRY_AFTER_S["hello_timeout"]) from None
 
     async def _refuse(self, connection: ServerConnection, error: ProtocolError) -> None:
         try:
@@ -352,6 +411,7 @@ class PolicyServer:
             session.settle(await self._compute(self.engine.held_bytes, state))
             session.worker = asyncio.create_task(self._work(session))
             self.sessions[session_id] = session
+            self.counts["sessions_opened"] += 1
         await connection.send(protocol.pack(self._welcome(session, resumed=False)))
         return session
 
@@ -368,6 +428,7 @@ class PolicyServer:
         if session.connection is not None and session.connection is not connection:
             await session.connection.close(1000, "resumed elsewhere")
         session.connection, session.last_seen = connection, time.monotonic()
+        self.counts["sessions_resumed"] += 1
         await connection.send(protocol.pack(self._welcome(session, resumed=True)))
         return session
 
@@ -394,6 +455,7 @@ class PolicyServer:
 
     async def _evict(self, session: Session, why: str) -> None:
         log.info("session %s evicted: %s", session.id, why)
+        self.counts["sessions_evicted"] += 1
         self._expired[session.id] = why
         while len(self._expired) > EXPIRED_IDS:
             self._expired.popitem(last=False)
@@ -405,8 +467,9 @@ class PolicyServer:
             detached = self._detached()
             if not detached:
                 raise ProtocolError("too_many_sessions", f"the server holds {len(self.sessions)} sessions, all "
-                                                         f"connected; serve.max_sessions={self.options.max_sessions}",
-                                    fatal=True)
+                                                         f"connected; serve.max_sessions={self.options.max_sessions}; "
+                                                         "one frees when its robot leaves: try again",
+                                    fatal=True, retry_after_s=RETRY_AFTER_S["too_many_sessions"])
             await self._evict(detached[0], "while detached (no connection): a new robot needed its slot "
                                            f"(serve.max_sessions={self.options.max_sessions})")
 
@@ -551,6 +614,7 @@ class PolicyServer:
             return
         if session.worker is not None:
             session.worker.cancel()
+        self.counts["frames_dropped"] += session.dropped
         session.take()
         await self._compute(self.engine.close, session.state)
         connection, session.connection = session.connection, None
@@ -569,6 +633,7 @@ class PolicyServer:
             now = time.monotonic()
             for session in [s for s in self.sessions.values() if now - s.last_seen > self.options.idle_timeout_s]:
                 log.info("session %s idle for %.0f s: closed", session.id, now - session.last_seen)
+                self.counts["sessions_idle_closed"] += 1
                 await self._close_session(session, ProtocolError(
                     "idle_timeout", f"session {session.id} was idle over serve.idle_timeout_s="
                                     f"{self.options.idle_timeout_s:g} s and is closed", fatal=True))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -12,10 +13,15 @@ import pytest
 from websockets.sync.client import ClientConnection, connect
 
 from decovln.core.builders import memory_factory
-from decovln.core.interfaces import POLICIES, Simulator
+from decovln.core.config import resolved_dict
+from decovln.core.graph.episodes import for_split
+from decovln.core.interfaces import EXPERTS, POLICIES, SIMULATORS, Simulator
+from decovln.core.loggers import NoLogger
+from decovln.core.tasks import RunContext
 from decovln.serve import protocol
 from decovln.serve.engine import PolicyEngine
 from decovln.serve.server import ServerOptions, ServerThread
+from tests.conftest import compose_config
 
 CAMERA = protocol.Camera(32, 32, 90.0)
 METADATA = {"policy": "forward", "memory": "recent", "forward_step": 0.25, "turn_angle": 15.0}
@@ -27,6 +33,24 @@ def forward_engine(memory: dict[str, Any] | None = None, make_simulator: Callabl
     ``make_simulator``: the simulator that checks streamed episodes."""
     make_memory = memory_factory(memory or {"name": "recent", "k": 8})
     return PolicyEngine(POLICIES.build({"name": "forward", **policy}), make_memory, make_simulator=make_simulator)
+
+
+def expert_engine(cfg) -> PolicyEngine:
+    """The ``expert`` reference policy (it stops at the goal, so SR means something) with ``recent``
+    memory, and the simulator that gives it each streamed episode's scene."""
+    sim_cfg = {**resolved_dict(cfg.simulator), "render_observations": False}
+    return PolicyEngine(POLICIES.build({"name": "expert"}), memory_factory({"name": "recent", "k": 8}),
+                        expert=EXPERTS.build(resolved_dict(cfg.expert)), make_simulator=lambda: SIMULATORS.build(sim_cfg))
+
+
+@pytest.fixture(scope="session")
+def smoke_cache(tmp_path_factory) -> Path:
+    """A cache holding the smoke dataset's episodes, built once for every test that drives robots on
+    them (``paths.cache=<it>``)."""
+    runs = tmp_path_factory.mktemp("smoke_runs")
+    cfg = compose_config(["scale=smoke", "logger=none"], runs_dir=runs)
+    for_split(cfg, RunContext(runs / "run", Path(cfg.paths.cache), NoLogger()), "val_unseen")
+    return Path(cfg.paths.cache)
 
 
 @contextlib.contextmanager

@@ -5,10 +5,14 @@ robots out, and streamed input checked as the dataset checks episode files."""
 from __future__ import annotations
 
 import io
+import json
+import socket
 import time
+import urllib.request
 from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
+from urllib.parse import urlsplit
 
 import numpy as np
 import pytest
@@ -86,7 +90,8 @@ def test_a_big_jpeg_is_decoded_at_the_fitted_size_and_checked_against_the_camera
     ({"max_image_pixels": 4097 * 4096}, "serve.max_image_pixels=16781312 must be in 1..16777216"),
     ({"max_session_bytes": 1000}, "serve.max_session_bytes=1000 must hold the 4 recent frames"),
     ({"max_bytes": 1 << 20}, "serve.max_bytes=1048576 must be >= serve.max_session_bytes"),
-    ({"max_connections": 2}, "serve.max_connections=2 must be >= serve.max_sessions=4"),
+    ({"max_pending": 0}, "serve.max_pending=0 must be >= 1"),
+    ({"max_pending": 4, "max_pending_per_address": 5}, "serve.max_pending_per_address=5 must be <= serve.max_pending=4"),
     ({"hello_timeout_s": 0}, "serve.hello_timeout_s=0 must be > 0"),
 ])
 def test_bad_limits_are_named(options, names):
@@ -95,8 +100,9 @@ def test_bad_limits_are_named(options, names):
 
 
 def test_the_transports_buffers_are_bounded_by_connections_queue_and_message_size():
-    options = ServerOptions(max_connections=5, max_sessions=2, transport_queue=3, max_message_bytes=1000)
-    assert options.transport_bytes == 5 * 3 * TRANSPORT_SLACK * 1000
+    options = ServerOptions(max_pending=3, max_pending_per_address=3, max_sessions=2, transport_queue=3,
+                            max_message_bytes=1000)
+    assert options.max_connections == 5 and options.transport_bytes == 5 * 3 * TRANSPORT_SLACK * 1000
     assert replace(options, transport_queue=6).transport_bytes == 2 * options.transport_bytes
 
 
@@ -228,23 +234,35 @@ def test_a_hello_whose_robot_left_before_the_welcome_gives_way_to_the_next_robot
     assert welcome["type"] == "welcome"
 
 
-def test_connections_are_capped_and_must_say_hello_in_time(make_server):
-    server = make_server(max_sessions=2, max_connections=3, hello_timeout_s=1.0)
-    silent = [connect(server.url, proxy=None, compression=None, legacy=True) for _ in range(2)]
-    live, welcome = open_session(server.url)
-    refused = connect(server.url, proxy=None, compression=None, legacy=True)
-    error = receive(refused)
-    assert error["code"] == "too_many_connections" and error["fatal"]
-    assert "serve.max_connections=3" in error["message"]
-    for ws in silent:
+def connect_from(url: str, host: str) -> ClientConnection:
+    """A websocket connection whose source address is ``host`` (any 127.x.y.z reaches a loopback server)."""
+    sock = socket.create_connection(urlsplit(url).netloc.split(":"), source_address=(host, 0))
+    return connect(url, sock=sock, proxy=None, compression=None, legacy=True)
+
+
+def test_hello_less_connections_wait_in_a_pool_of_their_own_and_give_way_to_newcomers(make_server):
+    server = make_server(max_sessions=2, max_pending=3, max_pending_per_address=2, hello_timeout_s=1.0)
+    first, second = (connect_from(server.url, "127.0.0.2") for _ in range(2))
+    other = connect_from(server.url, "127.0.0.3")
+    wait_for(lambda: server.call(lambda: len(server.server._pending)) == 3)
+    third = connect_from(server.url, "127.0.0.2")  # over its address's share: its own longest-waiting goes
+    error = receive(first)
+    assert error["code"] == "too_many_connections" and error["fatal"] and error["retry_after_s"] > 0
+    assert "serve.max_pending_per_address=2" in error["message"] and "from 127.0.0.2" in error["message"]
+    # the pool is full (second, other, third): a newcomer from a third address pushes out the longest-waiting
+    # connection of the address holding most of the pool, not the one from 127.0.0.3
+    robot = connect_from(server.url, "127.0.0.4")
+    assert receive(second)["code"] == "too_many_connections"
+    send(robot, protocol.hello("walk to the kitchen", CAMERA))
+    assert receive(robot)["type"] == "welcome"  # and it left the pool: its session is not a pending connection
+    for ws in (other, third):  # those that never said hello are closed at their deadline
         error = receive(ws)
         assert error["code"] == "hello_timeout" and error["fatal"] and "hello_timeout_s=1 s" in error["message"]
-    time.sleep(1.0)  # the robot that said hello is past its own deadline too, and served
-    send(live, frame(0))
-    assert act(live, 1)["type"] == "chunk"
-    wait_for(lambda: server.call(lambda: len(server.server._connections)) == 1)
-    _, another = open_session(server.url)
-    assert another["type"] == "welcome"
+    send(robot, frame(0))
+    assert act(robot, 1)["type"] == "chunk"  # the robot that said hello is past its own deadline, and served
+    health = json.loads(urllib.request.urlopen(f"http://127.0.0.1:{server.server.port}/health", timeout=5).read())
+    assert health["pending"] == 0 and health["counts"]["pending_evicted"] == 2
+    assert health["counts"]["hello_timeouts"] == 2 and health["limits"]["max_connections"] == 5
 
 
 def test_non_finite_odometry_and_times_are_refused_by_name_and_the_session_goes_on(make_server):

@@ -1,9 +1,14 @@
 """The streaming robot end to end on loopback: the houses simulator in continuous time against the
-policy server, the watchdog, and a server killed mid-episode and restarted."""
+policy server, the watchdog, a server terminated mid-episode and restarted in time, one that does not
+come back (the robot exits naming it), and a full server that turns the robot away until a session
+frees."""
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import json
+import logging
 import os
 import signal
 import socket
@@ -12,6 +17,7 @@ import sys
 import threading
 import time
 import urllib.request
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +33,7 @@ from decovln.serve.client import LinkOptions
 from decovln.serve.robot import RobotEpisode, RobotOptions, run_robot
 from decovln.serve.server import ServerOptions, ServerThread
 from tests.conftest import REPO
-from tests.serve.conftest import METADATA, forward_engine
+from tests.serve.conftest import METADATA, forward_engine, open_session, receive, send
 
 TIME_SCALE = 8
 # a chunk may take up to a wall second (a loaded CI machine) before the watchdog brakes: in simulated seconds
@@ -42,12 +48,13 @@ def _assert_continuous(result: RobotEpisode, options: RobotOptions) -> None:
     assert steps.max() <= options.controller.max_linear / options.control_hz + 1e-9
 
 
-def test_expert_robot_streams_to_an_inprocess_server_and_succeeds(make_cfg, tmp_path):
-    cfg = make_cfg("task=robot", "policy=expert", *FAST)  # val_unseen episode 0 of the smoke dataset
+def test_expert_robot_streams_to_an_inprocess_server_and_succeeds(make_cfg, tmp_path, smoke_cache):
+    cfg = make_cfg("task=robot", "policy=expert", *FAST, f"paths.cache={smoke_cache}")  # val_unseen episode 0
     ctx = RunContext(tmp_path / "run", Path(cfg.paths.cache), NoLogger())
     (result,) = robot_stage(cfg, ctx)["results"]
     assert result.stopped and result.metrics["sr"] == 1.0 and result.metrics["spl"] > 0.5, result
     assert result.served_by == "expert + recent"  # the server's welcome, not the robot's own config
+    assert result.outcome == "stop" and 0 <= result.frames_dropped < result.frames_taken
     assert len(result.decisions) > 5 and result.frames_sent > len(result.decisions)
     assert result.watchdog_stops == 0 and result.reconnects == 0 and 0 <= result.waiting_ratio < 1
     # the base stands still until the first chunk: that wait is part of the waiting, the rest came later
@@ -68,12 +75,14 @@ def _open_episode(sim: HousesEnv) -> Episode:
                    [geometry.xy_to_position(start), geometry.xy_to_position(goal)], Instruction("walk forward"))
 
 
-def _robot(url: str, options: RobotOptions, sim: HousesEnv | None = None, **kwargs) -> RobotEpisode:
+def _robot(url: str, options: RobotOptions, sim: HousesEnv | None = None, reconnect_timeout_s: float = 30.0,
+           **kwargs) -> RobotEpisode:
     sim = sim or HousesEnv(resolution=32, num_train_scenes=1, num_val_unseen_scenes=0)
     try:
         sim.load_scene(sim.scene_ids("train")[0])
         episode = _open_episode(sim)
-        return asyncio.run(run_robot(sim, [episode], LinkOptions(url, backoff_max_s=0.5), options, **kwargs))[0]
+        link = LinkOptions(url, backoff_max_s=0.5, reconnect_timeout_s=reconnect_timeout_s)
+        return asyncio.run(run_robot(sim, [episode], link, options, **kwargs))[0]
     finally:
         sim.close()
 
@@ -117,14 +126,17 @@ class _Watched(HousesEnv):
         return out
 
 
-def test_robot_recovers_from_a_server_killed_mid_episode(tmp_path):
-    port = _free_port()
+SUBPROCESS_ENV = {**os.environ, "PYTHONPATH": str(REPO), "WANDB_MODE": "disabled"}
+
+
+@contextlib.contextmanager
+def _serve(tmp_path: Path, port: int) -> Iterator[tuple[subprocess.Popen, Path]]:
+    """``task=serve`` (the ``forward`` policy: it never stops) in a subprocess, once ``/health`` answers."""
     command = [sys.executable, "-m", "decovln", "task=serve", "policy=forward", "memory=recent", "scale=smoke",
-               "logger=none", "serve.encode_frames=false", f"serve.port={port}", f"paths.runs={tmp_path}"]
-    env = {**os.environ, "PYTHONPATH": str(REPO), "WANDB_MODE": "disabled"}
+               "logger=none", "serve.encode_frames=false", f"serve.port={port}", f"paths.runs={tmp_path / 'serve'}"]
     log = tmp_path / "serve.log"
     with log.open("wb") as sink:  # a file, not a pipe that nobody reads (a full pipe would block the server)
-        server = subprocess.Popen(command, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=sink)
+        server = subprocess.Popen(command, cwd=tmp_path, env=SUBPROCESS_ENV, stdout=sink, stderr=subprocess.STDOUT)
     try:
         deadline = time.monotonic() + 60
         while True:
@@ -135,26 +147,93 @@ def test_robot_recovers_from_a_server_killed_mid_episode(tmp_path):
                 assert server.poll() is None, log.read_text(errors="replace")[-2000:]
                 assert time.monotonic() < deadline, "task=serve did not come up"
                 time.sleep(0.2)
+        yield server, log
+    finally:
+        if server.poll() is None:
+            server.kill()
+            server.wait(timeout=10)
+
+
+def _health(port: int) -> dict:
+    return json.loads(urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=5).read())
+
+
+def test_robot_recovers_from_a_server_terminated_mid_episode_and_restarted(tmp_path, caplog):
+    port = _free_port()
+    url = f"ws://127.0.0.1:{port}"
+    caplog.set_level(logging.INFO, logger="decovln.serve.client")
+    with _serve(tmp_path, port) as (server, log):
         results = []
         sim = _Watched(resolution=32, num_train_scenes=1, num_val_unseen_scenes=0)
         # max_time_s is only a safety net: the restarted server answers STOP after 20 frames (2 simulated s)
         options = RobotOptions(time_scale=2, max_time_s=60, watchdog_s=0.5)
-        robot = threading.Thread(target=lambda: results.append(_robot(f"ws://127.0.0.1:{port}", options, sim)))
+        robot = threading.Thread(target=lambda: results.append(_robot(url, options, sim)))
         robot.start()
         assert sim.moved.wait(timeout=60), "the robot never moved"
-        server.send_signal(signal.SIGKILL)  # mid-chunk (1 m forward), without a goodbye
-        server.wait(timeout=10)
-        time.sleep(0.5)
+        server.send_signal(signal.SIGTERM)  # mid-chunk (1 m forward)
+        assert server.wait(timeout=10) == 0 and "SIGTERM: closing 1 sessions" in log.read_text()
+        time.sleep(1.0)  # gone for a while: the robot tries and fails to reconnect
         with ServerThread(forward_engine(stop_after=20), ServerOptions(port=port), METADATA) as restarted:
             robot.join(timeout=60)
             opened = restarted.call(lambda: restarted.server.sessions)
-    finally:
-        if server.poll() is None:
-            server.kill()
     (result,) = results
     assert result.reconnects >= 1 and result.new_sessions >= 1  # the restarted server knew nothing: a new session
     assert result.watchdog_stops >= 1  # the base was braked while the server was gone
-    assert result.stopped and len(result.decisions) >= 3 and opened == {}  # chunks (STOP) after the restart, bye
+    assert result.stopped and result.outcome == "stop" and len(result.decisions) >= 3 and opened == {}
+    assert result.frames_dropped >= 1 and result.frames_dropped < result.frames_taken  # those taken while it was gone
+    said = caplog.text  # the loss when it happened, each failed attempt with its count, and the reconnection
+    assert f"lost the server {url}: the server closed the connection (1001" in said
+    assert f"attempt 1 to reach the server {url} failed" in said
+    assert f"reconnected to the server {url} after" in said and "a new session" in said
+
+
+def test_a_robot_whose_server_is_terminated_and_not_restarted_exits_naming_it(tmp_path, smoke_cache):
+    port, timeout_s = _free_port(), 3.0
+    url = f"ws://127.0.0.1:{port}"
+    command = [sys.executable, "-m", "decovln", "task=robot", f"robot.server={url}", "scale=smoke", "logger=none",
+               f"robot.reconnect_timeout_s={timeout_s}", "robot.time_scale=2", f"paths.runs={tmp_path / 'robot'}",
+               f"paths.cache={smoke_cache}"]
+    out = tmp_path / "robot.log"
+    with _serve(tmp_path, port) as (server, _), out.open("wb") as sink:
+        robot = subprocess.Popen(command, cwd=tmp_path, env=SUBPROCESS_ENV, stdout=sink, stderr=subprocess.STDOUT)
+        try:
+            deadline = time.monotonic() + 60
+            while _health(port)["sessions"] == 0:  # streaming its episode (the forward policy never stops)
+                assert robot.poll() is None and time.monotonic() < deadline, out.read_text(errors="replace")
+                time.sleep(0.2)
+            time.sleep(0.5)
+            server.send_signal(signal.SIGTERM)
+            rc = robot.wait(timeout=timeout_s + 5)  # the time bound of issue 62: reconnect_timeout_s + 5 s
+        finally:
+            if robot.poll() is None:
+                robot.kill()
+    said = out.read_text(errors="replace")
+    assert rc == 3 and "Traceback" not in said, said
+    assert f"lost the server {url}" in said and "attempt 2 to reach the server" in said
+    assert f"lost the policy server {url}: it did not come back within robot.reconnect_timeout_s=3 s" in said
+    assert "LOST ITS SERVER (not scored)" in said
+    (record,) = [json.loads(line) for line in next((tmp_path / "robot").rglob("robot.jsonl")).read_text().splitlines()]
+    assert record["outcome"] == "server_lost" and record["frames_dropped"] <= record["frames_taken"]
+
+
+def test_a_robot_turned_away_by_a_full_server_retries_until_a_session_frees(caplog):
+    with ServerThread(forward_engine(stop_after=10), ServerOptions(port=0, max_sessions=1), METADATA) as server:
+        url = server.url
+        holder, _ = open_session(url)  # the only session
+        results = []
+        robot = threading.Thread(target=lambda: results.append(_robot(url, RobotOptions(time_scale=4))))
+        robot.start()
+        deadline = time.monotonic() + 30
+        while caplog.text.count("too_many_sessions") < 2:  # turned away, and again
+            assert time.monotonic() < deadline and robot.is_alive(), caplog.text
+            time.sleep(0.05)
+        send(holder, {"type": "bye"})
+        assert receive(holder)["type"] == "bye_ok"
+        robot.join(timeout=60)
+    (result,) = results
+    assert result.outcome == "stop" and result.stopped and result.new_sessions == 0, result
+    assert f"attempt 2 to reach the server {url} failed: refused for now: too_many_sessions" in caplog.text
+    assert f"reached the server {url} after" in caplog.text
 
 
 def test_streaming_asks_a_round_trip_before_the_chunk_ends():

@@ -18,6 +18,8 @@ jpeg_quality: 90
 max_outbox_frames: 8         # frames queued for sending; the oldest is dropped (counted) beyond this
 backoff_initial_s: 0.2       # reconnect delays double from this ...
 backoff_max_s: 3.0           # ... up to this
+reconnect_timeout_s: 30.0    # wall seconds without a server (never reached, or lost and not back) before the robot
+                             #   stops the base, records the episode as server_lost and exits with status 3
 delay_ms: 0.0                # injected one-way network delay (a loopback proxy), for measurements
 jitter_ms: 0.0               # uniform jitter on that delay
 controller:                  # unicycle limits and the pose law's gains

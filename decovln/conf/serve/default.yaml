@@ -7,8 +7,12 @@ token: ${oc.env:DECOVLN_SERVE_TOKEN,null}
 max_sessions: 4              # robots served at once; a new robot takes the slot of the longest-detached session
                              #   (dropped without bye, kept for resume; its robot gets session_expired), else
                              #   gets too_many_sessions
-max_connections: 16          # websocket connections at once (>= max_sessions); one more gets too_many_connections
-hello_timeout_s: 10.0        # a connection that opens no session within this long gets hello_timeout and is closed
+max_pending: 32              # connections that have not opened a session yet (a pool apart from the sessions'); a
+                             #   newcomer over it closes the longest-waiting one of the address holding most of
+                             #   the pool (too_many_connections, retry_after_s): a flood cannot keep robots out
+max_pending_per_address: 16  # ... and at most this many from one address (a newcomer over it closes its own
+                             #   address's longest-waiting); <= max_pending
+hello_timeout_s: 2.0         # a connection that opens no session within this long gets hello_timeout and is closed
 max_queue_frames: 64         # per session; when the server falls behind the oldest frame is dropped (counted)
 max_message_bytes: 2097152   # larger messages get too_large (4x larger ones are cut by the transport)
 idle_timeout_s: 60.0         # a session silent this long is closed and its memory freed
@@ -20,7 +24,8 @@ max_session_bytes: 268435456 # 256 MiB per session: queued frames, the frames th
                              #   dropped, then frames get over_budget
 max_bytes: 536870912         # 512 MiB for all sessions together; detached sessions are evicted (longest silent
                              #   first) before a live robot's frame gets over_budget
-transport_queue: 32          # incoming messages the websocket buffers per connection
+transport_queue: 16          # incoming messages the websocket buffers per connection (at most max_sessions +
+                             #   max_pending connections; task=serve prints the bytes this allows)
 prepare: true                # between acts, the policy encodes the frames that arrived (the packed vlm: their keys
                              #   and values), so an act computes only its answer; false: all of it at the act
 checkpoint: null             # a trained policy folder; null: the pipeline's cached SFT / ECF artifact (as task=eval)

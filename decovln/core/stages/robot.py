@@ -3,7 +3,10 @@
 ``robot.server=ws://HOST:PORT`` drives episodes of ``robot.split`` against a running ``task=serve``;
 ``robot.server=inprocess`` starts the configured policy server in this process first (a one-command
 demo). Writes per-episode JSONL and a top-down map with the continuous trajectory of every episode
-under ``<run dir>/episodes/``, and prints the waiting ratio, latency split and SR / SPL.
+under ``<run dir>/episodes/``, and prints the waiting ratio, latency split and SR / SPL. A server
+that stays away for ``robot.reconnect_timeout_s`` ends the run after the episode it left: that
+episode is recorded as ``server_lost`` (not scored), the table printed, and the stage raises
+``ServerLost`` (exit status 3, the message naming the server).
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from decovln.core.tasks import TASKS, RunContext
 from decovln.core.types import Episode
 from decovln.core.visualize import plot_topdown
 from decovln.serve.assemble import build_engine
-from decovln.serve.client import LinkOptions
+from decovln.serve.client import LinkOptions, ServerLost
 from decovln.serve.report import LATENCY_COLUMNS, SUMMARY_COLUMNS, latency_row, summary_row
 from decovln.serve.robot import RobotEpisode, RobotOptions, run_robot
 from decovln.serve.server import ServerOptions, ServerThread
@@ -56,13 +59,18 @@ def robot_stage(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
             engine, metadata = build_engine(cfg, ctx)
             url = stack.enter_context(ServerThread(engine, ServerOptions.from_config(cfg.serve, port=0), metadata)).url
         link = LinkOptions(url, token=opts.token, max_outbox_frames=int(opts.max_outbox_frames),
-                           backoff_initial_s=float(opts.backoff_initial_s), backoff_max_s=float(opts.backoff_max_s))
+                           backoff_initial_s=float(opts.backoff_initial_s), backoff_max_s=float(opts.backoff_max_s),
+                           reconnect_timeout_s=float(opts.reconnect_timeout_s))
 
         def done(result: RobotEpisode) -> None:
             writer.write(result.episode_id, result.record())
             _map(sim, result, next(e for e in episodes if e.episode_id == result.episode_id), out)
-            print(f"episode {result.episode_id}: SR={result.metrics['sr']:.0f} NE={result.metrics['ne']:.2f} m, "
-                  f"waiting {result.waiting_ratio:.1%}, {len(result.decisions)} decisions", flush=True)
+            ended = (f"LOST ITS SERVER (not scored): {result.lost}" if result.server_lost else
+                     f"SR={result.metrics['sr']:.0f} NE={result.metrics['ne']:.2f} m"
+                     f"{', time limit' if result.outcome == 'time_limit' else ''}")
+            print(f"episode {result.episode_id}: {ended}, waiting {result.waiting_ratio:.1%}, "
+                  f"{len(result.decisions)} decisions, frames dropped {result.frames_dropped} of {result.frames_taken}"
+                  f"{f', {result.reconnects} reconnects' if result.reconnects else ''}", flush=True)
 
         results = asyncio.run(run_robot(
             sim, episodes, link, options, delay_s=float(opts.delay_ms) / 1e3, jitter_s=float(opts.jitter_ms) / 1e3,
@@ -74,9 +82,13 @@ def robot_stage(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     print_table(f"robot: {label}, {len(results)} episodes of {opts.split}", SUMMARY_COLUMNS, [summary_row(results)])
     print_table("decision latency (ms)", LATENCY_COLUMNS, [["p50 / p95", *latency_row(results)]])
     print(f"maps and robot.jsonl in {ctx.run_dir}")
-    ctx.logger.log_metrics({"robot/waiting_ratio": float(np.mean([r.waiting_ratio for r in results])),
-                            "robot/sr": float(np.mean([r.metrics["sr"] for r in results])),
-                            "robot/spl": float(np.mean([r.metrics["spl"] for r in results]))})
+    scored = [r for r in results if not r.server_lost]
+    if scored:
+        ctx.logger.log_metrics({"robot/waiting_ratio": float(np.mean([r.waiting_ratio for r in scored])),
+                                "robot/sr": float(np.mean([r.metrics["sr"] for r in scored])),
+                                "robot/spl": float(np.mean([r.metrics["spl"] for r in scored]))})
+    if results[-1].server_lost:
+        raise ServerLost(f"{results[-1].lost} ({len(results) - 1} of {len(episodes)} episodes ran to their end)")
     return {"results": results}
 
 

@@ -1,0 +1,66 @@
+"""Four robots against one server, alone and beside a hostile client holding 16 connections that never
+say hello, reopened as soon as the server closes them (issue 62): every robot gets its session within
+``SESSION_WAIT_S``, no session is dropped, and each episode ends as it does without the flood. The
+short variant of ``benchmarks/soak_serve.py`` (ten minutes, with per-minute figures)."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from pathlib import Path
+
+from decovln.core.config import resolved_dict
+from decovln.core.graph.episodes import for_split
+from decovln.core.interfaces import SIMULATORS
+from decovln.core.loggers import NoLogger
+from decovln.core.tasks import RunContext
+from decovln.serve.client import LinkOptions
+from decovln.serve.flood import Flood
+from decovln.serve.robot import RobotEpisode, RobotOptions, drive
+from decovln.serve.server import ServerOptions, ServerThread
+from tests.serve.conftest import METADATA, expert_engine
+from tests.serve.test_limits import wait_for
+
+ROBOTS = 4
+FLOOD = 16
+TIME_SCALE = 4  # simulated seconds per wall second: 10 frames per simulated second, 40 per wall second
+SESSION_WAIT_S = 15.0  # wall seconds from a robot's start to its first chunk, at the most (a time bound, not a speed)
+
+
+def _fleet(cfg, url: str, episodes) -> list[RobotEpisode]:
+    """One robot per episode, all at once, each on its own simulator."""
+    sims = [SIMULATORS.build(resolved_dict(cfg.simulator)) for _ in episodes]
+    options = RobotOptions(time_scale=TIME_SCALE, watchdog_s=TIME_SCALE * 1.0)
+    step, turn = float(cfg.simulator.forward_step), float(cfg.simulator.turn_angle)
+
+    async def run() -> list[RobotEpisode]:
+        return list(await asyncio.gather(*(drive(sim, episode, LinkOptions(url), options, forward_step=step,
+                                                 turn_angle=turn) for sim, episode in zip(sims, episodes))))
+
+    try:
+        return asyncio.run(run())
+    finally:
+        for sim in sims:
+            sim.close()
+
+
+def test_four_robots_beside_a_flood_of_hello_less_connections_finish_as_without_it(make_cfg, smoke_cache):
+    cfg = make_cfg(f"paths.cache={smoke_cache}")
+    episodes = for_split(cfg, RunContext(Path(cfg.paths.runs) / "run", smoke_cache, NoLogger()), "val_unseen")[:ROBOTS]
+    ended = {}
+    for flooded in (False, True):
+        with ServerThread(expert_engine(cfg), ServerOptions(port=0), METADATA) as server, \
+                contextlib.ExitStack() as stack:
+            flood = stack.enter_context(Flood(server.url, FLOOD)) if flooded else None
+            if flood is not None:  # the flood holds its connections before the robots come
+                wait_for(lambda: server.call(lambda: len(server.server._pending)) == FLOOD)
+            results = _fleet(cfg, server.url, episodes)
+            counts = server.call(lambda: dict(server.server.counts))
+        for result in results:
+            assert result.outcome == "stop" and result.reconnects == 0 and result.new_sessions == 0, result
+            assert result.decisions[0]["at"] - result.started_at <= SESSION_WAIT_S, result
+        assert counts["sessions_opened"] == counts["sessions_bye"] == ROBOTS  # none evicted, none closed idle
+        if flood is not None:  # it flooded all along: robots pushed its connections out, and it reopened them
+            assert counts["pending_evicted"] >= 1 and flood.counts["hello_timeout"] >= FLOOD, (counts, flood.counts)
+        ended[flooded] = [(r.episode_id, r.metrics["sr"]) for r in results]
+    assert ended[True] == ended[False] and all(sr == 1.0 for _, sr in ended[False]), ended
