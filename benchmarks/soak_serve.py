@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import io
 import json
 import signal
 import socket
@@ -37,26 +38,32 @@ import sys
 import threading
 import time
 import urllib.request
+from collections import Counter
 from collections.abc import Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 from hydra import compose, initialize_config_dir
+from PIL import Image
+from websockets.sync.client import connect
 
+from decovln.core.artifacts import atomic_write_json
 from decovln.core.config import register_configs, resolved_dict
 from decovln.core.graph.episodes import for_split
 from decovln.core.interfaces import SIMULATORS
 from decovln.core.loggers import NoLogger
 from decovln.core.progress import print_table
 from decovln.core.tasks import RunContext
+from decovln.serve import protocol
 from decovln.serve.client import LinkOptions
 from decovln.serve.flood import Flood
 from decovln.serve.robot import RobotEpisode, RobotOptions, drive
 
 REPO = Path(__file__).resolve().parent.parent
+FILL_SERVER = ["policy=forward", "memory=uniform", "serve.encode_frames=false"]  # keeps every frame, computes little
 DEFAULT_SERVER = ["policy=vlm", "memory=amr", f"serve.checkpoint={REPO / 'decovln/bases/vlm_small_contrast_05'}"]
 SAMPLE_EVERY_S = 2.0
 ROBOT_START_S = 20.0  # the robots' processes start this long after they are launched (all at once)
@@ -188,6 +195,51 @@ def run_condition(name: str, flood: int, args: argparse.Namespace, robot_overrid
     return figures(name, start, args.minutes, results, sampler.samples, rest, counts, flood_counts)
 
 
+def fill_client(port: int, side: int, jpeg: bytes, batch: int = 16) -> tuple[int, Counter]:
+    """A client that streams ``side`` x ``side`` frames, an ``act`` after every ``batch``, until the server
+    refuses a frame (``over_budget``): its frames sent and the server's error codes."""
+    errors: Counter = Counter()
+    seq = 0
+    with connect(f"ws://127.0.0.1:{port}", proxy=None, compression=None, max_size=None) as ws:
+        ws.send(protocol.pack(protocol.hello("walk to the kitchen", protocol.Camera(side, side, 90.0))))
+        welcome = protocol.unpack(ws.recv(timeout=60), 1 << 24)
+        if welcome["type"] != "welcome":
+            errors[welcome.get("code", welcome["type"])] += 1
+            return seq, errors
+        while not errors["over_budget"]:
+            for _ in range(batch):
+                ws.send(protocol.pack(protocol.frame(seq, 0.1 * seq, {"format": "jpeg", "data": jpeg})))
+                seq += 1
+            ws.send(protocol.pack({"type": "act", "req": seq}))
+            while (reply := protocol.unpack(ws.recv(timeout=600), 1 << 24))["type"] != "chunk":
+                errors[reply["code"]] += 1
+                if reply.get("req") == seq or reply.get("fatal"):
+                    break
+    return seq, errors
+
+
+def run_fill(args: argparse.Namespace, server: Sequence[str]) -> list:
+    """``--robots`` clients fill the server's byte budget at once; RSS at rest, when full and at the peak."""
+    rng = np.random.default_rng(0)
+    buffer = io.BytesIO()
+    Image.fromarray(rng.integers(0, 256, (args.fill_side, args.fill_side, 3), dtype=np.uint8)).save(
+        buffer, format="JPEG", quality=90)
+    with server_process(server, Path(args.runs) / "soak_fill_server.log") as (process, port), \
+            Sampler(process.pid) as sampler, ThreadPoolExecutor(args.robots) as pool:
+        time.sleep(3 * SAMPLE_EVERY_S)
+        rest, start = sampler.samples[-1][1], time.time()
+        clients = [pool.submit(fill_client, port, args.fill_side, buffer.getvalue()) for _ in range(args.robots)]
+        sent = [c.result() for c in clients]
+        held, seconds = health(port)["bytes"], time.time() - start
+        time.sleep(2 * SAMPLE_EVERY_S)
+        full = sampler.samples[-1][1]
+        peak = max(rss for at, rss in sampler.samples if at >= start)
+    errors = sum((e for _, e in sent), Counter())
+    return [f"{args.robots} clients, {args.fill_side} px frames", f"{rest / MB:.0f}", f"{held / MB:.0f}",
+            f"{full / MB:.0f}", f"{peak / MB:.0f}", f"{(full - rest) / MB:+.0f}", sum(n for n, _ in sent),
+            ", ".join(f"{code} {n}" for code, n in sorted(errors.items())) or "-", f"{seconds:.0f}"]
+
+
 def decisions_by_minute(start: float, minutes: int, results: Sequence[RobotEpisode]) -> list[list[dict]]:
     """The decisions (round trip, server time, ...) that came in each minute since ``start``."""
     buckets: list[list[dict]] = [[] for _ in range(minutes)]
@@ -246,7 +298,8 @@ def figures(name: str, start: float, minutes: int, results: Sequence[RobotEpisod
             f"{len(results)} ({len(scored)} stopped)",
             f"{np.mean([r.metrics['sr'] for r in scored]):.2f}" if scored else "-",
         ],
-        "counts": counts, "flood": flood_counts,
+        "counts": counts, "flood": flood_counts, "rss": list(samples), "start": start,
+        "decisions": [d for bucket in decisions for d in bucket],
     }
 
 
@@ -255,10 +308,13 @@ def main() -> None:
     parser.add_argument("--minutes", type=int, default=10)
     parser.add_argument("--robots", type=int, default=4)
     parser.add_argument("--flood", type=int, default=16, help="hello-less connections of the flooded condition")
-    parser.add_argument("--conditions", default="alone,flood")
+    parser.add_argument("--conditions", default="alone,flood",
+                        help="alone, flood (robots), fill (clients that fill serve.max_bytes)")
+    parser.add_argument("--fill-side", type=int, default=256, help="camera side of the fill clients, px")
     parser.add_argument("--scale", default="small")
     parser.add_argument("--runs", default=str(REPO / "runs" / "soak_serve"), help="paths.runs (cache and logs)")
     parser.add_argument("--server", nargs="*", default=DEFAULT_SERVER, help="task=serve overrides")
+    parser.add_argument("--out", help="write every condition's figures, decisions and RSS samples to this JSON file")
     args = parser.parse_args()
     Path(args.runs).mkdir(parents=True, exist_ok=True)
     common = [f"scale={args.scale}", f"paths.runs={args.runs}"]
@@ -266,10 +322,20 @@ def main() -> None:
     cfg = compose_config(robot_overrides)
     episodes = for_split(cfg, RunContext(Path(args.runs) / "soak", Path(cfg.paths.cache), NoLogger()), "val_unseen")
     server = [*common, *args.server]
-    print(f"server: task=serve {' '.join(server)}; {args.robots} robots (a process each), {len(episodes)} "
-          f"val_unseen episodes, {args.minutes} min per condition", flush=True)
+    conditions = args.conditions.split(",")
+    if "fill" in conditions:
+        fill = [*common, *(args.server if args.server is not DEFAULT_SERVER else FILL_SERVER)]
+        print(f"fill: task=serve {' '.join(fill)}", flush=True)
+        print_table("the byte budget filled", ["clients", "RSS at rest MB", "held MB (/health bytes)", "RSS full MB",
+                                               "RSS peak MB", "growth MB", "frames sent", "errors", "seconds"],
+                    [run_fill(args, fill)])
+    if set(conditions) - {"fill"}:
+        print(f"server: task=serve {' '.join(server)}; {args.robots} robots (a process each), {len(episodes)} "
+              f"val_unseen episodes, {args.minutes} min per condition", flush=True)
     done = {name: run_condition(name, args.flood if name == "flood" else 0, args, robot_overrides, server)
-            for name in args.conditions.split(",")}
+            for name in conditions if name != "fill"}
+    if not done:
+        return
     print_table("per minute", ["condition, minute", "decisions", "act p50 / p99 ms", "of which server p50 / p99 ms",
                                "server RSS MB", "episodes ended"], [row for d in done.values() for row in d["rows"]])
     print_table(f"{args.robots} robots at 10 frames/s, {args.minutes} min", [
@@ -278,6 +344,8 @@ def main() -> None:
         "episodes", "SR (stopped)"], [d["summary"] for d in done.values()])
     for name, d in done.items():
         print(f"{name}: server counts {d['counts']}" + (f"; flood {d['flood']}" if d["flood"] else ""), flush=True)
+    if args.out:
+        atomic_write_json(args.out, done)
 
 
 if __name__ == "__main__":

@@ -116,6 +116,12 @@ class Link:
         self._alone_since = asyncio.get_running_loop().time()
         self._task = asyncio.create_task(self._run())
 
+    @property
+    def welcome_wait_s(self) -> float:
+        """How long an open connection waits for its welcome: a crowded server that still answers its
+        pings is slow, not gone (giving up sooner would leave it a session with no robot)."""
+        return max(self.options.open_timeout_s, self.options.reconnect_timeout_s)
+
     def alone_s(self) -> float:
         """Seconds since a server last served the link (since it started, if none has): 0 while connected."""
         if self.connected or self._alone_since is None:
@@ -200,7 +206,7 @@ class Link:
             except ConnectionClosed:
                 problem = closed(connection)
             except asyncio.TimeoutError:
-                problem = f"no welcome within {self.options.open_timeout_s:g} s of hello"
+                problem = f"no welcome within {self.welcome_wait_s:g} s of hello"
             except _Refused as exc:
                 problem, hint = f"refused for now: {exc}", exc.retry_after_s
             except (LinkError, protocol.ProtocolError) as exc:
@@ -248,7 +254,7 @@ class Link:
             await connection.send(protocol.pack(hello))
             if self.opening:  # pipelined behind hello: what the robot queued while the link opened
                 await self._flush(connection)
-            data = await asyncio.wait_for(connection.recv(), self.options.open_timeout_s)
+            data = await asyncio.wait_for(connection.recv(), self.welcome_wait_s)
             reply = protocol.unpack(data, self.options.max_message_bytes)
             if reply["type"] == "welcome":
                 self._welcomed(reply)
