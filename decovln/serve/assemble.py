@@ -3,7 +3,9 @@
 The policy is the configured one (a trainable policy loads ``serve.checkpoint``, else the
 pipeline's cached SFT / ECF artifact, as ``task=eval`` does), the memory comes from the core's
 memory factory, frames are encoded by the pipeline's encoder, and a geometry-only simulator checks the
-episodes robots stream (and gives a reference policy that needs the expert the episode's scene).
+episodes robots stream (and gives a reference policy that needs the expert the episode's scene); it
+keeps the scenes and geodesic fields of ``serve.max_sessions`` sessions at most (each checked
+episode adds a field, which a long-running server would otherwise keep).
 """
 
 from __future__ import annotations
@@ -31,7 +33,10 @@ def build_engine(cfg: DictConfig, ctx: RunContext) -> tuple[PolicyEngine, dict[s
     policy = build_policy(resolved_dict(cfg.policy), None if checkpoint is None else str(checkpoint))
     encoder = encoder_artifact.loader(cfg, ctx)() if cfg.serve.encode_frames else None
     expert = EXPERTS.build(resolved_dict(cfg.expert)) if policy.needs_expert else None
-    sim_cfg = {**resolved_dict(cfg.simulator), "render_observations": False}
+    node = resolved_dict(cfg.simulator)
+    sessions = int(cfg.serve.max_sessions)  # the scenes and geodesic fields live sessions need, no more
+    caches = {k: v for k, v in {"scene_cache_size": sessions, "field_cache_size": 2 * sessions}.items() if k in node}
+    sim_cfg = {**node, "render_observations": False, **caches}
     make_simulator = lambda: SIMULATORS.build(sim_cfg)  # noqa: E731  (built when a robot streams an episode)
     engine = PolicyEngine(policy, make_memory, encoder, expert, make_simulator)
     metadata = {"policy": cfg.policy.name, "memory": memory_cfg["name"], "encoder": cfg.encoder.name if encoder else None,

@@ -45,7 +45,7 @@ from decovln.core.actions import CHUNK_SIZE, Action
 from decovln.core.interfaces import RECENT_FRAMES
 from decovln.core.rollout import SlotState
 from decovln.core.types import Episode, EpisodeError
-from decovln.serve import protocol
+from decovln.serve import heap, protocol
 from decovln.serve.admission import PendingPool
 from decovln.serve.engine import PolicyEngine, StreamedFrame
 from decovln.serve.protocol import Camera, ProtocolError
@@ -544,10 +544,10 @@ class PolicyServer:
         episode_node = await self._episode(session.id, instruction, episode, "reset.episode")
         session.take()
         session.refused = None
-        await self._compute(self.engine.close, session.state)
+        await self._compute(self._end_episode, session.state)
         state = await self._compute(self.engine.open, episode_node)
         if session.id not in self.sessions:  # closed while it reset (the server stopping, the idle reaper)
-            await self._compute(self.engine.close, state)
+            await self._compute(self._end_episode, state)
             return
         session.state = state
         session.settle(await self._compute(self.engine.held_bytes, state))
@@ -557,6 +557,11 @@ class PolicyServer:
     # ------------------------------------------------------------------ compute
     async def _compute(self, fn, *args):
         return await asyncio.get_running_loop().run_in_executor(self._pool, fn, *args)
+
+    def _end_episode(self, state: SlotState) -> None:
+        """(compute thread) Free what an episode held, and hand the freed heap back to the system."""
+        self.engine.close(state)
+        heap.trim()
 
     async def _work(self, session: Session) -> None:
         """Observe the session's frames as they arrive; answer its act once the frames before it are in."""
@@ -616,7 +621,7 @@ class PolicyServer:
             session.worker.cancel()
         self.counts["frames_dropped"] += session.dropped
         session.take()
-        await self._compute(self.engine.close, session.state)
+        await self._compute(self._end_episode, session.state)
         connection, session.connection = session.connection, None
         if reason is not None and connection is not None:
             try:

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from decovln.plugins.simulators.houses.env import HousesEnv
 from decovln.plugins.simulators.houses.navgrid import NavGrid, rasterize
 
 RES, RADIUS = 0.05, 0.18
@@ -85,3 +86,17 @@ def test_goal_in_obstacle_is_snapped(env):
     obj = sem.objects[0]
     d = env.geodesic_distance(env.sample_navigable_point(np.random.default_rng(0)), obj.position)
     assert math.isfinite(d)
+
+
+def test_a_scenes_geodesic_fields_are_kept_up_to_field_cache_size():
+    sim = HousesEnv(resolution=32, num_train_scenes=1, num_val_unseen_scenes=0, field_cache_size=2)
+    try:
+        sim.load_scene(sim.scene_ids("train")[0])
+        grid = sim.grid
+        cells = np.argwhere(grid.navigable)
+        goals = [(grid.xs[j], grid.ys[i]) for i, j in cells[:: len(cells) // 3][:3]]
+        for goal in goals:  # three goals, one field each: the oldest is dropped
+            sim.geodesic_distance(goals[0], goal)
+        assert grid.field_builds == 3 and len(grid._fields) == 2
+    finally:
+        sim.close()

@@ -24,5 +24,8 @@ turn_noise: 0.0
 max_depth: 10.0
 # Scenes whose navigation grids (and cached geodesic fields) stay in memory per env.
 scene_cache_size: 8
+# Geodesic fields (one per goal or reference path, ~0.3 MB at scale=small) kept per scene's grid; changes no
+# result, only what is recomputed (the policy server keeps 2 per session: serve.max_sessions x 2).
+field_cache_size: 128
 # false: black frames without rendering (geometry-only rollouts such as expert ground truth)
 render_observations: true

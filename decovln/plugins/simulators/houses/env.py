@@ -51,19 +51,20 @@ class HousesEnv(Simulator):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
-    runtime_options = ("forward_noise", "turn_noise", "render_observations")
+    runtime_options = ("forward_noise", "turn_noise", "render_observations", "field_cache_size")
 
     def __init__(self, seed: int = 0, num_train_scenes: int = 20, num_val_unseen_scenes: int = 6,
                  min_rooms: int = 3, max_rooms: int = 8, resolution: int = 64, hfov: float = 90.0,
                  camera_height: float = 1.25, forward_step: float = 0.25, turn_angle: float = 15.0,
                  max_steps: int = 500, success_distance: float = 3.0, agent_radius: float = 0.18,
                  grid_resolution: float = 0.05, forward_noise: float = 0.0, turn_noise: float = 0.0,
-                 max_depth: float = 10.0, scene_cache_size: int = 8, render_observations: bool = True,
-                 render_mode: str | None = None) -> None:
+                 max_depth: float = 10.0, scene_cache_size: int = 8, field_cache_size: int = 128,
+                 render_observations: bool = True, render_mode: str | None = None) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         for name, value in (("num_train_scenes", num_train_scenes), ("resolution", resolution),
-                            ("max_steps", max_steps), ("scene_cache_size", scene_cache_size)):
+                            ("max_steps", max_steps), ("scene_cache_size", scene_cache_size),
+                            ("field_cache_size", field_cache_size)):
             if int(value) < 1:
                 raise ValueError(f"simulator option {name} must be >= 1, got {value}")
         self.seed_base = int(seed)
@@ -89,7 +90,7 @@ class HousesEnv(Simulator):
         })
         self._specs: dict[str, HouseSpec] = {}
         self._grids: OrderedDict[str, NavGrid] = OrderedDict()
-        self._scene_cache_size = int(scene_cache_size)
+        self._scene_cache_size, self._field_cache_size = int(scene_cache_size), int(field_cache_size)
         self._scene_id: str | None = None
         self._episode: Episode | None = None
         self._state = AgentState(np.zeros(2), 0.0)
@@ -129,7 +130,7 @@ class HousesEnv(Simulator):
             for attempt in range(MAX_LAYOUT_ATTEMPTS):
                 spec = generate_house(scene_id, scene_seed(self.seed_base, scene_id, attempt),
                                       self.min_rooms, self.max_rooms)
-                grid = build_navgrid(spec, self.grid_resolution, self.agent_radius)
+                grid = build_navgrid(spec, self.grid_resolution, self.agent_radius, self._field_cache_size)
                 if all(grid.is_navigable(d.position) for d in spec.doorways):
                     break
             else:
@@ -148,7 +149,7 @@ class HousesEnv(Simulator):
         grid = self._grids.get(scene_id)
         if grid is None:
             spec = self.scene_spec(scene_id)
-            grid = self._grids.get(scene_id) or build_navgrid(spec, self.grid_resolution, self.agent_radius)
+            grid = self._grids.get(scene_id) or build_navgrid(spec, self.grid_resolution, self.agent_radius, self._field_cache_size)
             self._remember_grid(scene_id, grid)
         else:
             self._grids.move_to_end(scene_id)
@@ -465,14 +466,14 @@ class HousesEnv(Simulator):
         self.renderer.close()
 
 
-def build_navgrid(spec: HouseSpec, resolution: float, agent_radius: float) -> NavGrid:
+def build_navgrid(spec: HouseSpec, resolution: float, agent_radius: float, cache_size: int = 128) -> NavGrid:
     """Walls and furniture footprints rasterised, inflated by the agent radius."""
     boxes = [b for _, b in wall_boxes(spec)]
     for o in spec.objects:
         (cx, cy), (sx, sy, _) = o.position, o.size
         boxes.append((cx - sx / 2, cy - sy / 2, cx + sx / 2, cy + sy / 2))
     blocked, origin = rasterize(boxes, spec.bounds, resolution)
-    return NavGrid(blocked, origin, resolution, agent_radius)
+    return NavGrid(blocked, origin, resolution, agent_radius, cache_size)
 
 
 if "DecoVLN/Houses-v0" not in gym.registry:
