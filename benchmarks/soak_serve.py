@@ -17,8 +17,10 @@ before the robots start to their end.
 Printed per minute: decisions, act latency p50 / p99 (the robots' round trips, ask to chunk; beside
 it the server's part: from the act's arrival to its reply), the server's RSS (the minute's largest sample; sampled every 2 s) and the episodes that ended. Per
 condition: RSS at rest, RSS drift after the first minute (the largest sample after it minus the
-last sample of minute 1), p99 / p50 over the whole run, sessions dropped (evicted or closed idle by
-the server; connections a robot lost, or its server), frames dropped of frames taken, the longest
+last sample of minute 1) and the range of the samples of the run's second half, p99 / p50 over the
+whole run, sessions dropped (evicted or closed idle by the server; a robot's session or server gone
+mid-episode: a new session, or ``server_lost``), connections lost and resumed, frames dropped of
+frames taken, the longest
 wait for a first chunk, SR of the episodes that ended by themselves, and the server's and the
 flood's counts. Goals (issue 62): drift <= 50 MB, p99 <= 2x p50, no session dropped, alone and
 flooded alike; they are printed, never asserted.
@@ -67,7 +69,7 @@ FILL_SERVER = ["policy=forward", "memory=uniform", "serve.encode_frames=false"] 
 DEFAULT_SERVER = ["policy=vlm", "memory=amr", f"serve.checkpoint={REPO / 'decovln/bases/vlm_small_contrast_05'}"]
 SAMPLE_EVERY_S = 2.0
 ROBOT_START_S = 20.0  # the robots' processes start this long after they are launched (all at once)
-MIN_EPISODE_S = 5.0  # a robot starts no episode with less time than this left
+MIN_EPISODE_S = 30.0  # a robot starts no episode with less time left (a crowded server takes seconds to welcome it)
 MB = 1e6
 
 
@@ -282,17 +284,20 @@ def figures(name: str, start: float, minutes: int, results: Sequence[RobotEpisod
                      f"{percentile_ms(server, 50):.1f} / {percentile_ms(server, 99):.1f}",
                      f"{max(rss[m], default=0) / MB:.0f}", ended.count(m)])
     after_first = [v for bucket in rss[1:] for v in bucket]
+    second_half = [v for bucket in rss[minutes // 2:] for v in bucket]
     all_rtt = [d["rtt_s"] for bucket in decisions for d in bucket]
-    robot_lost = sum(r.reconnects + r.server_lost for r in results)
+    robot_lost = sum(r.new_sessions + r.server_lost for r in results)  # a session or its server gone mid-episode
     scored = [r for r in results if r.outcome == "stop"]
     return {
         "rows": rows,
         "summary": [
             name, f"{rest / MB:.0f}", f"{max(rss[0], default=0) / MB:.0f}",
             f"{(max(after_first) - rss[0][-1]) / MB:+.0f}" if after_first and rss[0] else "-",
+            f"{min(second_half) / MB:.0f}-{max(second_half) / MB:.0f}" if second_half else "-",
             f"{percentile_ms(all_rtt, 50):.1f} / {percentile_ms(all_rtt, 99):.1f}",
             f"{percentile_ms(all_rtt, 99) / percentile_ms(all_rtt, 50):.2f}",
             f"{counts.get('sessions_evicted', 0) + counts.get('sessions_idle_closed', 0)} / {robot_lost}",
+            str(sum(r.reconnects for r in results)),
             f"{sum(r.frames_dropped for r in results)} of {sum(r.frames_taken for r in results)}",
             f"{max((r.first_chunk_s for r in results if r.decisions), default=float('nan')):.2f}",
             f"{len(results)} ({len(scored)} stopped)",
@@ -300,6 +305,7 @@ def figures(name: str, start: float, minutes: int, results: Sequence[RobotEpisod
         ],
         "counts": counts, "flood": flood_counts, "rss": list(samples), "start": start,
         "decisions": [d for bucket in decisions for d in bucket],
+        "episodes": [{"episode_id": r.episode_id, "started_at": r.started_at, **r.record()} for r in results],
     }
 
 
@@ -339,8 +345,9 @@ def main() -> None:
     print_table("per minute", ["condition, minute", "decisions", "act p50 / p99 ms", "of which server p50 / p99 ms",
                                "server RSS MB", "episodes ended"], [row for d in done.values() for row in d["rows"]])
     print_table(f"{args.robots} robots at 10 frames/s, {args.minutes} min", [
-        "condition", "RSS at rest MB", "RSS minute 1 MB", "drift after minute 1 MB", "act p50 / p99 ms",
-        "p99 / p50", "sessions dropped (server / robots)", "frames dropped", "longest first chunk s",
+        "condition", "RSS at rest MB", "RSS minute 1 MB", "drift after minute 1 MB",
+        "RSS second half MB", "act p50 / p99 ms", "p99 / p50", "sessions dropped (server / robots)",
+        "connections lost (resumed)", "frames dropped", "longest first chunk s",
         "episodes", "SR (stopped)"], [d["summary"] for d in done.values()])
     for name, d in done.items():
         print(f"{name}: server counts {d['counts']}" + (f"; flood {d['flood']}" if d["flood"] else ""), flush=True)
