@@ -18,6 +18,7 @@ def run_pipeline(runs) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # the end-to-end job: minutes on 2 busy cores
 def test_pipeline_runs_end_to_end_then_skips_every_cached_stage(tmp_path):
     first = run_pipeline(tmp_path)
     assert first.returncode == 0, first.stderr[-3000:]
