@@ -34,6 +34,8 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from decovln.core.evidence import per_repeat_differences
+
 METRIC_KEYS = ("ne", "os", "sr", "spl", "ndtw", "sdtw", "path_length", "steps")
 SUCCESS_DISTANCE_M = 3.0
 
@@ -303,22 +305,10 @@ def paired_difference_over_seeds(
     "seeds"}``. The mean is the mean over seeds of each seed's mean difference, as a cell's mean is
     the mean of its seeds; the CI is a percentile bootstrap that resamples the episodes within each
     seed (the seeds are strata), so it covers the episode sample, not the spread between seeds."""
-    seeds = [s for s in baseline if s in other]
-    if not seeds:
-        raise ValueError(f"paired_difference_over_seeds({key!r}): no seed in both runs "
-                         f"(baseline {sorted(map(str, baseline))}, other {sorted(map(str, other))})")
-    per_seed = []
-    for s in seeds:
-        base = {r["episode_id"]: float(r[key]) for r in baseline[s]}
-        pairs = {r["episode_id"]: float(r[key]) for r in other[s]}
-        if set(base) != set(pairs) or not base:
-            missing, extra = sorted(set(base) - set(pairs)), sorted(set(pairs) - set(base))
-            raise ValueError(f"paired_difference_over_seeds({key!r}), seed {s}: the runs cover different "
-                             f"episodes (missing {missing[:3]}, extra {extra[:3]}); evaluate both on one split")
-        per_seed.append(np.array([pairs[e] - base[e] for e in sorted(base)]))
+    per_seed = list(per_repeat_differences(baseline, other, key).values())
     rng = np.random.default_rng(seed)
     boot = np.mean([d[rng.integers(0, len(d), size=(n_boot, len(d)))].mean(axis=1) for d in per_seed], axis=0)
     alpha = (1.0 - confidence) / 2
     low, high = np.quantile(boot, [alpha, 1.0 - alpha])
     return {"mean": float(np.mean([d.mean() for d in per_seed])), "ci_low": float(low),
-            "ci_high": float(high), "n": float(sum(len(d) for d in per_seed)), "seeds": float(len(seeds))}
+            "ci_high": float(high), "n": float(sum(len(d) for d in per_seed)), "seeds": float(len(per_seed))}
