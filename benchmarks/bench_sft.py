@@ -1,4 +1,5 @@
-"""Supervised decisions per second of the ``vlm``'s SFT: stream-packed against per-decision.
+"""Supervised decisions per second of the ``vlm``'s SFT: stream-packed against per-decision, and
+packed at the trainer's ``precision: auto`` (bf16 autocast on a CPU with bf16 kernels) against float32.
 
     python benchmarks/bench_sft.py [--scale small] [--episodes 48] [--steps 12] [--threads 2]
 
@@ -7,8 +8,10 @@ encoder's sizes: cached frame features, as ``freeze_vision``) on the same synthe
 of 40–110 steps, forward-heavy actions, uniform memory of 8 frames. Per-decision: one prompt per
 chunk boundary (``sft.sample_stride=4``, today's samples), ``sft.data.batch_size`` a batch. Packed:
 one sequence per episode with a decision at every step (``SequenceSamples``), ``sft.sequence_batch_size``
-episodes a batch (2 at ``small``).
-Each timed step is forward, backward and an AdamW update, after one warm-up step.
+episodes a batch (2 at ``small``). ``precision: auto`` runs the packed step under
+``torch.autocast("cpu", torch.bfloat16)`` with float32 master weights, as Lightning's ``bf16-mixed``
+does; on a CPU without bf16 kernels that row is left out. Each timed step is forward, backward and an
+AdamW update, after one warm-up step.
 
 Beside the rates, in the same run: the machine's matmul peak (a 2048² matmul on the benchmark's
 threads, fp32 and, where the CPU has it, bf16), each recipe's FLOPs per decision (torch's
@@ -21,6 +24,7 @@ and dispatch: the step's wall time less every op's own time).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import time
 from pathlib import Path
@@ -96,7 +100,7 @@ def has_bf16() -> bool:
     return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
 
 
-def step_flops(policy, chunk) -> int:
+def step_flops(policy, chunk) -> int:  # the same count under autocast: FlopCounterMode counts shapes
     """FLOPs of one forward and backward of ``chunk`` (torch's counter: matmuls and SDPA)."""
     from torch.utils.flop_counter import FlopCounterMode
 
@@ -108,7 +112,12 @@ def step_flops(policy, chunk) -> int:
     return int(counter.get_total_flops())
 
 
-def step_profile(policy, chunk, optimizer) -> dict[str, float]:
+def autocast(bf16: bool):
+    """The SFT's compute context: Lightning's ``bf16-mixed`` on CPU, or plain float32."""
+    return torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
+
+
+def step_profile(policy, chunk, optimizer, bf16: bool = False) -> dict[str, float]:
     """Seconds of one training step by kind: the ops' own CPU time grouped by name, the optimizer and
     collate phases, and the rest of the step's wall time (Python, dispatch, allocation)."""
     from torch.profiler import ProfilerActivity, profile, record_function
@@ -117,7 +126,8 @@ def step_profile(policy, chunk, optimizer) -> dict[str, float]:
         with record_function("collate"):
             batch = policy.collate(chunk)
         with record_function("forward and backward"):
-            loss, _ = policy.loss(batch)
+            with autocast(bf16):
+                loss, _ = policy.loss(batch)
             loss.backward()
         with record_function("optimizer"):
             optimizer.step()
@@ -145,7 +155,7 @@ def _inside(event, names: tuple[str, ...]) -> bool:
     return False
 
 
-def rate(policy, samples, batch_size: int, steps: int, decisions_of) -> tuple[float, float]:
+def rate(policy, samples, batch_size: int, steps: int, decisions_of, bf16: bool = False) -> tuple[float, float]:
     """``(supervised decisions per second, language-model tokens per decision)`` over ``steps`` updates."""
     policy.model.train()
     params = [p for g in policy.parameter_groups(1e-4, None) for p in g["params"]]
@@ -156,7 +166,8 @@ def rate(policy, samples, batch_size: int, steps: int, decisions_of) -> tuple[fl
         batch = policy.collate(chunk)
         if i == 1:
             start = time.perf_counter()
-        loss, _ = policy.loss(batch)
+        with autocast(bf16):
+            loss, _ = policy.loss(batch)
         loss.backward()
         optimizer.step()
         optimizer.zero_grad()
@@ -185,7 +196,8 @@ def main() -> None:
     print("matmul peak (2048², {} threads): {}".format(
         args.threads, ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in peaks.items())))
     rows, profiles = [], {}
-    for packing in (False, True):
+    recipes = [(False, False), (True, False)] + [(True, True)] * ("bf16" in peaks)
+    for packing, bf16 in recipes:
         policy = POLICIES.build(cfg.policy, corpus=[TEXT], packing=packing)
         shape = (policy.frame_tokens, policy.model.config.vision_config.hidden_size)
         demos = synthetic_demos(args.episodes, shape)
@@ -194,19 +206,20 @@ def main() -> None:
             samples, decisions_of = sequences(demos), (lambda c: sum(len(s.decisions) for s in c))
         else:
             batch, samples, decisions_of = int(cfg.sft.data.batch_size), chunk_samples(demos, 4), len
-        per_s, tokens = rate(policy, samples, batch, args.steps, decisions_of)
+        per_s, tokens = rate(policy, samples, batch, args.steps, decisions_of, bf16)
         first = samples[:batch]
         flops = step_flops(policy, first) / decisions_of(first)
         optimizer = torch.optim.AdamW([p for g in policy.parameter_groups(1e-4, None) for p in g["params"]], lr=1e-4)
         label = f"packed (every step), {batch} episodes a batch" if packing else f"per-decision (chunk boundaries), {batch} a batch"
-        profiles[label] = step_profile(policy, first, optimizer)
+        label += ", bf16 autocast (precision: auto)" if bf16 else ", float32"
+        profiles[label] = step_profile(policy, first, optimizer, bf16)
         achieved = per_s * flops / 1e9
         rows.append([label, per_s, per_s * CHUNK_SIZE, tokens, flops / 1e6, achieved,
                      *(f"{100 * achieved / peak:.0f} %" for peak in peaks.values())])
     for row in rows:
-        row.insert(4, row[1] / rows[0][1])
+        row[4:4] = [row[1] / rows[0][1], row[1] / rows[1][1]]
     print_table(f"vlm SFT throughput, scale={args.scale}, {args.threads} thread(s)",
-                ["recipe", "decisions/s", "labelled actions/s", "LM tokens per decision", "x per-decision",
+                ["recipe", "decisions/s", "labelled actions/s", "LM tokens per decision", "x per-decision", "x packed float32",
                  "MFLOP per decision", "GFLOP/s", *(f"share of {k} peak" for k in peaks)], rows)
     kinds = list(next(iter(profiles.values())))
     print_table("one training step, share of its time (torch.profiler)", ["recipe", *kinds],

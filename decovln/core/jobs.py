@@ -110,8 +110,11 @@ def write_job(
     started: float | None = None,
 ) -> Path:
     """Write ``records/<i>.jsonl`` for each ``(label, records, eval cache folder)``, then ``job.json``
-    (with the job's wall time when ``started``, a ``time.time()``, is given; the cache folder relative
+    (with the job's wall time when ``started``, a ``time.time()``, is given; the trainer's resolved
+    ``precision``; the cache folder relative
     to ``paths.cache``; the cache entries the job built and those it found built, ``artifacts.ledger``)."""
+    from decovln.core.training.strategy import trainer_options
+
     run_dir = Path(run_dir)
     entries = []
     for i, (label, records, cache) in enumerate(rows):
@@ -131,6 +134,7 @@ def write_job(
         "wall_s": None if started is None else now - started,
         "code": code_version(),
         "machine": machine_description(),
+        "precision": trainer_options(cfg.trainer)["precision"] if "trainer" in cfg else None,
         "cache": ledger(),
         "rows": entries,
     }

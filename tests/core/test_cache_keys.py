@@ -18,6 +18,7 @@ from decovln.core.artifacts import config_hash
 from decovln.core.encoders import STAGE as ENCODER_STAGE, encoder_key
 from decovln.core.episodes import STAGE as EPISODES_STAGE, episodes_key
 from decovln.core.graph import demos, ecf, eval as evaluation, selection, sft, vlqa
+from decovln.core.training import strategy
 from tests.conftest import compose_config
 
 # A trainable policy with a correction strategy, so every artifact of the graph has a key.
@@ -160,3 +161,15 @@ def test_a_training_option_enters_the_training_keys_only_when_set(tmp_path, opti
     assert cfg.policy[option] == 0.0 and keys(without, tmp_path) == keys(cfg, tmp_path)
     before, after = keys(cfg, tmp_path), keys(with_override(cfg, tmp_path, f"policy.{option}=0.3"), tmp_path)
     assert {name for name in KEYS if after[name] != before[name]} == set(TRAINED)
+
+
+@pytest.mark.parametrize("has_bf16, resolved", [(True, "bf16-mixed"), (False, "32-true")])
+def test_precision_auto_enters_the_keys_as_the_precision_it_resolves_to(base, monkeypatch, has_bf16, resolved):
+    """``trainer.precision: auto`` is bf16-mixed on a CPU with bf16 kernels and 32-true on one without:
+    the training keys hold what it resolved to, so the two machines' weights never share a cache entry."""
+    tmp, cfg = base
+    monkeypatch.setattr(strategy, "cpu_has_bf16", lambda: has_bf16)
+    assert cfg.trainer.precision == "auto"
+    assert keys(cfg, tmp) == keys(with_override(cfg, tmp, f"trainer.precision={resolved}"), tmp)
+    assert sft.key(cfg)["trainer"]["precision"] == resolved
+    assert ecf.trainer(cfg)["precision"] == resolved

@@ -23,6 +23,7 @@ common:             # every recipe's first overrides: a world of its own, 3x the
   - simulator.num_val_unseen_scenes=6      # the world's val_unseen as scale=small's was when the bases were
   - dataset.num_episodes.val_unseen=100    #   built (it enters the episodes' and the encoder's keys)
   - policy.packing=true
+  - trainer.precision=32-true              # the bases were trained in float32, before precision: auto
 recipe: ${task.recipes.${task.base}}   # the overrides after `common` (task.common=[]: none): its entry in `recipes` by default
 recipes:
   vlm_small:        # scale=small's base 2026-12-18 to 12-22: unweighted (small's inflection weight 3.2 came after it)

@@ -33,6 +33,7 @@ from decovln.core.interfaces import TrainablePolicy
 from decovln.core.progress import print_table
 from decovln.core.tasks import RunContext
 from decovln.core.training import fit, score_samples
+from decovln.core.training.strategy import trainer_options
 from decovln.core.vlqa import QASamples
 
 FORMAT = 2  # 2: with a frozen vision tower, correction and replay samples read cached features (as SFT)
@@ -41,7 +42,7 @@ TRAIN_OPTIONS = ("mix", "optim", "data", "vlqa_frames_per_scene")
 
 def trainer(cfg: DictConfig) -> dict[str, Any]:
     """The ``trainer`` group with ``ecf.trainer``'s overrides (e.g. fewer epochs for fine-tuning)."""
-    return {**resolved_dict(cfg.trainer), **resolved_dict(cfg.ecf.trainer)}
+    return trainer_options({**resolved_dict(cfg.trainer), **resolved_dict(cfg.ecf.trainer)})
 
 
 def optim(cfg: DictConfig) -> dict[str, Any]:

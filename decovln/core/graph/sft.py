@@ -30,7 +30,7 @@ from decovln.core.interfaces import POLICIES, TrainablePolicy
 from decovln.core.progress import print_table
 from decovln.core.tasks import RunContext
 from decovln.core.training import fit
-from decovln.core.training.strategy import data_parallel_size
+from decovln.core.training.strategy import data_parallel_size, trainer_options
 from decovln.core.training.ablation import input_ablation
 
 ABLATION_FILE = "input_ablation.json"
@@ -46,7 +46,7 @@ def key(cfg: DictConfig) -> dict[str, Any]:
     options (``select_episodes`` and the selection's rollout options only when it selects), the
     trainer options that change the weights (``trainer_key``), the seeds; and the packaged base the policy starts from
     (``policy.pretrained=base:<name>``), by its own key."""
-    trainer = trainer_key(resolved_dict(cfg.trainer))
+    trainer = trainer_key(trainer_options(cfg.trainer))
     policy = resolved_dict(cfg.policy)
     if policy.get("packing") is False:  # the per-decision prompt: keys as before the option existed
         del policy["packing"]

@@ -12,6 +12,7 @@ from omegaconf import DictConfig
 from decovln.core.progress import print_table
 from decovln.core.tasks import TASKS, RunContext
 from decovln.core.training.plan import GB, PLAN_COLUMNS, configured_plans, plan_rows
+from decovln.core.training.strategy import trainer_options
 
 
 @TASKS.register("plan")
@@ -29,7 +30,7 @@ def plan(cfg: DictConfig, ctx: RunContext) -> dict[str, Any]:
     print(f"global batch: {micro} per GPU x {processes} GPU(s) x {accumulate} accumulated = {micro * processes * accumulate}")
     gpu = cfg.plan.gpu_memory_gb
     budget = "no GPU memory stated" if gpu is None else f"{gpu:g} GB GPUs, {cfg.plan.reserve_gb:g} GB reserved"
-    print_table(f"per-GPU memory, precision {cfg.trainer.precision} ({budget})", PLAN_COLUMNS, plan_rows(plans, configured))
+    print_table(f"per-GPU memory, precision {trainer_options(cfg.trainer)['precision']} ({budget})", PLAN_COLUMNS, plan_rows(plans, configured))
     return {"parameters": shape.total, "parts": dict(shape.parts), "sample_tokens": shape.sample_tokens,
             "configured": configured,
             "plans": {name: {"total_gb": p.total / GB, "weights_gb": p.weights / GB, "gradients_gb": p.gradients / GB,

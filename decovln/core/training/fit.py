@@ -23,7 +23,7 @@ from decovln.core.interfaces import TrainablePolicy
 from decovln.core.loggers import RunLogger
 from decovln.core.training.data import PolicyDataModule
 from decovln.core.training.module import OptimConfig, PolicyModule
-from decovln.core.training.strategy import full_state_dict, is_mixed, is_sharded, lightning_options
+from decovln.core.training.strategy import full_state_dict, is_mixed, is_sharded, lightning_options, trainer_options
 
 DATA_OPTIONS = ("batch_size", "num_workers", "augment", "seed")
 SHARDED_METADATA = "meta.pt"  # written by rank 0 after every rank's shard (Lightning's ModelParallelStrategy)
@@ -70,7 +70,7 @@ def fit(
     unknown = sorted(set(data) - set(DATA_OPTIONS))
     if unknown:
         raise ValueError(f"data: unknown option(s) {', '.join(unknown)}; valid: {', '.join(DATA_OPTIONS)}")
-    options = resolved_dict(cfg_trainer)
+    options = trainer_options(cfg_trainer)
     datamodule = PolicyDataModule(train_dataset, val_dataset, policy.collate, **data)
     sharded, checkpointing = is_sharded(options), bool(options.get("activation_checkpointing", False))
     module = PolicyModule(policy, OptimConfig.from_mapping(resolved_dict(cfg_optim)), sharded=sharded,

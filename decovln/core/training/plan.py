@@ -32,7 +32,7 @@ from omegaconf import DictConfig
 from decovln.core.config import resolved_dict
 from decovln.core.interfaces import POLICIES
 from decovln.core.model_shape import ModelShape
-from decovln.core.training.strategy import SHARDED, data_parallel_size, is_mixed
+from decovln.core.training.strategy import SHARDED, data_parallel_size, is_mixed, trainer_options
 
 GB = 1e9
 STRATEGIES = ("ddp", SHARDED)
@@ -96,7 +96,7 @@ def configured_plans(cfg: DictConfig) -> tuple[ModelShape, dict[str, MemoryPlan]
     """The policy's shape, its plan under DDP and under FSDP with the configured process count,
     precision, micro-batch and checkpointing, and the configured strategy's name; ``None`` for a
     policy without a ``model_shape``."""
-    trainer = resolved_dict(cfg.trainer)
+    trainer = trainer_options(cfg.trainer)
     shape = POLICIES.get(cfg.policy.name).model_shape(resolved_dict(cfg.policy), int(cfg.memory.get("k", 0)),
                                                       int(cfg.plan.episode_steps))
     if shape is None:

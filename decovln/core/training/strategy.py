@@ -14,6 +14,10 @@ rank); the trained weights are gathered once to rank 0 (``decovln.core.training.
 of keeping them (``TrainablePolicy.checkpoint_activations``), under any strategy. With a
 ``*-mixed`` precision the weights train in float32 (the master copy) whatever the policy's
 ``dtype``; under ``fsdp`` its units compute in the 16-bit type (FSDP2's mixed-precision policy).
+``precision: auto`` (the default) is ``bf16-mixed`` where the fit's device has bfloat16 matmul
+kernels (a CUDA GPU with bf16; a CPU with AVX512-BF16 or AMX, where a bf16 matmul runs at about 4.5x
+fp32's rate) and ``32-true`` elsewhere; ``trainer_options`` resolves it, so cache keys, Lightning and
+``job.json`` all see the precision that ran.
 """
 
 from __future__ import annotations
@@ -22,10 +26,38 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import torch
+from omegaconf import DictConfig
+
+from decovln.core.config import resolved_dict
 
 SHARDED = "fsdp"
 OWN_OPTIONS = ("activation_checkpointing",)
 COMPUTE_DTYPES = {"bf16-mixed": torch.bfloat16, "16-mixed": torch.float16}
+AUTO = "auto"
+
+
+def trainer_options(cfg_trainer: Mapping[str, Any] | DictConfig) -> dict[str, Any]:
+    """The ``trainer`` group as a plain dict, ``precision: auto`` resolved (``resolve_precision``)."""
+    options = resolved_dict(cfg_trainer)
+    return {**options, "precision": resolve_precision(options)}
+
+
+def resolve_precision(options: Mapping[str, Any]) -> str:
+    """``options["precision"]`` as Lightning takes it: ``auto`` is ``bf16-mixed`` where the fit's
+    accelerator computes bfloat16 natively, else ``32-true``; any other value passes through."""
+    precision = str(options.get("precision", "32-true"))
+    if precision != AUTO:
+        return precision
+    accelerator = str(options.get("accelerator", "auto"))
+    gpu = accelerator in ("gpu", "cuda") or (accelerator == "auto" and torch.cuda.is_available())
+    if gpu:
+        return "bf16-mixed" if torch.cuda.is_available() and torch.cuda.is_bf16_supported() else "32-true"
+    return "bf16-mixed" if cpu_has_bf16() else "32-true"
+
+
+def cpu_has_bf16() -> bool:
+    """Whether this CPU has native bfloat16 matmul kernels (oneDNN: AVX512-BF16 or AMX)."""
+    return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
 
 
 def is_sharded(options: Mapping[str, Any]) -> bool:

@@ -36,6 +36,7 @@ import torch
 import torch.nn.functional as F
 
 ATTENTION = "decovln_packed"
+HALF = (torch.bfloat16, torch.float16)
 KV = torch.Tensor
 """Keys and values of some tokens at every layer: ``[layers, 2, kv_heads, tokens, head_dim]``."""
 
@@ -94,6 +95,18 @@ def packed_attention(module: torch.nn.Module, query: torch.Tensor, key: torch.Te
     if plan.external is not None:
         ek, ev = plan.external[module.layer_idx]
         k, v = torch.cat([ek.to(k.dtype), k], dim=1), torch.cat([ev.to(v.dtype), v], dim=1)
+    if q.device.type == "cpu" and (torch.is_autocast_enabled("cpu") or q.dtype in HALF):
+        # CPU SDPA's 16-bit backward runs ~2.5x slower than float32's on these small blocks (benchmarks/
+        # bench_sft.py's profile): under autocast (where Qwen2's rotary embedding leaves
+        # q and k in float32 but SDPA would cast them down) or in a 16-bit model, blocks attend in float32
+        with torch.autocast("cpu", enabled=False):
+            out = _attend(plan, q.float(), k.float(), v.float(), scaling)
+        return (out.to(q.dtype) if q.dtype in HALF else out)[None], None  # autocast's next linear casts it
+    return _attend(plan, q, k, v, scaling)[None], None
+
+
+def _attend(plan: Plan, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, scaling: float | None) -> torch.Tensor:
+    """The row's attention output ``[L, heads, d]``, block by block as ``plan`` groups them."""
     heads, _, dim = q.shape
     outs = []
     for g in plan.groups:
@@ -107,7 +120,7 @@ def packed_attention(module: torch.nn.Module, query: torch.Tensor, key: torch.Te
         o = o.transpose(1, 2)  # [G, Q, heads, d]
         outs.append(o.reshape(n * width, heads, dim) if g.start >= 0 else o[g.q >= 0])
     out = torch.cat(outs)
-    return (out if plan.inverse is None else out[plan.inverse])[None], None
+    return out if plan.inverse is None else out[plan.inverse]
 
 
 def _rows(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
