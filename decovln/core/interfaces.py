@@ -426,6 +426,19 @@ class TrainablePolicy(Policy):
                          "its activations; set it to false")
 
     @classmethod
+    def key_options(cls, options: dict[str, Any]) -> dict[str, Any]:
+        """The policy's options (its resolved config node) as its SFT's cache key holds them: all of
+        them but its ``training_options`` that are unset (0, false or null: keys as before the option
+        existed). A class whose options left other defaults out of its keys extends this."""
+        return {k: v for k, v in options.items() if k not in cls.training_options or v}
+
+    @classmethod
+    def trains_sequences(cls, options: dict[str, Any]) -> bool:
+        """Whether ``options`` build a policy that trains on stream-packed sequences (so it reads
+        ``sft.sequence_batch_size``); the class's ``trains_on`` by default."""
+        return cls.trains_on == "sequences"
+
+    @classmethod
     def model_shape(cls, options: dict[str, Any], memory_frames: int, episode_steps: int) -> ModelShape | None:
         """The model that ``options`` (the policy's config node) build, from the config alone: built
         on the meta device (no weights, no download) and described for the memory plan

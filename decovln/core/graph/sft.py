@@ -42,19 +42,16 @@ def is_trainable(cfg: DictConfig) -> bool:
 
 
 def key(cfg: DictConfig) -> dict[str, Any]:
-    """Demos, memory, policy (``packing`` and its ``training_options`` only when set), the SFT
-    options (``select_episodes`` and the selection's rollout options only when it selects), the
+    """Demos, memory, the policy's options as it keys them (``TrainablePolicy.key_options``), the SFT
+    options (``sequence_batch_size`` for a policy that trains on sequences, ``select_episodes`` and
+    the selection's rollout options only when it selects), the
     trainer options that change the weights (``trainer_key``), the seeds; and the packaged base the policy starts from
     (``policy.pretrained=base:<name>``), by its own key."""
     trainer = trainer_key(trainer_options(cfg.trainer))
-    policy = resolved_dict(cfg.policy)
-    if policy.get("packing") is False:  # the per-decision prompt: keys as before the option existed
-        del policy["packing"]
-    for name in getattr(POLICIES.get(cfg.policy.name), "training_options", ()):  # unset: keys as before the option existed
-        if not policy.get(name):
-            policy.pop(name, None)
+    options, cls = resolved_dict(cfg.policy), POLICIES.get(cfg.policy.name)
+    policy = cls.key_options(options)
     sft = {k: v for k, v in resolved_dict(cfg.sft).items() if k != "resume"}
-    if not policy.get("packing"):  # read only by a stream-packed policy
+    if not cls.trains_sequences(options):
         sft.pop("sequence_batch_size", None)
     out = {"demos": demos.key(cfg), "memory": resolved_dict(cfg.memory), "policy": policy,
            "sft": sft, "trainer": trainer, **seed_key(cfg)}

@@ -72,6 +72,17 @@ IGNORE = -100
 class VLMPolicy(TrainablePolicy):
     training_options = ("history_dropout", "instruction_contrast")
 
+    @classmethod
+    def key_options(cls, options: dict[str, Any]) -> dict[str, Any]:
+        """As every trainable policy's, and ``packing: false`` (the per-decision prompt) left out: keys
+        as before the option existed."""
+        out = super().key_options(options)
+        return {k: v for k, v in out.items() if not (k == "packing" and v is False)}
+
+    @classmethod
+    def trains_sequences(cls, options: dict[str, Any]) -> bool:
+        return bool(options.get("packing"))
+
     def __init__(
         self,
         corpus: Sequence[str] | None = None,
