@@ -1,5 +1,6 @@
 """Supervised decisions per second of the ``vlm``'s SFT: stream-packed against per-decision, and
-packed at the trainer's ``precision: auto`` (bf16 autocast on a CPU with bf16 kernels) against float32.
+packed at the trainer's ``precision: auto`` (bf16 autocast on a CPU with bf16 kernels) against
+float32; and the same two precisions for ``seq2seq``'s SFT (whole episodes, 16 a batch).
 
     python benchmarks/bench_sft.py [--scale small] [--episodes 48] [--steps 12] [--threads 2]
 
@@ -12,6 +13,10 @@ episodes a batch (2 at ``small``). ``precision: auto`` runs the packed step unde
 ``torch.autocast("cpu", torch.bfloat16)`` with float32 master weights, as Lightning's ``bf16-mixed``
 does; on a CPU without bf16 kernels that row is left out. Each timed step is forward, backward and an
 AdamW update, after one warm-up step.
+
+``seq2seq`` trains on the same synthetic episodes as whole-episode samples (``EpisodeSamples``: a
+target at every step, the encoder's embedding and a depth grid per frame), ``sft.data.batch_size``
+episodes a batch, at the main job's sizes (``conf/policy/seq2seq.yaml``, ``frame_dim`` 128).
 
 Beside the rates, in the same run: the machine's matmul peak (a 2048² matmul on the benchmark's
 threads, fp32 and, where the CPU has it, bf16), each recipe's FLOPs per decision (torch's
@@ -173,8 +178,34 @@ def rate(policy, samples, batch_size: int, steps: int, decisions_of, bf16: bool 
         optimizer.zero_grad()
         if i >= 1:
             decisions += decisions_of(chunk)
-            tokens += int(batch["packed_ids" if "packed_ids" in batch else "attention_mask"].numel())
+            ids = next((batch[k] for k in ("packed_ids", "attention_mask") if k in batch), None)  # seq2seq: none
+            tokens += 0 if ids is None else int(ids.numel())
     return decisions / (time.perf_counter() - start), tokens / decisions
+
+
+def episode_samples(demos, frame_dim: int) -> list[TrainingSample]:
+    """Whole-episode samples of ``seq2seq``: a target and a frame feature per step."""
+    rng = np.random.default_rng(1)
+    return [TrainingSample(
+        instruction=TEXT, memory_rgb=np.zeros((0, 1, 1, 3), np.uint8), recent_rgb=np.zeros((0, 1, 1, 3), np.uint8),
+        target=[Action(int(a)) for a in actions], episode_id=f"e{e}", history=tuple(int(a) for a in actions[:-1]),
+        recent_features=rng.standard_normal((len(actions) + 1, frame_dim)).astype(np.float32),
+    ) for e, (actions, _) in enumerate(demos)]
+
+
+def seq2seq_rows(cfg, episodes: int, steps: int, peaks: dict[str, float]) -> list[list]:
+    """``seq2seq``'s SFT at float32 and (where the CPU has it) bf16 autocast: decisions/s and ×."""
+    rows = []
+    for bf16 in (False, True)[: 1 + ("bf16" in peaks)]:
+        policy = POLICIES.build(cfg.policy, corpus=[TEXT])
+        dim = int(cfg.policy.frame_dim) + int(cfg.policy.depth_grid) ** 2
+        samples = episode_samples(synthetic_demos(episodes, (1,)), dim)
+        per_s, _ = rate(policy, samples, int(cfg.sft.data.batch_size), steps, lambda c: sum(len(s.target) for s in c), bf16)
+        rows.append([f"seq2seq, {cfg.sft.data.batch_size} episodes a batch, " + ("bf16 autocast (precision: auto)" if bf16 else "float32"),
+                     per_s])
+    for row in rows:
+        row.append(row[1] / rows[0][1])
+    return rows
 
 
 def main() -> None:
@@ -224,6 +255,10 @@ def main() -> None:
     kinds = list(next(iter(profiles.values())))
     print_table("one training step, share of its time (torch.profiler)", ["recipe", *kinds],
                 [[label, *(f"{100 * p[k]:.0f} %" for k in kinds)] for label, p in profiles.items()])
+    with initialize_config_dir(config_dir=str(Path(__file__).resolve().parent.parent / "conf"), version_base="1.3"):
+        s2s = compose("config", overrides=[f"scale={args.scale}", "policy=seq2seq", "policy.device=cpu"])
+    print_table(f"seq2seq SFT throughput, scale={args.scale}, {args.threads} thread(s)",
+                ["recipe", "decisions/s", "x float32"], seq2seq_rows(s2s, 3 * int(s2s.sft.data.batch_size), args.steps // 2, peaks))
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from decovln.core.actions import CHUNK_SIZE, Action
 from decovln.core.graph import sft
 from decovln.core.interfaces import PolicyContext
 from decovln.core.types import AgentState, Decision, EpisodeSequence
-from decovln.plugins.policies.vlm import VLMPolicy
+from decovln.plugins.policies.vlm import PackedVLMPolicy, VLMPolicy
 from decovln.plugins.policies.vlm.packing import PlanBuilder
 
 STEPS = 30
@@ -194,6 +194,19 @@ def test_history_dropout_hides_the_executed_actions_in_training_only(packed, str
     assert any(hidden) and not all(hidden)
 
 
+def test_packing_builds_the_packed_sibling_from_the_same_name_and_options():
+    """``policy=vlm`` with ``packing=true`` is a ``PackedVLMPolicy`` (registry name, options and
+    ``load`` unchanged); the sibling refuses ``packing=false``, the per-decision prompt's class."""
+    packed = VLMPolicy(corpus=INSTRUCTIONS, packing=True, history=8, **TINY)
+    plain = VLMPolicy(corpus=INSTRUCTIONS, history=8, **TINY)
+    assert type(packed) is PackedVLMPolicy and packed.trains_on == "sequences"
+    assert type(plain) is VLMPolicy and plain.trains_on == "chunks"
+    assert VLMPolicy.trains_sequences({"packing": True}) and not VLMPolicy.trains_sequences({"packing": False})
+    assert "packing" not in VLMPolicy.key_options({"packing": False, "pool": 2, "history_dropout": 0.0})
+    with pytest.raises(ValueError, match="packing=false is VLMPolicy's per-decision prompt"):
+        PackedVLMPolicy(corpus=INSTRUCTIONS, packing=False, **TINY)
+
+
 def test_history_dropout_needs_packing_and_a_probability():
     with pytest.raises(ValueError, match="history_dropout=0.5 .*packing=true"):
         VLMPolicy(corpus=INSTRUCTIONS, history=8, history_dropout=0.5, **TINY)
@@ -254,7 +267,7 @@ def test_instruction_contrast_rows_draw_the_same_history_dropout(stream):
         return policy._packed_logits(row)
 
     def answer_logp(logits: torch.Tensor, row: dict[str, torch.Tensor]) -> torch.Tensor:
-        return VLMPolicy._decision_logp(logits, row["labels"], row["label_decision"])
+        return PackedVLMPolicy._decision_logp(logits, row["labels"], row["label_decision"])
 
     policy.model.train()
     try:
@@ -337,7 +350,7 @@ def test_training_steps_lower_the_loss_and_save_load_keeps_packing(packed, strea
     assert losses[-1] < 0.5 * losses[0]
     packed.save(tmp_path / "p")
     loaded = VLMPolicy.load(tmp_path / "p", device="cpu")
-    assert loaded.options["packing"] and loaded.trains_on == "sequences"
+    assert isinstance(loaded, PackedVLMPolicy) and loaded.options["packing"] and loaded.trains_on == "sequences"
     torch.testing.assert_close(first_answer_logits(loaded, sequence(history, actions, masks)),
                                first_answer_logits(packed, sequence(history, actions, masks)))
 

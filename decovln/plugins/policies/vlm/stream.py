@@ -24,7 +24,7 @@ from decovln.plugins.policies.vlm.packing import KV, Plan, PlanBuilder, StreamLa
 
 
 class PackedPolicy(Protocol):
-    """What the streams use of a packed ``VLMPolicy``."""
+    """What the streams use of a ``PackedVLMPolicy``."""
 
     layout: StreamLayout
     options: dict[str, Any]
@@ -71,7 +71,7 @@ class _Pending:
 
 
 class PackedStreams:
-    """Per-episode streams of a packed ``VLMPolicy`` and its decisions over them."""
+    """Per-episode streams of a ``PackedVLMPolicy`` and its decisions over them."""
 
     def __init__(self, policy: PackedPolicy) -> None:
         self.policy = policy
