@@ -97,9 +97,13 @@ class Registry(Generic[T]):
         return self._entries[name]
 
     def build(self, cfg: Mapping[str, Any] | DictConfig, **extra: Any) -> T:
-        """Build the plugin named by ``cfg.name`` with the node's other keys as keyword arguments."""
+        """Build the plugin named by ``cfg.name`` with the node's other keys as keyword arguments. A
+        registered class with a ``variant_for(options)`` classmethod names the sibling class built for
+        those options (the ``vlm``'s packed policy for ``packing: true``); options are checked against
+        the registered class."""
         name, factory, options = self._resolve(cfg, extra)
-        return factory(**options)
+        variant_for = getattr(factory, "variant_for", None)
+        return (variant_for(options) if variant_for is not None else factory)(**options)
 
     def check(self, cfg: Mapping[str, Any] | DictConfig) -> None:
         """What ``build`` would refuse without building: the name, the option names, and values whose

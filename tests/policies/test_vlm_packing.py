@@ -17,6 +17,7 @@ from tests.conftest import compose_config
 from decovln.core.actions import CHUNK_SIZE, Action
 from decovln.core.graph import sft
 from decovln.core.interfaces import PolicyContext
+from decovln.core.registry import POLICIES, RegistryError
 from decovln.core.types import AgentState, Decision, EpisodeSequence
 from decovln.plugins.policies.vlm import PackedVLMPolicy, VLMPolicy
 from decovln.plugins.policies.vlm.packing import PlanBuilder
@@ -39,7 +40,7 @@ def onevision_policy(directory) -> VLMPolicy:
     torch.manual_seed(0)
     LlavaOnevisionForConditionalGeneration(config).save_pretrained(directory)
     tiny.tokenizer.save_pretrained(directory)
-    return VLMPolicy(pretrained=str(directory), packing=True, pool=2, history=8, vocabulary="symbols", device="cpu")
+    return PackedVLMPolicy(pretrained=str(directory), pool=2, history=8, vocabulary="symbols", device="cpu")
 
 
 @pytest.fixture(scope="module", params=["pool2", "pool1", "onevision"])
@@ -48,7 +49,7 @@ def packed(request, tmp_path_factory):
         policy = onevision_policy(tmp_path_factory.mktemp("onevision"))
         assert isinstance(policy.model, LlavaOnevisionForConditionalGeneration)
         return policy
-    return VLMPolicy(corpus=INSTRUCTIONS, packing=True, pool=int(request.param[-1]), history=8, vocabulary="symbols", **TINY)
+    return PackedVLMPolicy(corpus=INSTRUCTIONS, pool=int(request.param[-1]), history=8, vocabulary="symbols", **TINY)
 
 
 @pytest.fixture(scope="module")
@@ -195,14 +196,18 @@ def test_history_dropout_hides_the_executed_actions_in_training_only(packed, str
 
 
 def test_packing_builds_the_packed_sibling_from_the_same_name_and_options():
-    """``policy=vlm`` with ``packing=true`` is a ``PackedVLMPolicy`` (registry name, options and
-    ``load`` unchanged); the sibling refuses ``packing=false``, the per-decision prompt's class."""
-    packed = VLMPolicy(corpus=INSTRUCTIONS, packing=True, history=8, **TINY)
-    plain = VLMPolicy(corpus=INSTRUCTIONS, history=8, **TINY)
+    """``policy=vlm`` with ``packing=true`` builds a ``PackedVLMPolicy`` (registry name, options and
+    ``load`` unchanged; options checked against ``vlm``'s); each class refuses the other's mode."""
+    node = {"name": "vlm", "corpus": INSTRUCTIONS, "history": 8, **TINY}
+    packed, plain = POLICIES.build({**node, "packing": True}), POLICIES.build(node)
     assert type(packed) is PackedVLMPolicy and packed.trains_on == "sequences"
     assert type(plain) is VLMPolicy and plain.trains_on == "chunks"
+    with pytest.raises(RegistryError, match="unknown option.*packng"):
+        POLICIES.build({**node, "packng": True})
     assert VLMPolicy.trains_sequences({"packing": True}) and not VLMPolicy.trains_sequences({"packing": False})
     assert "packing" not in VLMPolicy.key_options({"packing": False, "pool": 2, "history_dropout": 0.0})
+    with pytest.raises(ValueError, match="packing=true is PackedVLMPolicy"):
+        VLMPolicy(corpus=INSTRUCTIONS, packing=True, **TINY)
     with pytest.raises(ValueError, match="packing=false is VLMPolicy's per-decision prompt"):
         PackedVLMPolicy(corpus=INSTRUCTIONS, packing=False, **TINY)
 
@@ -211,7 +216,7 @@ def test_history_dropout_needs_packing_and_a_probability():
     with pytest.raises(ValueError, match="history_dropout=0.5 .*packing=true"):
         VLMPolicy(corpus=INSTRUCTIONS, history=8, history_dropout=0.5, **TINY)
     with pytest.raises(ValueError, match=r"history_dropout=1.5 must be in \[0, 1\]"):
-        VLMPolicy(corpus=INSTRUCTIONS, packing=True, history=8, history_dropout=1.5, **TINY)
+        PackedVLMPolicy(corpus=INSTRUCTIONS, history=8, history_dropout=1.5, **TINY)
 
 
 def two_episodes(stream) -> tuple[EpisodeSequence, EpisodeSequence]:
@@ -231,7 +236,7 @@ def test_instruction_contrast_adds_the_swapped_rows_term_in_training_only(stream
     in training the loss adds ``λ · mean softplus(log p_swapped − log p_own)`` over the decisions
     (their answers' log-likelihoods, as ``decision_scores`` gives them); in eval mode, and for a
     batch of one episode (no other instruction), the loss is the cross-entropy alone."""
-    policy = VLMPolicy(corpus=INSTRUCTIONS, packing=True, pool=2, history=8, vocabulary="symbols",
+    policy = PackedVLMPolicy(corpus=INSTRUCTIONS, pool=2, history=8, vocabulary="symbols",
                        instruction_contrast=0.5, **TINY)
     assert policy.min_batch_size == 2
     a, b = two_episodes(stream)
@@ -256,7 +261,7 @@ def test_instruction_contrast_adds_the_swapped_rows_term_in_training_only(stream
 def test_instruction_contrast_rows_draw_the_same_history_dropout(stream):
     """With ``history_dropout`` too, the swapped row hides the executed actions of the same
     decisions as the own row: its term is that of both rows drawn from one generator state."""
-    policy = VLMPolicy(corpus=INSTRUCTIONS, packing=True, pool=2, history=8, vocabulary="symbols",
+    policy = PackedVLMPolicy(corpus=INSTRUCTIONS, pool=2, history=8, vocabulary="symbols",
                        instruction_contrast=0.5, history_dropout=0.5, **TINY)
     batch = policy.collate(list(two_episodes(stream)))
     plain = own_row(batch)
@@ -289,8 +294,8 @@ def test_instruction_contrast_needs_packing_and_batches_of_two(tmp_path):
     with pytest.raises(ValueError, match="instruction_contrast=1.0 .*packing=true"):
         VLMPolicy(corpus=INSTRUCTIONS, history=8, instruction_contrast=1.0, **TINY)
     with pytest.raises(ValueError, match="instruction_contrast=-1.0 must be >= 0"):
-        VLMPolicy(corpus=INSTRUCTIONS, packing=True, history=8, instruction_contrast=-1.0, **TINY)
-    policy = VLMPolicy(corpus=INSTRUCTIONS, packing=True, history=8, instruction_contrast=1.0, **TINY)
+        PackedVLMPolicy(corpus=INSTRUCTIONS, history=8, instruction_contrast=-1.0, **TINY)
+    policy = PackedVLMPolicy(corpus=INSTRUCTIONS, history=8, instruction_contrast=1.0, **TINY)
     cfg = compose_config(["policy=vlm", "sft.sequence_batch_size=1"], runs_dir=tmp_path)
     with pytest.raises(ValueError, match="sft.sequence_batch_size=1: policy 'vlm' .*>= 2 samples"):
         sft.data_options(cfg, policy)
@@ -334,7 +339,7 @@ def test_training_steps_lower_the_loss_and_save_load_keeps_packing(packed, strea
     if isinstance(packed.model, LlavaOnevisionForConditionalGeneration):  # a fresh model of the fixture's class
         packed = onevision_policy(tmp_path / "onevision")
     else:
-        packed = VLMPolicy(corpus=INSTRUCTIONS, packing=True, pool=packed.pool, history=8, vocabulary="symbols", **TINY)
+        packed = PackedVLMPolicy(corpus=INSTRUCTIONS, pool=packed.pool, history=8, vocabulary="symbols", **TINY)
     batch = packed.collate([sequence(history, actions, masks)])
     model = packed.model
     model.train()
@@ -365,7 +370,7 @@ def test_a_plan_needs_every_token_to_be_a_query_once():
 
 def test_packing_refuses_the_instruction_after_the_frames():
     with pytest.raises(ValueError, match="instruction_position='after' needs packing=false"):
-        VLMPolicy(corpus=INSTRUCTIONS, packing=True, instruction_position="after", **TINY)
+        PackedVLMPolicy(corpus=INSTRUCTIONS, instruction_position="after", **TINY)
 
 
 @pytest.mark.parametrize("bf16", [False, pytest.param(True, marks=pytest.mark.skipif(not HAS_BF16, reason="no bf16 kernels"))])

@@ -25,7 +25,7 @@ from decovln.core.geometry import xy_to_position
 from decovln.core.interfaces import SIMULATORS
 from decovln.core.types import Episode, EpisodeError
 from decovln.serve import protocol
-from decovln.plugins.policies.vlm import VLMPolicy
+from decovln.plugins.policies.vlm import PackedVLMPolicy
 from decovln.serve.engine import PolicyEngine
 from decovln.serve.server import TRANSPORT_SLACK, ServerOptions
 from tests.policies.policy_helpers import TINY
@@ -142,7 +142,7 @@ def test_a_session_holds_no_more_bytes_than_its_budget_and_reset_frees_them(make
 
 
 def test_a_sessions_bytes_count_the_policys_caches_for_its_episode(make_server):
-    policy = VLMPolicy(corpus=["walk to the kitchen"], packing=True, history=8, vocabulary="symbols", **TINY)
+    policy = PackedVLMPolicy(corpus=["walk to the kitchen"], history=8, vocabulary="symbols", **TINY)
     server = make_server(PolicyEngine(policy, memory_factory({"name": "recent", "k": 8})), max_image_pixels=PIXELS)
     ws, _ = open_session(server.url)
     chunk, errors = stream(ws, range(6), req=1)
@@ -158,7 +158,7 @@ def test_a_sessions_bytes_count_the_policys_caches_for_its_episode(make_server):
 
 @pytest.mark.parametrize("prepare", [True, False])
 def test_frames_between_acts_are_encoded_before_the_act_when_serve_prepare(make_server, prepare):
-    policy = VLMPolicy(corpus=["walk to the kitchen"], packing=True, history=8, vocabulary="symbols", **TINY)
+    policy = PackedVLMPolicy(corpus=["walk to the kitchen"], history=8, vocabulary="symbols", **TINY)
     server = make_server(PolicyEngine(policy, memory_factory({"name": "recent", "k": 8})), max_image_pixels=PIXELS,
                          prepare=prepare)
     ws, _ = open_session(server.url)

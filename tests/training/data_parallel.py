@@ -73,9 +73,9 @@ def fit_samples(packing: bool, count: int) -> list:
 def tiny_policy(packing: bool):
     from training_helpers import INSTRUCTIONS, TINY
 
-    from decovln.plugins.policies.vlm import VLMPolicy
+    from decovln.core.registry import POLICIES
 
-    return VLMPolicy(corpus=INSTRUCTIONS, packing=packing, seed=0, **TINY)
+    return POLICIES.build({"name": "vlm", "corpus": INSTRUCTIONS, "packing": packing, "seed": 0, **TINY})
 
 
 def fit_job(runs: Path, name: str, options: dict[str, Any], devices: int, batch_size: int) -> dict[str, Any]:

@@ -297,3 +297,6 @@ class PackedVLMPolicy(VLMPolicy):
         logits, labels, decision = self._packed_logits(batch), batch["labels"], batch["label_decision"]
         logp = self._decision_logp(logits, labels, decision)
         return self._exact_answers(logits, labels, decision).cpu().numpy(), logp.cpu().numpy()
+
+
+VLMPolicy.packed_sibling = PackedVLMPolicy  # what policy=vlm builds with packing: true (VLMPolicy.variant_for)

@@ -1,8 +1,8 @@
 """The ``vlm`` policy: LLaVA (SigLIP + Qwen2) reading the navigation prompt, writing one chunk.
 
 ``VLMPolicy`` holds what both ways of running it share (model, tokenizer, vision, saving) and runs
-the paper's per-decision prompt; ``packing=True`` builds its sibling ``PackedVLMPolicy``
-(``vlm/packed_policy.py``) instead, from the same registry name and options.
+the paper's per-decision prompt; ``policy=vlm`` with ``packing: true`` builds its sibling
+``PackedVLMPolicy`` (``vlm/packed_policy.py``) instead, from the same registry name and options.
 
 Two ways to build it:
 
@@ -24,7 +24,7 @@ import hashlib
 import json
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -61,18 +61,19 @@ IGNORE = -100
 
 @POLICIES.register("vlm")
 class VLMPolicy(TrainablePolicy):
-    """The per-decision prompt (``packing=False``); ``VLMPolicy(packing=True, ...)`` is a
-    ``PackedVLMPolicy``. ``history_dropout`` and ``instruction_contrast`` are the packed sibling's
+    """The per-decision prompt (``packing=False``); ``policy=vlm`` with ``packing: true`` builds the
+    sibling ``PackedVLMPolicy``. ``history_dropout`` and ``instruction_contrast`` are the packed sibling's
     training options (non-zero here is an error)."""
 
     training_options = ("history_dropout", "instruction_contrast")
 
-    def __new__(cls, *args: Any, packing: bool = False, **kwargs: Any) -> "VLMPolicy":
-        if cls is VLMPolicy and packing:
-            from decovln.plugins.policies.vlm.packed_policy import PackedVLMPolicy
+    packed_sibling: ClassVar[type["VLMPolicy"] | None] = None  # PackedVLMPolicy, set where it is defined
 
-            cls = PackedVLMPolicy
-        return super().__new__(cls)
+    @classmethod
+    def variant_for(cls, options: dict[str, Any]) -> type["VLMPolicy"]:
+        """The class ``policy=vlm`` builds for ``options`` (``Registry.build``): the packed sibling for
+        ``packing: true``."""
+        return cls.packed_sibling if options.get("packing") and cls.packed_sibling is not None else cls
 
     @classmethod
     def key_options(cls, options: dict[str, Any]) -> dict[str, Any]:
@@ -115,6 +116,9 @@ class VLMPolicy(TrainablePolicy):
         device: str = "auto",
         seed: int = 0,
     ) -> None:
+        if packing and self.trains_on != "sequences":
+            raise ValueError("policy 'vlm': packing=true is PackedVLMPolicy (decovln.plugins.policies.vlm); "
+                             "build it as PackedVLMPolicy(...) or through the registry (policy=vlm policy.packing=true)")
         if dtype not in DTYPES:
             raise ValueError(f"policy 'vlm': dtype={dtype!r}; valid: {', '.join(DTYPES)}")
         if pool < 1:
@@ -197,7 +201,8 @@ class VLMPolicy(TrainablePolicy):
     def load(cls, directory: str | Path, **overrides: Any) -> "VLMPolicy":
         """Rebuild from ``save``'s directory; ``overrides`` (e.g. ``device``) win over saved options."""
         options = json.loads((Path(directory) / OPTIONS_FILE).read_text())
-        return cls(pretrained=str(directory), **{**options, **overrides})
+        options = {**options, **overrides}
+        return cls.variant_for(options)(pretrained=str(directory), **options)
 
     # ------------------------------------------------------------------ visual tokens
     def _vision(self, frames: torch.Tensor) -> torch.Tensor:
