@@ -11,9 +11,9 @@ from __future__ import annotations
 import argparse
 import time
 
-from decovln.core.episodes import expert_ground_truth, split_statistics
 from decovln.core.interfaces import DATASETS, EXPERTS, SIMULATORS
 from decovln.core.progress import print_table
+from decovln.pipeline.graph.episodes import expert_ground_truth, split_statistics
 
 
 def main() -> None:

@@ -28,7 +28,7 @@ CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 def config(runs: str, resolution: int, memory: str = "amr_streaming", steps: int = 500):
     from hydra import compose, initialize_config_dir
 
-    from decovln.core.config import register_configs
+    from decovln.pipeline.config import register_configs
 
     register_configs()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
@@ -39,10 +39,10 @@ def config(runs: str, resolution: int, memory: str = "amr_streaming", steps: int
 
 def prepare(runs: str, resolution: int) -> None:
     """Generate the episodes and pretrain the encoder once, outside the measured processes."""
-    from decovln.core.loggers import NoLogger
-    from decovln.core.graph.encoder import loader as encoder_loader
-    from decovln.core.graph.episodes import for_split as episodes_for
-    from decovln.core.tasks import RunContext
+    from decovln.pipeline.graph.encoder import loader as encoder_loader
+    from decovln.pipeline.graph.episodes import for_split as episodes_for
+    from decovln.pipeline.loggers import NoLogger
+    from decovln.pipeline.tasks import RunContext
 
     cfg = config(runs, resolution)
     ctx = RunContext(Path(runs) / "run", Path(cfg.paths.cache), NoLogger())
@@ -54,11 +54,11 @@ def measure(runs: str, resolution: int, memory: str, steps: int, mode: str) -> d
     """One rollout of ``steps`` steps in this process (call in a fresh one)."""
     import torch
 
-    from decovln.core.loggers import NoLogger
-    from decovln.core.graph.episodes import for_split as episodes_for
-    from decovln.core.graph.eval import rollout_job as evaluation_job
     from decovln.core.rollout import RolloutHook, rollout
-    from decovln.core.tasks import RunContext
+    from decovln.pipeline.graph.episodes import for_split as episodes_for
+    from decovln.pipeline.graph.eval import rollout_job as evaluation_job
+    from decovln.pipeline.loggers import NoLogger
+    from decovln.pipeline.tasks import RunContext
 
     class LastHeld(RolloutHook):
         held = 0

@@ -76,7 +76,7 @@ def replay_ms(name: str, stream: list[FrameRecord], instruction: torch.Tensor, o
 
 def replay_store(root: str, name: str) -> None:
     """Replay every episode of the demo store at ``root`` both ways; print the times and differences."""
-    from decovln.core.demos import EpisodeStore, expert_steps
+    from decovln.pipeline.graph.demos import EpisodeStore, expert_steps
 
     store = EpisodeStore(root)
     seconds, steps_total, differ = {False: 0.0, True: 0.0}, 0, 0  # own replay?

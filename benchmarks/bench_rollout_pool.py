@@ -20,13 +20,13 @@ from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 
-from decovln.core import parallel
-from decovln.core.config import register_configs
-from decovln.core.graph.episodes import for_split as episodes_for
-from decovln.core.graph.eval import rollout_job as evaluation_job
-from decovln.core.loggers import NoLogger
 from decovln.core.progress import print_table
-from decovln.core.tasks import RunContext
+from decovln.pipeline import parallel
+from decovln.pipeline.config import register_configs
+from decovln.pipeline.graph.episodes import for_split as episodes_for
+from decovln.pipeline.graph.eval import rollout_job as evaluation_job
+from decovln.pipeline.loggers import NoLogger
+from decovln.pipeline.tasks import RunContext
 
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 MODES = ("fresh pool per phase", "one pool, reused")

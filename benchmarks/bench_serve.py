@@ -30,14 +30,14 @@ import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
 
-from decovln.core.builders import memory_factory
-from decovln.core.config import resolved_dict, register_configs
 from decovln.core.interfaces import ENCODERS, EXPERTS, POLICIES, SIMULATORS
-from decovln.core.loggers import NoLogger
-from decovln.core.graph.episodes import for_split as episodes_for
 from decovln.core.progress import print_table
 from decovln.core.rollout import rollout
-from decovln.core.tasks import RunContext
+from decovln.pipeline.builders import memory_factory
+from decovln.pipeline.config import register_configs, resolved_dict
+from decovln.pipeline.graph.episodes import for_split as episodes_for
+from decovln.pipeline.loggers import NoLogger
+from decovln.pipeline.tasks import RunContext
 from decovln.serve.client import LinkOptions
 from decovln.serve.engine import PolicyEngine
 from decovln.serve.report import LATENCY_COLUMNS, SUMMARY_COLUMNS, latency_row, summary_row

@@ -39,10 +39,10 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from decovln.core.actions import CHUNK_SIZE, Action
-from decovln.core.config import register_configs
 from decovln.core.interfaces import POLICIES, RECENT_FRAMES
 from decovln.core.progress import print_table
 from decovln.core.types import Decision, EpisodeSequence, TrainingSample
+from decovln.pipeline.config import register_configs
 
 TEXT = "walk down the hall, turn left at the kitchen and stop next to the red table by the window"
 

@@ -56,14 +56,14 @@ from typing import Any
 import yaml
 from hydra import compose, initialize_config_dir
 
-from decovln.core.config import register_configs
-from decovln.core.graph import selection, sft
-from decovln.core.graph.eval import evaluate
-from decovln.core.loggers import NoLogger
 from decovln.core import evidence
-from decovln.core.protocol import FORCE_FLAG, check_tuning_world, seed_of
 from decovln.core.progress import print_table
-from decovln.core.tasks import RunContext
+from decovln.core.protocol import FORCE_FLAG, check_tuning_world, seed_of
+from decovln.pipeline.config import register_configs
+from decovln.pipeline.graph import selection, sft
+from decovln.pipeline.graph.eval import evaluate
+from decovln.pipeline.loggers import NoLogger
+from decovln.pipeline.tasks import RunContext
 
 CONF = Path(__file__).resolve().parent.parent / "conf"
 ROW = ["policy=vlm", "memory=amr"]

@@ -52,13 +52,13 @@ from hydra import compose, initialize_config_dir
 from PIL import Image
 from websockets.sync.client import connect
 
-from decovln.core.artifacts import atomic_write_json
-from decovln.core.config import register_configs, resolved_dict
-from decovln.core.graph.episodes import for_split
+from decovln.core.atomic import atomic_write_json
 from decovln.core.interfaces import SIMULATORS
-from decovln.core.loggers import NoLogger
 from decovln.core.progress import print_table
-from decovln.core.tasks import RunContext
+from decovln.pipeline.config import register_configs, resolved_dict
+from decovln.pipeline.graph.episodes import for_split
+from decovln.pipeline.loggers import NoLogger
+from decovln.pipeline.tasks import RunContext
 from decovln.serve import protocol
 from decovln.serve.client import LinkOptions
 from decovln.serve.flood import Flood

@@ -22,10 +22,10 @@ import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
 
-from decovln.core.config import register_configs
 from decovln.core.interfaces import POLICIES, PolicyContext
 from decovln.core.progress import print_table
 from decovln.core.types import AgentState, Episode, FrameRecord, Goal, Instruction
+from decovln.pipeline.config import register_configs
 
 
 def latency(policy, batch: int, memory_k: int, decisions: int, prepared: bool = False) -> tuple[np.ndarray, float]:

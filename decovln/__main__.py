@@ -9,10 +9,10 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from decovln.core.config import CONFIG_MODULE, register_configs, validate
 from decovln.core.registry import RegistryError
-from decovln.core.run import run_task
-from decovln.core.tasks import StageFailed
+from decovln.pipeline.config import CONFIG_MODULE, register_configs, validate
+from decovln.pipeline.tasks import StageFailed
+from decovln.run import run_task
 
 log = logging.getLogger("decovln")
 INTERRUPTED = "interrupted: every finished artifact stays in {cache}; the same command resumes from them"

@@ -35,9 +35,9 @@ paths:
 hydra:
   callbacks:
     run_folders:    # a paths.runs, paths.cache or Hydra output folder that cannot be written stops the run (exit 2)
-      _target_: decovln.core.folders.RunFolders
+      _target_: decovln.pipeline.folders.RunFolders
     sweep_report:   # every multirun ends with the table of its sweep directory (task=report does the same)
-      _target_: decovln.core.report.callback.SweepReport
+      _target_: decovln.pipeline.report.callback.SweepReport
   job:
     chdir: false
     config:

@@ -1,4 +1,7 @@
-"""The framework core: interfaces, registries, the one rollout loop, metrics, artifacts, stages.
+"""The framework core, what plugins import: interfaces, registries, actions, types, geometry, the one
+rollout loop, metrics and a verdict's statistics, plus the small helpers plugins share (atomic
+writes, episode files, the depth target, input edits).
 
-Core never imports a plugin by name; plugins arrive through the ``decovln.plugins`` entry points.
+Core never imports a plugin by name (plugins arrive through the ``decovln.plugins`` entry points),
+nor ``decovln.pipeline`` or ``decovln.serve``.
 """

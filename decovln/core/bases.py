@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from decovln.core.artifacts import COMPLETE_MARKER, config_hash, is_complete
+from decovln.core.entries import COMPLETE_MARKER, config_hash, is_complete
 
 BASE_PREFIX = "base:"
 BASES_DIR = Path(__file__).resolve().parent.parent / "bases"

@@ -3,8 +3,8 @@
 A job runs on N processes when Lightning re-runs the command once per device (``trainer=ddp`` or
 ``trainer=fsdp`` with ``trainer.devices=N``), when torchrun starts them, or when SLURM starts one task
 per GPU (``hydra/launcher=slurm``). Every process runs the same stage: rank 0 builds the cache
-entries and writes the job's outputs, the others join its training (``decovln.core.artifacts.build_once``)
-and evaluate their share of the episodes (``decovln.core.graph.eval``).
+entries and writes the job's outputs, the others join its training (``decovln.pipeline.cache.build_once``)
+and evaluate their share of the episodes (``decovln.pipeline.graph.eval``).
 
 Once a fit has joined the processes into a torch process group, the group answers: Lightning's own
 launcher removes ``WORLD_SIZE`` from the environment when a fit ends, though the job goes on (its

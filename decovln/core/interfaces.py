@@ -210,7 +210,7 @@ class TrainableEncoder(Encoder):
     """An encoder trained here by ``task=pretrain_encoder`` on (frame, caption) pairs.
 
     ``pretrain_options`` are its training settings (from its config node, see
-    ``decovln.core.encoders``); ``prepare`` builds what depends on the text corpus (a tokenizer) and
+    ``decovln.pipeline.graph.encoder``); ``prepare`` builds what depends on the text corpus (a tokenizer) and
     initialises the weights; ``pretrain_loss`` is the training objective on one batch.
     """
 
@@ -365,10 +365,10 @@ class Policy(ABC):
 
 
 class TrainablePolicy(Policy):
-    """A policy that ``decovln.core.training`` can fine-tune on ``TrainingSample``s.
+    """A policy that ``decovln.pipeline.training`` can fine-tune on ``TrainingSample``s.
 
     ``model`` holds every trainable parameter; batches are dicts of tensors (Lightning moves them).
-    ``trains_on``: ``"chunks"`` (one sample per decision, ``decovln.core.demos.ChunkSamples``),
+    ``trains_on``: ``"chunks"`` (one sample per decision, ``decovln.pipeline.graph.demos.ChunkSamples``),
     ``"episodes"`` (one sample per demo episode with a target per step, ``EpisodeSamples``, for
     recurrent policies; they need ``frame_features``) or ``"sequences"`` (one stream-packed
     ``EpisodeSequence`` per episode holding all of its chunk decisions, ``SequenceSamples``). A class
@@ -442,7 +442,7 @@ class TrainablePolicy(Policy):
     def model_shape(cls, options: dict[str, Any], memory_frames: int, episode_steps: int) -> ModelShape | None:
         """The model that ``options`` (the policy's config node) build, from the config alone: built
         on the meta device (no weights, no download) and described for the memory plan
-        (``decovln.core.training.plan``); ``memory_frames``: the memory strategy's frames per
+        (``decovln.pipeline.training.plan``); ``memory_frames``: the memory strategy's frames per
         decision; ``episode_steps``: the steps of a training episode, for a policy that trains on
         whole episodes. ``None`` (the default): no plan for this policy."""
         return None
@@ -494,7 +494,7 @@ class CorrectionStrategy(ABC):
     The ``ecf`` stage runs the one loop with ``per_step=True``; before every action it measures the
     deviation ``DM`` from the reference path and asks ``label``; ``expert_acts`` says whether the
     expert's action replaces the policy's at that step (DAgger's β mixing). ``iterations`` rounds of
-    collect → fine-tune are run, the data aggregated over rounds (``decovln.core.correction``).
+    collect → fine-tune are run, the data aggregated over rounds (``decovln.pipeline.graph.correction``).
     """
 
     iterations: int = 1

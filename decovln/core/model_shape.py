@@ -1,4 +1,4 @@
-"""What the memory plan (``decovln.core.training.plan``) needs to know of a policy's model, from its
+"""What the memory plan (``decovln.pipeline.training.plan``) needs to know of a policy's model, from its
 config alone: parameters per module and the layer stacks its tokens pass through
 (``TrainablePolicy.model_shape`` builds it on the meta device)."""
 

@@ -5,5 +5,7 @@ policy's cached frame tokens, built by ``engine`` from the same plugins and ``de
 steps as evaluation — and answers ``act`` requests with a chunk and its relative pose. ``robot``
 (``task=robot``) drives a simulator in continuous time, streams its camera through ``client``'s
 ``Link`` and tracks each chunk's pose with ``controller``. ``protocol`` is the msgpack wire format;
-``netem`` injects network delay; ``voice`` turns a WAV file into the instruction.
+``netem`` injects network delay; ``voice`` turns a WAV file into the instruction. ``stages`` holds the
+two ``task=`` commands; ``assemble`` builds a server's parts from the pipeline's artifacts
+(deployment depends on ``decovln.pipeline``, never the other way).
 """

@@ -1,7 +1,7 @@
 """Building the server's engine from the composed config, the way evaluation builds its parts.
 
 The policy is the configured one (a trainable policy loads ``serve.checkpoint``, else the
-pipeline's cached SFT / ECF artifact, as ``task=eval`` does), the memory comes from the core's
+pipeline's cached SFT / ECF artifact, as ``task=eval`` does), the memory comes from the pipeline's
 memory factory, frames are encoded by the pipeline's encoder, and a geometry-only simulator checks the
 episodes robots stream (and gives a reference policy that needs the expert the episode's scene); it
 keeps the scenes and geodesic fields of ``serve.max_sessions`` sessions at most (each checked
@@ -14,11 +14,12 @@ from typing import Any
 
 from omegaconf import DictConfig
 
-from decovln.core.builders import build_policy, memory_factory
-from decovln.core.config import resolved_dict
 from decovln.core.interfaces import EXPERTS, MEMORY, SIMULATORS
-from decovln.core.graph import encoder as encoder_artifact, policy as policy_artifact
-from decovln.core.tasks import RunContext
+from decovln.pipeline.builders import build_policy, memory_factory
+from decovln.pipeline.config import resolved_dict
+from decovln.pipeline.graph import encoder as encoder_artifact
+from decovln.pipeline.graph import policy as policy_artifact
+from decovln.pipeline.tasks import RunContext
 from decovln.serve.engine import PolicyEngine
 
 

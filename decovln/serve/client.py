@@ -29,7 +29,7 @@ from typing import Any
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
 
-from decovln.core.tasks import StageFailed
+from decovln.pipeline.tasks import StageFailed
 from decovln.serve import protocol
 
 log = logging.getLogger(__name__)

@@ -6,7 +6,7 @@ reset with the instruction), ``observe`` encodes and remembers streamed frames a
 ``decide`` selects the memory and asks the policy for one chunk at the robot's reported pose.
 Reference policies that need the expert (``policy=expert``) get it from a server-side simulator
 holding the episode's scene; the same simulator checks a robot's streamed episode as the dataset
-checks episode files (``decovln.core.episodes.check_episode``). Every method, ``held_bytes``
+checks episode files (``decovln.core.episode_io.check_episode``). Every method, ``held_bytes``
 included, runs on the server's single compute thread.
 """
 
@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from decovln.core.actions import Action, ActionChunk
-from decovln.core.episodes import check_episode
+from decovln.core.episode_io import check_episode
 from decovln.core.interfaces import Encoder, Expert, MemoryStrategy, Policy, Simulator
 from decovln.core.rollout import SlotState, begin, decide, observe, prepare
 from decovln.core.types import AgentState, Episode, Goal, Instruction

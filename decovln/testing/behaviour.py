@@ -25,10 +25,6 @@ from gymnasium.utils.env_checker import check_env
 from omegaconf import DictConfig
 
 from decovln.core.actions import CHUNK_SIZE, Action, ActionChunk
-from decovln.core.builders import rollout_parts
-from decovln.core.config import resolved_dict
-from decovln.core.correction import CorrectionHook, collect_corrections, count_pairs
-from decovln.core.episodes import dataset_options
 from decovln.core.interfaces import (
     CORRECTIONS,
     DATASETS,
@@ -42,8 +38,12 @@ from decovln.core.interfaces import (
     PolicyContext,
     Simulator,
 )
-from decovln.core.parallel import RolloutJob
 from decovln.core.types import FrameRecord, MemorySelection
+from decovln.pipeline.builders import rollout_parts
+from decovln.pipeline.config import resolved_dict
+from decovln.pipeline.graph.correction import CorrectionHook, collect_corrections, count_pairs
+from decovln.pipeline.graph.episodes import dataset_options
+from decovln.pipeline.parallel import RolloutJob
 from decovln.testing.configs import NO_PLUGIN, ContractError
 
 CORRECTION_POLICY = {"name": "forward", "stop_after": 48}

@@ -29,10 +29,10 @@ from typing import Any
 from hydra import compose, initialize_config_module
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from decovln.core.config import CONFIG_MODULE, register_configs
-from decovln.core.episodes import DATASET_CORE_KEYS
 from decovln.core.interfaces import FAMILIES
 from decovln.core.registry import Registry
+from decovln.pipeline.config import CONFIG_MODULE, register_configs
+from decovln.pipeline.graph.episodes import DATASET_CORE_KEYS
 
 CORE_KEYS: dict[str, tuple[str, ...]] = {"dataset": DATASET_CORE_KEYS}
 """Keys of a group's node that core reads and the plugin never sees."""

@@ -17,9 +17,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from decovln.core.jobs import read_job
 from decovln.core.metrics import paired_difference
-from decovln.core.report.render import markdown_table
+from decovln.pipeline.jobs import read_job
+from decovln.pipeline.report.render import markdown_table
 
 METRICS = (("sr", 100.0, "SR"), ("spl", 100.0, "SPL"), ("os", 100.0, "OS"), ("ne", 1.0, "NE (m)"))
 

@@ -2,7 +2,7 @@
 
 The paper's Algorithm 1 takes ``DM(s_t) = min_{s* in P_exp} d_g(s_t, s*)`` over the expert's
 states; the framework measures the geodesic distance to the episode's reference polyline
-(``core/correction.py``: one distance field per episode, waypoints every 2 m). This script replays
+(``pipeline/graph/correction.py``: one distance field per episode, waypoints every 2 m). This script replays
 every step a cached trust-region collection recorded and measures ``DM`` both ways: to the
 reference polyline (as recorded) and to the expert's own states (its ground-truth trajectory, the
 dense polyline of its distinct locations, 0.25 m apart). It prints the share of steps whose label
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from decovln.core.episodes import read_ground_truth
+from decovln.core.episode_io import read_ground_truth
 from decovln.core.geometry import position_to_xy
 from decovln.core.interfaces import SIMULATORS
 from decovln.plugins.correction.trust_region import TrustRegion

@@ -189,7 +189,7 @@ def render() -> str:
         "every option of a group (a YAML file, chosen with `group=option`), and every key with its",
         "default and the comment beside it in the file. Override a key on the command line with",
         "`group.key=value` (`memory.k=12`); a key of an `# @package _global_` file (`scale`, `experiment`)",
-        "is a top-level key (`trainer.max_epochs=2`). `decovln_schema` (`decovln/core/config.py`) is the",
+        "is a top-level key (`trainer.max_epochs=2`). `decovln_schema` (`decovln/pipeline/config.py`) is the",
         "structured schema the composition is checked against: a mistyped key or value fails there.",
         "",
         f"{len(groups) - 1} groups and {len(files)} files. The groups:",

@@ -52,22 +52,22 @@ def declared(name: str) -> tuple[str | None, dict[str, str]]:
 
 
 def grid_size(params: dict[str, str]) -> int:
-    from decovln.core.report.sweep import expand_grid
+    from decovln.pipeline.report.sweep import expand_grid
 
     return len(expand_grid(params, []))
 
 
 def first_seed(params: dict[str, str]) -> int:
     """The world of the declared sweep's first job (its ``seed``; 0 when it sweeps none)."""
-    from decovln.core.report.sweep import expand_grid
+    from decovln.pipeline.report.sweep import expand_grid
 
     return int(expand_grid(params, [])[0].coords.get("seed", 0))
 
 
 def sweep_table(folder: Path):
     """The report's table of the sweep folder ``folder`` (None when it does not exist)."""
-    from decovln.core.report.sweep import open_sweep
-    from decovln.core.report.table import build_table
+    from decovln.pipeline.report.sweep import open_sweep
+    from decovln.pipeline.report.table import build_table
 
     if not folder.is_dir():
         return None
@@ -103,7 +103,7 @@ def jobs_lines(table) -> list[str]:
 
 def table_lines(table, folder: str) -> list[str]:
     """A sweep's table as the page shows it: the report's text, the figure, the jobs."""
-    from decovln.core.report.render import markdown
+    from decovln.pipeline.report.render import markdown
 
     with contextlib.chdir(REPO):
         text = markdown(table)
@@ -163,7 +163,7 @@ def render_index(tables: dict) -> str:
         out += [intro.read_text().strip(), ""]
     out += ["## What is checked in", "", "| experiment | paper | jobs checked in (declared) | seeds | wall time |",
             "|---|---|---|---|---|"]
-    from decovln.core.report.render import wall_time_line
+    from decovln.pipeline.report.render import wall_time_line
 
     for name, table in tables.items():
         source, params = declared(name)

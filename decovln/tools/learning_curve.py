@@ -21,13 +21,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from hydra import compose, initialize_config_dir
 
-from decovln.core.config import register_configs
-from decovln.core.demos import EpisodeStore
-from decovln.core.graph import demos, sft
-from decovln.core.graph.eval import evaluate
-from decovln.core.loggers import NoLogger
 from decovln.core.progress import print_table
-from decovln.core.tasks import RunContext
+from decovln.pipeline.config import register_configs
+from decovln.pipeline.graph import demos, sft
+from decovln.pipeline.graph.demos import EpisodeStore
+from decovln.pipeline.graph.eval import evaluate
+from decovln.pipeline.loggers import NoLogger
+from decovln.pipeline.tasks import RunContext
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 POINTS = ((250, 4), (500, 2), (1000, 1))  # (train episodes, epochs): equal compute

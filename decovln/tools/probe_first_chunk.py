@@ -20,9 +20,9 @@ import numpy as np
 import torch
 
 from decovln.core.actions import Action
-from decovln.core.demos import EpisodeStore
 from decovln.core.progress import print_table
 from decovln.core.types import FrameRecord, TrainingSample
+from decovln.pipeline.graph.demos import EpisodeStore
 from decovln.plugins.policies.vlm.policy import VLMPolicy
 
 

@@ -42,9 +42,9 @@ def table_from_records(job_dir: Path, job: dict) -> list[str]:
     """The table ``task=pipeline`` prints, computed from the job's per-episode records."""
     from omegaconf import OmegaConf
 
-    from decovln.core.graph.eval import ENDINGS
     from decovln.core.metrics import METRIC_KEYS, aggregate, read_metrics
-    from decovln.core.stages.pipeline import table_text
+    from decovln.pipeline.graph.eval import ENDINGS
+    from decovln.pipeline.stages.pipeline import table_text
 
     config = job_dir / ".hydra" / "config.yaml"
     baseline = OmegaConf.select(OmegaConf.load(config), "task.baseline", default=None) if config.is_file() else None

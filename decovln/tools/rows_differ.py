@@ -15,7 +15,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from decovln.core.report.render import markdown_table
+from decovln.pipeline.report.render import markdown_table
 from decovln.tools.compare_jobs import rows_of  # a job's rows by label, as compare_jobs reads them
 
 TRAJECTORY = ("steps", "path_length", "ne", "sr")  # a flipped success is a changed trajectory too

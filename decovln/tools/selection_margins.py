@@ -18,8 +18,8 @@ import math
 import sys
 from pathlib import Path
 
-from decovln.core.graph.selection import CANDIDATES, SELECTION_FILE
-from decovln.core.report.render import markdown_table
+from decovln.pipeline.graph.selection import CANDIDATES, SELECTION_FILE
+from decovln.pipeline.report.render import markdown_table
 
 START, TUNED = CANDIDATES
 

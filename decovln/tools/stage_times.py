@@ -3,7 +3,7 @@
     python -m decovln.tools.stage_times runs/jobs/A runs/jobs/B [...]     # a markdown table
 
 A job's ``cache.built`` ledger lists every artifact it built, in build order, with its build time
-(``decovln.core.artifacts.ledger``). Entries of one stage kind are numbered in that order (``sft 1``
+(``decovln.pipeline.cache.ledger``). Entries of one stage kind are numbered in that order (``sft 1``
 is the first SFT the job built: in the main job, the rows' order), so two jobs of the same
 experiment line up entry for entry; each later job's column is followed by its ratio to the first.
 The last rows are what the jobs read already built (with the build times recorded beside them), the
@@ -19,8 +19,8 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from decovln.core.jobs import JOB_FILE
-from decovln.core.report.render import markdown_table
+from decovln.pipeline.jobs import JOB_FILE
+from decovln.pipeline.report.render import markdown_table
 
 
 def stage_times(folder: Path) -> tuple[dict[str, float], float, float | None]:

@@ -28,15 +28,16 @@ from pathlib import Path
 import numpy as np
 
 from decovln.core.actions import Action
-from decovln.core.builders import build_policy
-from decovln.core.config import compose_config, register_configs
-from decovln.core.graph import demos, sft
-from decovln.core.loggers import NoLogger
+from decovln.core.input_edits import swap_sample_instructions
 from decovln.core.protocol import FORCE_FLAG, check_tuning_world, seed_of
-from decovln.core.report.render import markdown_table
-from decovln.core.tasks import RunContext
-from decovln.core.training.ablation import spread_samples, swap_sample_instructions
 from decovln.core.types import Decision, EpisodeSequence
+from decovln.pipeline.builders import build_policy
+from decovln.pipeline.config import compose_config, register_configs
+from decovln.pipeline.graph import demos, sft
+from decovln.pipeline.loggers import NoLogger
+from decovln.pipeline.report.render import markdown_table
+from decovln.pipeline.tasks import RunContext
+from decovln.pipeline.training.held_out_ablation import spread_samples
 from decovln.plugins.policies.vlm import VLMPolicy
 
 KINDS: dict[str, Callable[[Decision], bool]] = {

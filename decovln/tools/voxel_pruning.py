@@ -16,12 +16,12 @@ import argparse
 
 import numpy as np
 
-from decovln.core.builders import build_policy, build_simulators, memory_factory
-from decovln.core.config import compose_config, register_configs
-from decovln.core.episodes import load_episodes
 from decovln.core.interfaces import EXPERTS
-from decovln.core.report.render import markdown_table
 from decovln.core.rollout import RolloutHook, SlotState, rollout
+from decovln.pipeline.builders import build_policy, build_simulators, memory_factory
+from decovln.pipeline.config import compose_config, register_configs
+from decovln.pipeline.graph.episodes import load_episodes
+from decovln.pipeline.report.render import markdown_table
 from decovln.plugins.policies.vlm.vision import pooled_grid, resize_mask
 
 

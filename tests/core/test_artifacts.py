@@ -8,17 +8,16 @@ import time
 
 import pytest
 
-from decovln.core.artifacts import (
+from decovln.core.atomic import atomic_write_text
+from decovln.core.entries import config_hash, is_complete
+from decovln.pipeline.cache import (
     STALE_ENV,
     LockError,
     artifact_lock,
     artifact_path,
-    atomic_write_text,
     build_once,
     building,
-    config_hash,
     entry_id,
-    is_complete,
     ledger,
     lock_path,
     reset_ledger,
@@ -83,7 +82,7 @@ def test_atomic_writes_give_the_modes_open_and_mkdir_give(tmp_path):
 
 
 def _build_slowly(path, counter, holding) -> None:
-    from decovln.core.artifacts import build_once
+    from decovln.pipeline.cache import build_once
 
     def build() -> None:
         holding.set()

@@ -14,11 +14,14 @@ import yaml
 from omegaconf import DictConfig, OmegaConf
 
 import decovln
-from decovln.core.artifacts import config_hash
-from decovln.core.encoders import STAGE as ENCODER_STAGE, encoder_key
-from decovln.core.episodes import STAGE as EPISODES_STAGE, episodes_key
-from decovln.core.graph import demos, ecf, eval as evaluation, selection, sft, vlqa
-from decovln.core.training import strategy
+from decovln.core.entries import config_hash
+from decovln.pipeline.graph import demos, ecf, selection, sft, vlqa
+from decovln.pipeline.graph import eval as evaluation
+from decovln.pipeline.graph.encoder import STAGE as ENCODER_STAGE
+from decovln.pipeline.graph.encoder import key as encoder_key
+from decovln.pipeline.graph.episodes import STAGE as EPISODES_STAGE
+from decovln.pipeline.graph.episodes import key as episodes_key
+from decovln.pipeline.training import strategy
 from tests.conftest import compose_config
 
 # A trainable policy with a correction strategy, so every artifact of the graph has a key.

@@ -21,7 +21,7 @@ import pytest
 from decovln.core.geometry import xy_to_position
 from decovln.core.interfaces import SIMULATORS
 from decovln.core.registry import RegistryError
-from decovln.core.run import run_task
+from decovln.run import run_task
 from tests.conftest import compose_config
 
 SMOKE = ["scale=smoke", "logger=none"]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from decovln.core.run import run_task
+from decovln.run import run_task
 
 
 @pytest.mark.slow

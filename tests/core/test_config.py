@@ -8,8 +8,8 @@ from omegaconf import OmegaConf
 from omegaconf.errors import ConfigAttributeError, ValidationError
 
 from decovln.core.protocol import development_seeds
-from decovln.core.report.callback import SweepReport, check_experiment
-from decovln.core.report.sweep import expand_grid
+from decovln.pipeline.report.callback import SweepReport, check_experiment
+from decovln.pipeline.report.sweep import expand_grid
 from tests.conftest import CONF_DIR, compose_config
 
 GROUPS = sorted(p.name for p in CONF_DIR.iterdir()

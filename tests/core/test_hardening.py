@@ -18,17 +18,17 @@ import pytest
 import torch
 from omegaconf import DictConfig
 
-from decovln.core.artifacts import (
-    ArtifactError, TMP_INFIX, building, clean_cache, clean_stale, is_complete, owner_tag,
-)
-from decovln.core.builders import build_policy
-from decovln.core.demos import EpisodeStore
-from decovln.core.episodes import read_episodes
-from decovln.core.graph.eval import evaluate
-from decovln.core.loggers import NoLogger
-from decovln.core.tasks import RunContext
-from decovln.core.training.fit import set_aside_unreadable
+from decovln.core.atomic import TMP_INFIX, owner_tag
+from decovln.core.entries import is_complete
+from decovln.core.episode_io import read_episodes
 from decovln.core.types import EpisodeError
+from decovln.pipeline.builders import build_policy
+from decovln.pipeline.cache import ArtifactError, building, clean_cache, clean_stale
+from decovln.pipeline.graph.demos import EpisodeStore
+from decovln.pipeline.graph.eval import evaluate
+from decovln.pipeline.loggers import NoLogger
+from decovln.pipeline.tasks import RunContext
+from decovln.pipeline.training.fit import set_aside_unreadable
 from tests.conftest import compose_config
 
 
@@ -153,7 +153,7 @@ def test_stale_temporary_folders_of_gone_processes_are_removed(tmp_path):
 
 WORKER_SCRIPT = """
 import multiprocessing as mp, os, sys, time
-from decovln.core import parallel
+from decovln.pipeline import parallel
 
 
 def busy(flag):

@@ -1,5 +1,6 @@
-"""The package's import structure: no import cycle anywhere (function-level imports included), and
-each artifact of ``decovln.core.graph`` imports only the artifacts upstream of it."""
+"""The package's import structure: no import cycle anywhere (function-level imports included), each
+artifact of ``decovln.pipeline.graph`` imports only the artifacts upstream of it, and core, the
+pipeline and deployment depend one way."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from pathlib import Path
 import decovln
 
 ROOT = Path(decovln.__file__).parent
-# The artifact graph, upstream first (decovln/core/graph/__init__.py); ``selection`` is part of sft's.
+# The artifact graph, upstream first (decovln/pipeline/graph/__init__.py); ``selection`` is part of sft's.
 GRAPH_ORDER = ("episodes", "encoder", "rollouts", "demos", "selection", "sft", "vlqa", "correction", "ecf", "policy", "eval")
 
 
@@ -81,7 +82,7 @@ def test_the_cycle_finder_finds_one():
 
 def test_each_artifact_imports_only_upstream_artifacts():
     graph = import_graph()
-    prefix = "decovln.core.graph."
+    prefix = "decovln.pipeline.graph."
     assert {m[len(prefix):] for m in graph if m.startswith(prefix)} == set(GRAPH_ORDER)
     for i, name in enumerate(GRAPH_ORDER):
         imported = {m[len(prefix):] for m in graph[prefix + name] if m.startswith(prefix)}
@@ -91,6 +92,31 @@ def test_each_artifact_imports_only_upstream_artifacts():
 def test_the_graph_and_the_framework_never_import_stages_or_plugins_by_name():
     graph = import_graph()
     for name, imported in graph.items():
-        if name.startswith("decovln.core.") and not name.startswith("decovln.core.stages"):
-            bad = {m for m in imported if m.startswith(("decovln.core.stages", "decovln.plugins"))}
-            assert not bad or name == "decovln.core.run", f"{name} imports {bad}"
+        if name.startswith(("decovln.core.", "decovln.pipeline.")) and not name.startswith("decovln.pipeline.stages"):
+            stages_or_plugins = ("decovln.pipeline.stages", "decovln.serve.stages", "decovln.plugins")
+            bad = {m for m in imported if m.startswith(stages_or_plugins)}
+            assert not bad, f"{name} imports {bad}"
+
+
+def test_core_pipeline_and_deployment_depend_one_way():
+    """core ◄── pipeline ◄── serve ◄── decovln.run: core imports neither the pipeline nor deployment (nor
+    a plugin), and the pipeline never imports deployment (``decovln.run`` registers the stages of both)."""
+    graph = import_graph()
+    forbidden = {"decovln.core": ("decovln.pipeline", "decovln.serve", "decovln.plugins", "decovln.run"),
+                 "decovln.pipeline": ("decovln.serve", "decovln.run")}
+    for name, imported in graph.items():
+        for layer, above in forbidden.items():
+            if name == layer or name.startswith(layer + "."):
+                bad = {m for m in imported if m.startswith(above)}
+                assert not bad, f"{name} imports {bad}"
+
+
+def test_no_module_of_core_or_the_pipeline_only_forwards():
+    """Each concept has one home: no module of core or the pipeline is only imports (a re-export)."""
+    for path in sorted((ROOT / "core").rglob("*.py")) + sorted((ROOT / "pipeline").rglob("*.py")):
+        body = [n for n in ast.parse(path.read_text()).body
+                if not (isinstance(n, ast.Expr) and isinstance(n.value, ast.Constant))
+                and not (isinstance(n, ast.ImportFrom) and n.module == "__future__")
+                and not (isinstance(n, ast.Assign) and any(getattr(t, "id", None) == "__all__" for t in n.targets))]
+        assert not body or not all(isinstance(n, (ast.Import, ast.ImportFrom)) for n in body), \
+            f"{path.relative_to(ROOT.parent)} only forwards what other modules define"

@@ -17,9 +17,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from decovln.core.artifacts import atomic_write_json, config_hash
-from decovln.core.graph import sft
-from decovln.core.training import strategy
+from decovln.core.atomic import atomic_write_json
+from decovln.core.entries import config_hash
+from decovln.pipeline.graph import sft
+from decovln.pipeline.training import strategy
 from tests.conftest import CONF_DIR, compose_config
 from tests.core.test_cache_keys import KEYS
 

@@ -1,6 +1,6 @@
 import csv
 
-from decovln.core.loggers import LOGGERS
+from decovln.pipeline.loggers import LOGGERS
 
 
 def test_csv_logger_writes_metrics_and_tables(tmp_path):

@@ -6,20 +6,26 @@ import numpy as np
 import pytest
 import torch
 
-from decovln.core.demos import (
-    ChunkSamples, EpisodeSamples, EpisodeStore, SequenceSamples, cached_frame_features, inflection_weights,
-)
-from decovln.core.interfaces import MEMORY, POLICIES, Policy
-from decovln.core.loggers import NoLogger
-from decovln.core.metrics import MetricsWriter, read_metrics
-from decovln.core.parallel import run_rollouts
-from decovln.core.graph import sft
-from decovln.core.graph.demos import artifact as demos_artifact
-from decovln.core.graph.episodes import for_split as episodes_for
-from decovln.core.graph.eval import evaluate, merge_shards, rollout_job as evaluation_job
 from decovln.core.actions import ActionChunk
+from decovln.core.interfaces import MEMORY, POLICIES, Policy
+from decovln.core.metrics import MetricsWriter, read_metrics
 from decovln.core.rollout import RolloutHook, rollout
-from decovln.core.tasks import RunContext
+from decovln.pipeline.graph import sft
+from decovln.pipeline.graph.demos import (
+    ChunkSamples,
+    EpisodeSamples,
+    EpisodeStore,
+    SequenceSamples,
+    cached_frame_features,
+    inflection_weights,
+)
+from decovln.pipeline.graph.demos import artifact as demos_artifact
+from decovln.pipeline.graph.episodes import for_split as episodes_for
+from decovln.pipeline.graph.eval import evaluate, merge_shards
+from decovln.pipeline.graph.eval import rollout_job as evaluation_job
+from decovln.pipeline.loggers import NoLogger
+from decovln.pipeline.parallel import run_rollouts
+from decovln.pipeline.tasks import RunContext
 from decovln.plugins.policies.forward import ForwardPolicy
 from tests.conftest import compose_config
 
@@ -119,7 +125,7 @@ def test_eval_records_name_their_house_and_a_subset_spans_every_house(runs):
 
 
 def test_eval_video_option_is_checked(runs):
-    from decovln.core.checks import check_config
+    from decovln.pipeline.checks import check_config
 
     with pytest.raises(ValueError, match="eval.video='avi'; valid: mp4, gif, null"):
         cfg, _ = setup(runs, "policy=forward", "memory=recent", "eval.video=avi")
@@ -247,7 +253,7 @@ def test_step_limit_ends_episodes_and_says_so(runs):
 
 
 def test_eval_step_limit_follows_the_longest_expert_path(runs):
-    from decovln.core.graph.episodes import step_limit
+    from decovln.pipeline.graph.episodes import step_limit
 
     cfg, ctx = setup(runs, "policy=forward", "eval.step_limit_factor=2")
     episodes = episodes_for(cfg, ctx, "val_unseen")

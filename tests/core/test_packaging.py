@@ -35,7 +35,7 @@ def test_plugin_conf_found_through_entry_point(tmp_path: Path) -> None:
     (dist / "entry_points.txt").write_text("[decovln.plugins]\nacme = acme_vln\n")
     code = textwrap.dedent("""
         from hydra import compose, initialize_config_module
-        from decovln.core.config import CONFIG_MODULE, register_configs
+        from decovln.pipeline.config import CONFIG_MODULE, register_configs
         register_configs()
         with initialize_config_module(CONFIG_MODULE, version_base="1.3"):
             print(compose(config_name="config", overrides=["scale=smoke", "memory=acme"]).memory.k)

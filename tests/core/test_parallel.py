@@ -13,15 +13,15 @@ from pathlib import Path
 
 import pytest
 
-from decovln.core import parallel
-from decovln.core.builders import rollout_parts
-from decovln.core.config import resolved_dict
-from decovln.core.graph.episodes import for_split as episodes_for
-from decovln.core.loggers import NoLogger
-from decovln.core.parallel import RolloutJob, run_rollouts
 from decovln.core.rollout import rollout
-from decovln.core.tasks import RunContext
 from decovln.core.types import Episode, Goal, Instruction
+from decovln.pipeline import parallel
+from decovln.pipeline.builders import rollout_parts
+from decovln.pipeline.config import resolved_dict
+from decovln.pipeline.graph.episodes import for_split as episodes_for
+from decovln.pipeline.loggers import NoLogger
+from decovln.pipeline.parallel import RolloutJob, run_rollouts
+from decovln.pipeline.tasks import RunContext
 from tests.conftest import compose_config
 
 
@@ -69,7 +69,7 @@ def test_a_worker_that_cannot_build_its_parts_fails_the_run_with_its_message():
 INTERRUPTED_RUN = """
 import signal
 signal.signal(signal.SIGINT, signal.default_int_handler)
-from decovln.core.parallel import RolloutJob, run_rollouts
+from decovln.pipeline.parallel import RolloutJob, run_rollouts
 from decovln.core.types import Episode, Goal, Instruction
 import test_parallel
 

@@ -48,7 +48,7 @@ def summary(sr: list[float]) -> dict:
 
 
 def test_the_table_compares_every_row_with_the_baseline_by_episode():
-    from decovln.core.stages.pipeline import header, table_rows
+    from decovln.pipeline.stages.pipeline import header, table_rows
 
     rows = [("base", summary([0, 1, 0, 1])), ("better", summary([1, 1, 1, 1]))]
     assert header("base")[-2:] == ["ΔSR vs base", "ΔSPL vs base"]
@@ -62,9 +62,9 @@ def test_the_table_compares_every_row_with_the_baseline_by_episode():
 def test_a_table_without_rows_is_refused_before_any_work(tmp_path):
     from pathlib import Path
 
-    from decovln.core.loggers import NoLogger
-    from decovln.core.stages.pipeline import pipeline
-    from decovln.core.tasks import RunContext
+    from decovln.pipeline.loggers import NoLogger
+    from decovln.pipeline.stages.pipeline import pipeline
+    from decovln.pipeline.tasks import RunContext
     from tests.conftest import compose_config
 
     cfg = compose_config(["task=table", "scale=smoke", "logger=none"], runs_dir=tmp_path)

@@ -1,4 +1,4 @@
-"""The table of a sweep directory over made-up jobs (the folders Hydra and ``decovln.core.jobs`` write):
+"""The table of a sweep directory over made-up jobs (the folders Hydra and ``decovln.pipeline.jobs`` write):
 cells over seeds, differences paired by episode and seed, the paper's values and verdicts, rows
 of a swept axis with the experiment's labels, sections, what is missing or left out, the figure and
 the wandb summary run. ``test_sweep.py`` runs a real sweep."""
@@ -12,13 +12,13 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
-from decovln.core.artifacts import reset_ledger
 from decovln.core.evidence import minimal_detectable_effect, t_interval
-from decovln.core.jobs import write_job
 from decovln.core.metrics import mean_ci_over_seeds
-from decovln.core.report.make import IncompleteSweep, make_report, summary_logger_options
-from decovln.core.report.spec import SpecError
-from decovln.core.report.table import HOLDS, NOT_SEPARABLE, REVERSED
+from decovln.pipeline.cache import reset_ledger
+from decovln.pipeline.jobs import write_job
+from decovln.pipeline.report.make import IncompleteSweep, make_report, summary_logger_options
+from decovln.pipeline.report.spec import SpecError
+from decovln.pipeline.report.table import HOLDS, NOT_SEPARABLE, REVERSED
 
 METRICS = ("ne", "os", "sr", "spl", "ndtw", "sdtw")
 

@@ -6,14 +6,14 @@ from pathlib import Path
 
 import pytest
 
-from decovln.core.builders import memory_factory
 from decovln.core.interfaces import RECENT_FRAMES
-from decovln.core.loggers import NoLogger
-from decovln.core.graph.episodes import for_split as episodes_for
-from decovln.core.graph.eval import rollout_job as evaluation_job
 from decovln.core.rollout import FrameHistory, RolloutHook, rollout
-from decovln.core.tasks import RunContext
 from decovln.core.types import FrameRecord
+from decovln.pipeline.builders import memory_factory
+from decovln.pipeline.graph.episodes import for_split as episodes_for
+from decovln.pipeline.graph.eval import rollout_job as evaluation_job
+from decovln.pipeline.loggers import NoLogger
+from decovln.pipeline.tasks import RunContext
 from decovln.plugins.policies.forward import ForwardPolicy
 from tests.conftest import compose_config
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from decovln.core.folders import PROBE_PREFIX, folder_problems, unwritable
+from decovln.pipeline.folders import PROBE_PREFIX, folder_problems, unwritable
 
 NO_OVERRIDE = ["--bounding-set", "-dac_override,-dac_read_search"]
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from decovln.core.report.make import IncompleteSweep, make_report
+from decovln.pipeline.report.make import IncompleteSweep, make_report
 
 pytestmark = pytest.mark.slow  # builds a base / runs a sweep per module
 

@@ -11,9 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from decovln.core.builders import rollout_parts
-from decovln.core.config import resolved_dict
-from decovln.core.correction import (
+from decovln.core.interfaces import CORRECTIONS, SIMULATORS, StepLabel
+from decovln.core.rollout import rollout
+from decovln.pipeline.builders import rollout_parts
+from decovln.pipeline.config import resolved_dict
+from decovln.pipeline.graph.correction import (
     CorrectionHook,
     CorrectionSamples,
     collect_corrections,
@@ -22,12 +24,10 @@ from decovln.core.correction import (
     read_pairs,
     reference_xy,
 )
-from decovln.core.interfaces import CORRECTIONS, SIMULATORS, StepLabel
-from decovln.core.loggers import NoLogger
-from decovln.core.parallel import RolloutJob
-from decovln.core.graph.episodes import for_split as episodes_for
-from decovln.core.rollout import rollout
-from decovln.core.tasks import RunContext
+from decovln.pipeline.graph.episodes import for_split as episodes_for
+from decovln.pipeline.loggers import NoLogger
+from decovln.pipeline.parallel import RolloutJob
+from decovln.pipeline.tasks import RunContext
 from tests.conftest import compose_config
 
 FORWARD = {"name": "forward", "stop_after": 48}

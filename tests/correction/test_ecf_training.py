@@ -7,15 +7,20 @@ import pytest
 import torch
 from torch.utils.data import Subset
 
-from decovln.core.builders import rollout_parts
-from decovln.core.config import resolved_dict
-from decovln.core.correction import CorrectionEpisodes, CorrectionHook, CorrectionSamples, collect_corrections
-from decovln.core.graph.ecf import mixture, probe_loss
 from decovln.core.interfaces import CORRECTIONS, SIMULATORS
-from decovln.core.parallel import RolloutJob
-from decovln.core.training import fit
-from decovln.core.vlqa import QASamples, write_qa_set
-from decovln.core.demos import cached_frame_features
+from decovln.pipeline.builders import rollout_parts
+from decovln.pipeline.config import resolved_dict
+from decovln.pipeline.graph.correction import (
+    CorrectionEpisodes,
+    CorrectionHook,
+    CorrectionSamples,
+    collect_corrections,
+)
+from decovln.pipeline.graph.demos import cached_frame_features
+from decovln.pipeline.graph.ecf import mixture, probe_loss
+from decovln.pipeline.graph.vlqa import QASamples, write_qa_set
+from decovln.pipeline.parallel import RolloutJob
+from decovln.pipeline.training.fit import fit
 from decovln.plugins.policies.seq2seq import Seq2SeqPolicy
 from decovln.plugins.policies.vlm import VLMPolicy
 from tests.correction.test_correction import FORWARD, setup  # noqa: F401  (module fixture)

@@ -5,9 +5,10 @@ import json
 
 import pytest
 
-from decovln.core.episodes import build_vocab, read_episodes, read_ground_truth, tokenize_episodes, write_split
+from decovln.core.episode_io import read_episodes, read_ground_truth, write_split
 from decovln.core.interfaces import DATASETS
 from decovln.core.types import Episode, EpisodeError, Goal, Instruction
+from decovln.pipeline.graph.episodes import build_vocab, tokenize_episodes
 
 # A record shaped exactly like R2R_VLNCE_v1-3_preprocessed/val_unseen/val_unseen.json.gz
 REAL_R2R_CE = {

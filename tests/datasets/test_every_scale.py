@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import pytest
 
-from decovln.core.config import SCALES
-from decovln.core.episodes import build_simulator, dataset_options, dataset_splits, validate_split
+from decovln.core.episode_io import validate_split
 from decovln.core.interfaces import DATASETS
+from decovln.pipeline.config import SCALES
+from decovln.pipeline.graph.episodes import build_simulator, dataset_options, dataset_splits
 from tests.conftest import compose_config
 
 GENERATED = ("r2r_style", "rxr_style", "long_horizon")

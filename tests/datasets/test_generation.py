@@ -4,14 +4,20 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from decovln.core.episodes import (
-    build_simulator, dataset_options, expert_ground_truth, load_episodes, load_ground_truth, parallel_ground_truth, split_statistics,
-)
 from decovln.core.geometry import position_to_xy
 from decovln.core.interfaces import DATASETS, EXPERTS, SIMULATORS
 from decovln.core.metrics import path_length
-from decovln.core.run import run_task
+from decovln.pipeline.graph.episodes import (
+    build_simulator,
+    dataset_options,
+    expert_ground_truth,
+    load_episodes,
+    load_ground_truth,
+    parallel_ground_truth,
+    split_statistics,
+)
 from decovln.plugins.datasets.instructions import count_words
+from decovln.run import run_task
 from tests.conftest import CONF_DIR, compose_config
 
 
@@ -166,7 +172,7 @@ def test_generate_stage_writes_cache_and_skips_when_cached(make_cfg, tmp_path, c
 def test_episodes_that_cannot_be_scored_are_rejected_by_name(sim):
     import dataclasses
 
-    from decovln.core.episodes import validate_split
+    from decovln.core.episode_io import validate_split
     from decovln.core.types import EpisodeError, Goal, Instruction
 
     good = DATASETS.build({"name": "r2r_style", "seed": 3, "num_episodes": {"train": 3}}).episodes("train", sim)
@@ -190,7 +196,7 @@ def test_a_goal_outside_the_house_is_rejected_or_skipped_with_a_count(sim, caplo
     """Inside the map's margin but in no room: it used to be snapped to the nearest navigable cell."""
     import dataclasses
 
-    from decovln.core.episodes import validate_split
+    from decovln.core.episode_io import validate_split
     from decovln.core.types import EpisodeError, Goal
 
     good = DATASETS.build({"name": "r2r_style", "seed": 3, "num_episodes": {"train": 3}}).episodes("train", sim)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 
-from decovln.core.encoders import encoder_artifact, load_encoder_from
-from decovln.core.run import run_task
+from decovln.pipeline.graph.encoder import encoder_artifact, load_encoder_from
+from decovln.run import run_task
 
 
 def test_pretrain_then_memory_demo(make_cfg, tmp_path) -> None:

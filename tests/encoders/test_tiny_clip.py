@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from decovln.core.encoders import cell_log_depth, depth_probe, retrieval, train_encoder
+from decovln.core.depth import cell_log_depth
 from decovln.core.interfaces import ENCODERS
+from decovln.pipeline.training.encoder import depth_probe, retrieval, train_encoder
 
 COLOURS = {"red": (220, 30, 30), "green": (30, 200, 40), "blue": (30, 40, 220), "yellow": (230, 220, 30)}
 PLACES = {"left": slice(0, 8), "right": slice(8, 16)}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import memory_reference as reference
 import numpy as np
 import pytest
 import torch
@@ -11,8 +12,6 @@ import torch
 from decovln.core.interfaces import MEMORY
 from decovln.core.registry import RegistryError
 from decovln.core.types import FrameRecord
-
-import memory_reference as reference
 
 DIM = 16
 WINDOW = 4
@@ -226,8 +225,8 @@ def test_backprojection_convention() -> None:
 
 
 def test_a_recent_window_other_than_the_loops_is_refused_by_name() -> None:
-    from decovln.core.builders import memory_factory
     from decovln.core.interfaces import RECENT_FRAMES
+    from decovln.pipeline.builders import memory_factory
 
     for name in ("uniform", "recent", "amr", "amr_streaming", "voxel"):
         assert MEMORY.build({"name": name}).recent_window == RECENT_FRAMES

@@ -11,10 +11,10 @@ import torch
 from policy_helpers import INSTRUCTIONS, episode
 
 from decovln.core.actions import Action
-from decovln.core.input_ablation import blank_frame
+from decovln.core.input_edits import blank_frame
 from decovln.core.interfaces import PolicyContext
-from decovln.core.training import fit
 from decovln.core.types import AgentState, FrameRecord, TrainingSample
+from decovln.pipeline.training.fit import fit
 from decovln.plugins.policies.seq2seq import Seq2SeqPolicy
 
 SMALL = dict(frame_dim=8, depth_grid=2, hidden=32, word_dim=16, text_hidden=16, dropout=0.0,

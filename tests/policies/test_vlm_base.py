@@ -13,18 +13,18 @@ import torch
 from safetensors.torch import load_file
 
 from decovln.core import bases
-from decovln.core.artifacts import COMPLETE_MARKER, config_hash
-from decovln.core.demos import EpisodeStore, SampleIndex
-from decovln.core.graph import demos, selection
-from decovln.core.graph.episodes import for_split
-from decovln.core.graph.sft import split_by_scene
-from decovln.core.loggers import NoLogger
-from decovln.core.tasks import RunContext
+from decovln.core.entries import COMPLETE_MARKER, config_hash
 from decovln.core.interfaces import POLICIES
-from decovln.core.graph import sft as sft_module
-from decovln.core.graph.sft import key as sft_key
-from decovln.core.stages.pretrain_policy import recipe, recipe_config
-from decovln.core.run import run_task
+from decovln.pipeline.graph import demos, selection
+from decovln.pipeline.graph import sft as sft_module
+from decovln.pipeline.graph.demos import EpisodeStore, SampleIndex
+from decovln.pipeline.graph.episodes import for_split
+from decovln.pipeline.graph.sft import key as sft_key
+from decovln.pipeline.graph.sft import split_by_scene
+from decovln.pipeline.loggers import NoLogger
+from decovln.pipeline.stages.pretrain_policy import recipe, recipe_config
+from decovln.pipeline.tasks import RunContext
+from decovln.run import run_task
 from tests.conftest import compose_config
 
 pytestmark = pytest.mark.slow  # builds a base / runs a sweep per module

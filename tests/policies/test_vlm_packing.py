@@ -12,14 +12,13 @@ import torch
 from policy_helpers import INSTRUCTIONS, TINY, episode, frames
 from transformers import LlavaOnevisionConfig, LlavaOnevisionForConditionalGeneration
 
-from tests.conftest import compose_config
-
 from decovln.core.actions import CHUNK_SIZE, Action
-from decovln.core.graph import sft
 from decovln.core.interfaces import PolicyContext
 from decovln.core.types import AgentState, Decision, EpisodeSequence
+from decovln.pipeline.graph import sft
 from decovln.plugins.policies.vlm import PackedVLMPolicy, VLMPolicy
 from decovln.plugins.policies.vlm.packing import PlanBuilder
+from tests.conftest import compose_config
 
 STEPS = 30
 HAS_BF16 = bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 from websockets.sync.client import ClientConnection, connect
 
-from decovln.core.builders import memory_factory
-from decovln.core.config import resolved_dict
-from decovln.core.graph.episodes import for_split
 from decovln.core.interfaces import EXPERTS, POLICIES, SIMULATORS, Simulator
-from decovln.core.loggers import NoLogger
-from decovln.core.tasks import RunContext
+from decovln.pipeline.builders import memory_factory
+from decovln.pipeline.config import resolved_dict
+from decovln.pipeline.graph.episodes import for_split
+from decovln.pipeline.loggers import NoLogger
+from decovln.pipeline.tasks import RunContext
 from decovln.serve import protocol
 from decovln.serve.engine import PolicyEngine
 from decovln.serve.server import ServerOptions, ServerThread

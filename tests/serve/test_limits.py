@@ -19,13 +19,13 @@ import pytest
 from PIL import Image
 from websockets.sync.client import ClientConnection, connect
 
-from decovln.core.builders import memory_factory
-from decovln.core.episodes import validate_split
+from decovln.core.episode_io import validate_split
 from decovln.core.geometry import xy_to_position
 from decovln.core.interfaces import SIMULATORS
 from decovln.core.types import Episode, EpisodeError
-from decovln.serve import protocol
+from decovln.pipeline.builders import memory_factory
 from decovln.plugins.policies.vlm import VLMPolicy
+from decovln.serve import protocol
 from decovln.serve.engine import PolicyEngine
 from decovln.serve.server import TRANSPORT_SLACK, ServerOptions
 from tests.policies.policy_helpers import TINY

@@ -25,14 +25,14 @@ import pytest
 from scipy import ndimage
 
 from decovln.core import geometry
-from decovln.core.loggers import NoLogger
-from decovln.core.stages.robot import robot_stage
-from decovln.core.tasks import RunContext
 from decovln.core.types import Episode, Goal, Instruction
+from decovln.pipeline.loggers import NoLogger
+from decovln.pipeline.tasks import RunContext
 from decovln.plugins.simulators.houses.env import HousesEnv
 from decovln.serve.client import LinkOptions
 from decovln.serve.robot import RobotEpisode, RobotOptions, run_robot
 from decovln.serve.server import ServerOptions, ServerThread
+from decovln.serve.stages import robot_stage
 from tests.conftest import REPO
 from tests.serve.conftest import METADATA, forward_engine, open_session, receive, send
 

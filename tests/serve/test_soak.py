@@ -12,12 +12,12 @@ import contextlib
 from dataclasses import replace
 from pathlib import Path
 
-from decovln.core.config import resolved_dict
-from decovln.core.graph.episodes import for_split
 from decovln.core.interfaces import SIMULATORS
-from decovln.core.loggers import NoLogger
-from decovln.core.tasks import RunContext
 from decovln.core.types import Episode, Goal
+from decovln.pipeline.config import resolved_dict
+from decovln.pipeline.graph.episodes import for_split
+from decovln.pipeline.loggers import NoLogger
+from decovln.pipeline.tasks import RunContext
 from decovln.serve.client import LinkOptions
 from decovln.serve.flood import Flood
 from decovln.serve.robot import RobotEpisode, RobotOptions, drive

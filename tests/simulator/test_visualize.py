@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from decovln.core import geometry
-from decovln.core.visualize import plot_topdown, save_video, topdown_video_frames
+from decovln.pipeline.visualize import plot_topdown, save_video, topdown_video_frames
 
 
 def walk(env) -> tuple[list[np.ndarray], np.ndarray]:

@@ -9,11 +9,11 @@ from importlib import import_module
 import numpy as np
 import pytest
 
-from decovln.core.artifacts import atomic_write_json
-from decovln.core.config import resolved_dict
-from decovln.core.correction import reference_xy
-from decovln.core.episodes import episodes_key
+from decovln.core.atomic import atomic_write_json
 from decovln.core.interfaces import CORRECTIONS, SIMULATORS
+from decovln.pipeline.config import resolved_dict
+from decovln.pipeline.graph.correction import reference_xy
+from decovln.pipeline.graph.episodes import key as episodes_key
 from tests.correction.test_correction import make_hook, run, setup  # noqa: F401  (module fixture)
 
 REGION = {"name": "trust_region", "tau": 1.0, "on_path_tolerance": 0.1}

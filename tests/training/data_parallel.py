@@ -86,7 +86,7 @@ def fit_job(runs: Path, name: str, options: dict[str, Any], devices: int, batch_
     ``resume``, a second fit of two epochs then continues from the first one's last checkpoint.
     Returns the indices this rank read, and how many the resumed fit read."""
     from decovln.core.distributed import rank
-    from decovln.core.training import fit
+    from decovln.pipeline.training.fit import fit
 
     packing, count, strategy = bool(options["packing"]), int(options["count"]), str(options["strategy"])
     data = Recorded(fit_samples(packing, count))
@@ -113,8 +113,8 @@ def rank_main(rank: int, port: int, runs: str, jobs: Sequence[tuple[str, str, An
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), WORLD_SIZE=str(WORLD), RANK=str(rank),
                       LOCAL_RANK=str(rank), NODE_RANK="0")
     torch.set_num_threads(1)
-    from decovln.core.artifacts import ledger
-    from decovln.core.run import run_task
+    from decovln.pipeline.cache import ledger
+    from decovln.run import run_task
     from tests.conftest import compose_config
 
     out: dict[str, object] = {}

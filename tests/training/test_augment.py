@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from decovln.core.training.augment import PaperAugmentation, autocontrast, posterize, random_mask
-from decovln.core.training.data import AugmentedSamples, PolicyDataModule, SeededEpochSampler
+from decovln.pipeline.training.augment import PaperAugmentation, autocontrast, posterize, random_mask
+from decovln.pipeline.training.data import AugmentedSamples, PolicyDataModule, SeededEpochSampler
 
 
 def frames(seed: int = 0) -> torch.Tensor:

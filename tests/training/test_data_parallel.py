@@ -13,7 +13,8 @@ import pytest
 import torch
 from data_parallel import fit_job, fit_samples, run_ranks, tiny_policy
 
-from decovln.core.artifacts import COMPLETE_MARKER, TMP_INFIX, is_complete, mismatch
+from decovln.core.atomic import TMP_INFIX
+from decovln.core.entries import COMPLETE_MARKER, is_complete, mismatch
 
 pytestmark = pytest.mark.slow  # two gloo ranks spawned for the module
 

@@ -9,8 +9,9 @@ import pytest
 import torch
 from training_helpers import make_samples
 
-from decovln.core.loggers import CSVRunLogger
-from decovln.core.training import OptimConfig, fit
+from decovln.pipeline.loggers import CSVRunLogger
+from decovln.pipeline.training.fit import fit
+from decovln.pipeline.training.module import OptimConfig
 
 TRAINER = dict(accelerator="cpu", devices=1, enable_progress_bar=False, enable_model_summary=False,
                log_every_n_steps=1)

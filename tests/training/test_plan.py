@@ -1,4 +1,4 @@
-"""The memory plan (``task=plan``, ``decovln.core.training.plan``): the policy built on the meta device
+"""The memory plan (``task=plan``, ``decovln.pipeline.training.plan``): the policy built on the meta device
 from its config alone, per-GPU bytes under DDP and FSDP, and a training task on GPUs whose plan cannot
 fit stopped at start-up, before any download."""
 
@@ -8,11 +8,11 @@ import pytest
 import torch
 from training_helpers import INSTRUCTIONS, TINY
 
-from decovln.core.config import resolved_dict
 from decovln.core.model_shape import ModelShape, Stack
-from decovln.core.run import run_task
-from decovln.core.training.plan import memory_plan
+from decovln.pipeline.config import resolved_dict
+from decovln.pipeline.training.plan import memory_plan
 from decovln.plugins.policies.vlm import VLMPolicy
+from decovln.run import run_task
 from tests.conftest import compose_config
 
 # lmms-lab/LLaVA-Video-7B-Qwen2's parameters as the Hugging Face Hub gives them for its safetensors

@@ -1,5 +1,5 @@
 # Lightning Trainer options (passed through, but for `strategy: fsdp` and `activation_checkpointing`:
-# decovln/core/training/strategy.py). `trainer=ddp` or `trainer=fsdp` for several GPUs or nodes.
+# decovln/pipeline/training/strategy.py). `trainer=ddp` or `trainer=fsdp` for several GPUs or nodes.
 accelerator: auto
 devices: 1
 num_nodes: 1

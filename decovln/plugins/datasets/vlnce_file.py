@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from decovln.core.episodes import read_episodes
+from decovln.core.episode_io import read_episodes
 from decovln.core.interfaces import DATASETS, EpisodeDataset, Simulator
 from decovln.core.types import Episode
 from decovln.plugins.datasets.generated import split_rng

@@ -2,7 +2,7 @@
 
 Built from a small config (default: 64 px images, 8 px patches, width 128, 3 layers per tower);
 ``prepare`` trains the tokenizer on the caption corpus and initialises the weights from ``seed``;
-``task=pretrain_encoder`` trains it contrastively (see ``decovln.core.encoders``) and, with
+``task=pretrain_encoder`` trains it contrastively (see ``decovln.pipeline.graph.encoder``) and, with
 ``depth_weight > 0``, with dense depth supervision: a linear head on the vision tower's last-layer
 patch tokens predicts log1p of the mean depth of ``depth_cells x depth_cells`` cells of every patch,
 so the tokens a policy's vision tower starts from carry geometry. Saved with ``save_pretrained``
@@ -20,7 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from decovln.core.encoders import cell_log_depth
+from decovln.core.depth import cell_log_depth
 from decovln.core.interfaces import ENCODERS, TrainableEncoder
 from decovln.core.tokenizers import train_tokenizer
 
@@ -163,7 +163,7 @@ class TinyClipEncoder(TrainableEncoder):
     def _ready(self):
         if self.model is None:
             raise RuntimeError(
-                "encoder 'tiny_clip' has no weights yet: get it with decovln.core.encoders.load_encoder(cfg), "
+                "encoder 'tiny_clip' has no weights yet: get it with decovln.pipeline.graph.encoder.load_encoder(cfg), "
                 "which trains it (task=pretrain_encoder) or loads it from the artifact cache"
             )
         return self.model

@@ -25,8 +25,8 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from decovln.core.actions import Action, ActionChunk
-from decovln.core.artifacts import atomic_write_json
-from decovln.core.encoders import cell_log_depth
+from decovln.core.atomic import atomic_write_json
+from decovln.core.depth import cell_log_depth
 from decovln.core.interfaces import POLICIES, PolicyContext, TrainablePolicy
 from decovln.core.types import FrameRecord, TrainingSample
 
@@ -262,12 +262,12 @@ class Seq2SeqPolicy(TrainablePolicy):
 
     # ------------------------------------------------------------------ training
     def collate(self, samples: Sequence[TrainingSample]) -> dict[str, torch.Tensor]:
-        """Episode samples (``decovln.core.demos.EpisodeSamples``): cached frame features
+        """Episode samples (``decovln.pipeline.graph.demos.EpisodeSamples``): cached frame features
         ``[T+1, D]``, one target per step, weights 0 where the expert was not asked."""
         for s in samples:
             if s.recent_features is None or len(s.recent_features) < len(s.target):
                 raise ValueError(f"policy 'seq2seq': sample {s.episode_id} is not an episode sample with a frame "
-                                 "feature per step (it trains on decovln.core.demos.EpisodeSamples)")
+                                 "feature per step (it trains on decovln.pipeline.graph.demos.EpisodeSamples)")
         steps = max(len(s.target) for s in samples)
         dim = self.options["frame_dim"] + self.options["depth_grid"] ** 2
         frames = torch.zeros(len(samples), steps, dim)

@@ -20,11 +20,17 @@ import torch
 import torch.nn.functional as F
 
 from decovln.core.actions import ActionChunk, parse_actions
+from decovln.core.input_edits import swap_sample_instructions
 from decovln.core.interfaces import RECENT_FRAMES, PolicyContext
-from decovln.core.training.ablation import swap_sample_instructions
 from decovln.core.types import EpisodeSequence
 from decovln.plugins.policies.vlm.packing import (
-    ATTENTION, Group, Plan, PlanBuilder, StreamLayout, history_start, register_attention,
+    ATTENTION,
+    Group,
+    Plan,
+    PlanBuilder,
+    StreamLayout,
+    history_start,
+    register_attention,
 )
 from decovln.plugins.policies.vlm.policy import VLMPolicy
 from decovln.plugins.policies.vlm.stream import PackedStreams

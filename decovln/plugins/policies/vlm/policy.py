@@ -30,13 +30,13 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+import decovln.plugins.policies.vlm.model as vlm_model
 from decovln.core.actions import ActionChunk, parse_actions
-from decovln.core.artifacts import atomic_write_json
+from decovln.core.atomic import atomic_write_json
 from decovln.core.bases import resolve_pretrained
 from decovln.core.distributed import local_rank
 from decovln.core.interfaces import POLICIES, PolicyContext, TrainablePolicy
 from decovln.core.types import FrameRecord, TrainingSample
-import decovln.plugins.policies.vlm.model as vlm_model
 from decovln.plugins.policies.vlm.decoding import greedy_answers, positions
 from decovln.plugins.policies.vlm.frame_cache import FrameTokenCache
 from decovln.plugins.policies.vlm.prompt import (
