@@ -1,6 +1,6 @@
 """Supervised decisions per second of the ``vlm``'s SFT: stream-packed against per-decision, and
-packed at the trainer's ``precision: auto`` (bf16 autocast on a CPU with bf16 kernels) against
-float32; and the same two precisions for ``seq2seq``'s SFT (whole episodes, 16 a batch).
+packed under ``trainer.precision=auto`` (bf16 autocast on a CPU with bf16 kernels; an option, not the
+default: docs/benchmarks.md) against float32; and the same two precisions for ``seq2seq``'s SFT (whole episodes, 16 a batch).
 
     python benchmarks/bench_sft.py [--scale small] [--episodes 48] [--steps 12] [--threads 2]
 

@@ -172,7 +172,7 @@ def test_precision_auto_enters_the_keys_as_the_precision_it_resolves_to(base, mo
     the training keys hold what it resolved to, so the two machines' weights never share a cache entry."""
     tmp, cfg = base
     monkeypatch.setattr(strategy, "cpu_has_bf16", lambda: has_bf16)
-    assert cfg.trainer.precision == "auto"
+    cfg = with_override(cfg, tmp, "trainer.precision=auto")
     assert keys(cfg, tmp) == keys(with_override(cfg, tmp, f"trainer.precision={resolved}"), tmp)
     assert sft.key(cfg)["trainer"]["precision"] == resolved
     assert ecf.trainer(cfg)["precision"] == resolved

@@ -5,7 +5,8 @@ to move keys (a new recipe) records them again, in the same commit:
 
     DECOVLN_RECORD_KEYS=1 python -m pytest -q tests/core/test_key_stability.py
 
-``precision: auto`` is taken as resolved on a CPU with bf16 kernels, so the record holds on any machine.
+A job with ``trainer.precision=auto`` would key on what it resolves to; the record is of the defaults
+(``32-true``), and ``auto`` is taken as resolved on a CPU with bf16 kernels, so it holds on any machine.
 """
 
 from __future__ import annotations

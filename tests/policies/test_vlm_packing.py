@@ -14,7 +14,8 @@ from transformers import LlavaOnevisionConfig, LlavaOnevisionForConditionalGener
 
 from decovln.core.actions import CHUNK_SIZE, Action
 from decovln.core.interfaces import PolicyContext
-from decovln.core.registry import POLICIES, RegistryError
+from decovln.core.interfaces import POLICIES
+from decovln.core.registry import RegistryError
 from decovln.core.types import AgentState, Decision, EpisodeSequence
 from decovln.pipeline.graph import sft
 from decovln.plugins.policies.vlm import PackedVLMPolicy, VLMPolicy

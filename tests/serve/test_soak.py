@@ -69,6 +69,8 @@ def test_four_robots_beside_a_flood_of_hello_less_connections_finish_as_without_
             if flood is not None:  # the flood holds its connections before the robots come
                 wait_for(lambda: server.call(lambda: len(server.server._pending)) == FLOOD)
             results = _fleet(cfg, server.url, episodes)
+            # a robot returns once its bye is sent; the server may count it a moment later
+            wait_for(lambda: server.call(lambda: server.server.counts["sessions_bye"]) >= ROBOTS)
             counts = server.call(lambda: dict(server.server.counts))
         for result in results:
             assert result.outcome == "stop" and result.reconnects == 0 and result.new_sessions == 0, result

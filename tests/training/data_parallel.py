@@ -73,7 +73,7 @@ def fit_samples(packing: bool, count: int) -> list:
 def tiny_policy(packing: bool):
     from training_helpers import INSTRUCTIONS, TINY
 
-    from decovln.core.registry import POLICIES
+    from decovln.core.interfaces import POLICIES
 
     return POLICIES.build({"name": "vlm", "corpus": INSTRUCTIONS, "packing": packing, "seed": 0, **TINY})
 
