@@ -50,10 +50,12 @@ def run_task(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any] | None:
     register_stages()
     stage = TASKS.get(cfg.task.name)
     check_config(cfg)
-    if getattr(stage, "trains_policy", False) and uses_gpus(resolved_dict(cfg.trainer)):
+    if getattr(stage, "trains_policy", False):
         from decovln.pipeline.training.plan import check_plan
+        from decovln.pipeline.training.strategy import uses_gpus
 
-        check_plan(cfg)
+        if uses_gpus(resolved_dict(cfg.trainer)):
+            check_plan(cfg)
     if rank() != 0:
         with tempfile.TemporaryDirectory(prefix=f".decovln-rank{rank()}-") as scratch:
             return _run(stage, cfg, RunContext(Path(scratch), Path(cfg.paths.cache), NoLogger()))
@@ -68,13 +70,3 @@ def _run(stage, cfg: DictConfig, ctx: RunContext) -> dict[str, Any] | None:
         return stage(cfg, ctx)
     finally:
         ctx.logger.finish()
-
-
-def uses_gpus(trainer: dict[str, Any]) -> bool:
-    """Whether the trainer group trains on GPUs (``accelerator: gpu | cuda``, or ``auto`` where CUDA is)."""
-    accelerator = str(trainer.get("accelerator", "auto"))
-    if accelerator == "auto":
-        import torch
-
-        return torch.cuda.is_available()
-    return accelerator in ("gpu", "cuda")

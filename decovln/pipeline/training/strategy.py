@@ -14,10 +14,10 @@ rank); the trained weights are gathered once to rank 0 (``decovln.pipeline.train
 of keeping them (``TrainablePolicy.checkpoint_activations``), under any strategy. With a
 ``*-mixed`` precision the weights train in float32 (the master copy) whatever the policy's
 ``dtype``; under ``fsdp`` its units compute in the 16-bit type (FSDP2's mixed-precision policy).
-``precision: auto`` (the default) is ``bf16-mixed`` where the fit's device has bfloat16 matmul
-kernels (a CUDA GPU with bf16; a CPU with AVX512-BF16 or AMX, where a bf16 matmul runs at about 4.5x
-fp32's rate) and ``32-true`` elsewhere; ``trainer_options`` resolves it, so cache keys, Lightning and
-``job.json`` all see the precision that ran.
+``precision: auto`` (an option; the default is ``32-true``) is ``bf16-mixed`` where the fit's device
+has bfloat16 matmul kernels (a CUDA GPU with bf16; a CPU with AVX512-BF16 or AMX, where a bf16 matmul
+runs at about 4.2x fp32's rate) and ``32-true`` elsewhere; ``trainer_options`` resolves it, so cache
+keys, Lightning and ``job.json`` all see the precision that ran.
 """
 
 from __future__ import annotations
@@ -48,11 +48,15 @@ def resolve_precision(options: Mapping[str, Any]) -> str:
     precision = str(options.get("precision", "32-true"))
     if precision != AUTO:
         return precision
-    accelerator = str(options.get("accelerator", "auto"))
-    gpu = accelerator in ("gpu", "cuda") or (accelerator == "auto" and torch.cuda.is_available())
-    if gpu:
+    if uses_gpus(options):
         return "bf16-mixed" if torch.cuda.is_available() and torch.cuda.is_bf16_supported() else "32-true"
     return "bf16-mixed" if cpu_has_bf16() else "32-true"
+
+
+def uses_gpus(options: Mapping[str, Any]) -> bool:
+    """Whether the trainer group trains on GPUs (``accelerator: gpu | cuda``, or ``auto`` where CUDA is)."""
+    accelerator = str(options.get("accelerator", "auto"))
+    return accelerator in ("gpu", "cuda") or (accelerator == "auto" and torch.cuda.is_available())
 
 
 def cpu_has_bf16() -> bool:
@@ -72,15 +76,14 @@ def is_mixed(options: Mapping[str, Any]) -> bool:
 def devices_per_node(options: Mapping[str, Any]) -> int:
     """The processes per node that ``trainer.devices`` asks for: a count, a list of device ids, or
     ``-1`` / ``"auto"`` (every GPU this machine has, for a GPU accelerator; one CPU process)."""
-    devices, accelerator = options.get("devices", 1), str(options.get("accelerator", "auto"))
+    devices = options.get("devices", 1)
     if isinstance(devices, Sequence) and not isinstance(devices, str):
         return len(devices)
     text = str(devices).strip()
     if "," in text:
         return len([d for d in text.split(",") if d.strip()])
     if text in ("-1", "auto"):
-        gpu = accelerator in ("gpu", "cuda") or (accelerator == "auto" and torch.cuda.is_available())
-        return torch.cuda.device_count() if gpu else 1
+        return torch.cuda.device_count() if uses_gpus(options) else 1
     if not text.isdigit():
         raise ValueError(f"trainer.devices={devices!r}: expected a count, a list of device ids, -1 or auto")
     return int(text)

@@ -84,7 +84,8 @@ class VLMPolicy(TrainablePolicy):
 
     @classmethod
     def trains_sequences(cls, options: dict[str, Any]) -> bool:
-        return bool(options.get("packing"))
+        """Whether the class ``options`` build (``variant_for``) trains on sequences."""
+        return cls.variant_for(options).trains_on == "sequences"
 
     def __init__(
         self,
